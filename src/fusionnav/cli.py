@@ -1,0 +1,68 @@
+"""The `fusionnav` command: a thin layer that parses options and calls library functions.
+
+Each area of the package registers its own subcommands through a `register(subparsers)`
+function in its `cli` module; this file only wires them and turns expected errors into one
+clear line and a non-zero exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from fusionnav import __version__
+from fusionnav.errors import UserError
+
+# Modules whose register(subparsers) adds subcommands, in --help order.
+COMMAND_MODULES = [
+    "fusionnav.models.cli",  # models
+    "fusionnav.sim.cli",  # sim record, sim show, navigate
+    "fusionnav.train.cli",  # lr-search, train, ablate
+    "fusionnav.evaluate.cli",  # evaluate
+    "fusionnav.data.cli",  # data info, data show, import-bag
+    "fusionnav.robot.cli",  # ros node, ros record, drive, export
+    "fusionnav.reproduce",  # reproduce
+]
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fusionnav",
+        description="Record RGB-D demonstrations, train the paper's fusion CNNs, evaluate and deploy them.",
+        formatter_class=_HelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"fusionnav {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers.required = True
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name != name:  # a real missing dependency inside an existing module
+                raise
+            continue
+        module.register(subparsers, _HelpFormatter)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        result = args.func(args)
+    except UserError as err:
+        print(f"fusionnav: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("fusionnav: interrupted", file=sys.stderr)
+        return 130
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

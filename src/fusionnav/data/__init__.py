@@ -1,0 +1,1 @@
+"""Episodes on disk, the training dataset and its preprocessing."""
