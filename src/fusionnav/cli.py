@@ -21,7 +21,8 @@ COMMAND_MODULES = [
     "fusionnav.train.cli",  # lr-search, train, ablate
     "fusionnav.evaluate.cli",  # evaluate
     "fusionnav.data.cli",  # data info, data show, import-bag
-    "fusionnav.robot.cli",  # ros node, ros record, drive, export
+    "fusionnav.ros.cli",  # ros record, ros node
+    "fusionnav.robot.cli",  # drive, export
     "fusionnav.reproduce",  # reproduce
 ]
 
@@ -43,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as err:
-            if err.name != name:  # a real missing dependency inside an existing module
+            if not (name == err.name or name.startswith(f"{err.name}.")):  # a dependency is missing
                 raise
             continue
         module.register(subparsers, _HelpFormatter)

@@ -1,0 +1,99 @@
+"""The training dataset: frames of some episodes, preprocessed, with modality masking.
+
+Splits are by episode (no episode gives frames to two splits) and reproducible from a seed.
+Frames are read from the episodes' memory maps on demand, so a data set larger than RAM trains;
+each DataLoader worker opens its own maps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from fusionnav.data.episodes import DatasetError, Episode, list_episodes
+from fusionnav.data.transforms import InputConfig, apply_modality, check_modality, preprocess
+
+SPLITS = ("train", "val", "test")
+
+
+def split_episodes(episode_names: list[str], seed: int = 0, val_fraction: float = 0.15,
+                   test_fraction: float = 0.15) -> dict[str, list[str]]:
+    """Shuffle episode names with `seed` and cut them into train/val/test (each non-empty)."""
+    names = sorted(episode_names)
+    if len(names) < 3:
+        raise DatasetError(f"the dataset has {len(names)} episode(s); a train/val/test split by episode needs at least 3")
+    if not (0 < val_fraction < 1 and 0 < test_fraction < 1 and val_fraction + test_fraction < 1):
+        raise DatasetError("val and test fractions must each be in (0, 1) and sum to less than 1")
+    order = np.random.default_rng(seed).permutation(len(names))
+    shuffled = [names[i] for i in order]
+    n_test = max(1, round(test_fraction * len(names)))
+    n_val = max(1, round(val_fraction * len(names)))
+    n_val = min(n_val, len(names) - n_test - 1)
+    return {
+        "test": sorted(shuffled[:n_test]),
+        "val": sorted(shuffled[n_test:n_test + n_val]),
+        "train": sorted(shuffled[n_test + n_val:]),
+    }
+
+
+class FrameDataset(Dataset):
+    """(color (3,h,w), depth (1,h,w), angular velocity) samples from the named episodes.
+
+    `modality` masks an input for every sample; `modality_dropout` is the probability that a
+    sample has one modality (chosen at random) zeroed, for robustness to a failed sensor.
+    """
+
+    def __init__(self, root: str | Path, episode_names: list[str], input_config: InputConfig,
+                 modality: str = "fused", modality_dropout: float = 0.0):
+        self.root = Path(root)
+        self.episode_names = list(episode_names)
+        self.input_config = input_config
+        self.modality = check_modality(modality)
+        if not 0.0 <= modality_dropout < 1.0:
+            raise DatasetError(f"modality dropout must be in [0, 1), got {modality_dropout}")
+        self.modality_dropout = modality_dropout
+        episodes = self._open()
+        lengths = [len(e) for e in episodes]
+        if sum(lengths) == 0:
+            raise DatasetError(f"episodes {', '.join(self.episode_names)} hold no frames")
+        self._episode_index = np.repeat(np.arange(len(episodes)), lengths)
+        self._frame_index = np.concatenate([np.arange(n) for n in lengths])
+        self.angular_velocity_radps = np.concatenate([e.angular_velocity_radps for e in episodes]).astype(np.float32)
+        self._episodes: list[Episode] | None = None  # opened lazily in each worker process
+
+    def _open(self) -> list[Episode]:
+        if not (self.root / "dataset.json").is_file():
+            raise DatasetError(f"dataset {self.root} does not exist or is not a fusionnav dataset")
+        missing = [n for n in self.episode_names if not (self.root / "episodes" / n).is_dir()]
+        if missing:
+            raise DatasetError(f"dataset {self.root} lacks episode(s) {', '.join(missing[:5])} named by the split; "
+                               "is this the dataset the run was trained on?")
+        return [Episode(self.root / "episodes" / n) for n in self.episode_names]
+
+    def __len__(self) -> int:
+        return len(self._frame_index)
+
+    def raw_frame(self, index: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """Frame `index` as the sensor delivered it: color (H,W,3) uint8, depth (H,W) uint16, depth scale."""
+        if self._episodes is None:
+            self._episodes = self._open()
+        episode = self._episodes[self._episode_index[index]]
+        frame = self._frame_index[index]
+        return np.array(episode.color[frame]), np.array(episode.depth[frame]), episode.meta.depth_scale_m
+
+    def __getitem__(self, index: int):
+        color, depth, depth_scale_m = self.raw_frame(index)
+        color_t, depth_t = preprocess(color, depth, depth_scale_m, self.input_config, self.modality)
+        if self.modality_dropout and torch.rand(()) < self.modality_dropout:
+            color_t, depth_t = apply_modality(color_t, depth_t, "color" if torch.rand(()) < 0.5 else "depth")
+        return color_t, depth_t, torch.tensor(self.angular_velocity_radps[index])
+
+
+def load_split(root: str | Path, seed: int = 0, val_fraction: float = 0.15,
+               test_fraction: float = 0.15) -> dict[str, list[str]]:
+    """Check every episode of the dataset and split them by episode."""
+    episodes = list_episodes(root)
+    return split_episodes([e.name for e in episodes], seed, val_fraction, test_fraction)

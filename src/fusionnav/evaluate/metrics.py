@@ -1,0 +1,119 @@
+"""Offline metrics on a split (the paper's Table 2) and the single-modality tables (Table 3).
+
+MAE, RMSE and MedAE are in rad/s (the tables print them x10^3, as the paper does); the Variance
+Score is scikit-learn's explained variance.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from sklearn.metrics import explained_variance_score, mean_absolute_error, median_absolute_error, mean_squared_error
+from tqdm import tqdm
+
+from fusionnav.data.dataset import FrameDataset
+from fusionnav.errors import UserError
+from fusionnav.policy import Policy
+from fusionnav.train.checkpoint import write_json_atomic
+
+PAPER_TABLE2 = {  # MAE, RMSE, MedAE (x10^3 rad/s), VS on the authors' real-robot test set
+    "netemb": (6.58, 21.68, 1.19, 0.94),
+    "netconemb": (6.04, 21.42, 0.58, 0.94),
+    "netgated": (9.51, 22.88, 3.49, 0.93),
+}
+PAPER_TABLE3 = {
+    ("netemb", "color"): (6.05, 18.76, 1.60, 0.96), ("netemb", "depth"): (9.38, 28.94, 1.89, 0.90),
+    ("netconemb", "color"): (4.81, 19.90, 0.32, 0.95), ("netconemb", "depth"): (9.71, 32.18, 0.98, 0.87),
+    ("netgated", "color"): (6.47, 20.90, 1.36, 0.95), ("netgated", "depth"): (10.38, 30.61, 2.20, 0.89),
+}
+DISPLAY_NAMES = {"netemb": "NetEmb", "netconemb": "NetConEmb", "netgated": "NetGated"}
+
+
+def regression_metrics(true_radps: np.ndarray, predicted_radps: np.ndarray) -> dict:
+    return {
+        "mae_radps": float(mean_absolute_error(true_radps, predicted_radps)),
+        "rmse_radps": float(np.sqrt(mean_squared_error(true_radps, predicted_radps))),
+        "medae_radps": float(median_absolute_error(true_radps, predicted_radps)),
+        "variance_score": float(explained_variance_score(true_radps, predicted_radps)),
+        "frames": int(len(true_radps)),
+    }
+
+
+def predict_split(policy: Policy, dataset: FrameDataset, batch_size: int = 64, progress: bool = True) -> np.ndarray:
+    """The policy's angular velocity for every frame of `dataset`, batched, in dataset order."""
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0)
+    predictions = [policy.predict_tensors(color, depth).numpy()
+                   for color, depth, _ in tqdm(loader, desc="evaluating", unit="batch", disable=not progress, leave=False)]
+    return np.concatenate(predictions)
+
+
+def evaluate_run(run_dir: str | Path, data_dir: str | Path, split: str = "test", modality: str | None = None,
+                 batch_size: int = 64, progress: bool = True) -> dict:
+    """Metrics of a finished run on one split of its dataset; written to RUN/metrics[-MODALITY].{json,md}."""
+    run_dir = Path(run_dir)
+    policy = Policy.from_run(run_dir, modality)
+    config = policy.run_config
+    episodes = config["data"]["split"].get(split)
+    if not episodes:
+        raise UserError(f"{run_dir} has no {split!r} split; choose train, val or test")
+    dataset = FrameDataset(data_dir, episodes, policy.input_config, policy.modality)
+    predicted = predict_split(policy, dataset, batch_size, progress)
+    if not np.isfinite(predicted).all():
+        raise UserError(f"{run_dir} predicts non-finite angular velocities; the run is broken, retrain it")
+    metrics = {"model": config["model"]["name"], "trained_modality": config["modality"],
+               "input_modality": policy.modality, "split": split,
+               **regression_metrics(dataset.angular_velocity_radps, predicted)}
+    suffix = "" if policy.modality == config["modality"] and split == "test" else f"-{split}-{policy.modality}"
+    write_json_atomic(run_dir / f"metrics{suffix}.json", metrics)
+    (run_dir / f"metrics{suffix}.md").write_text(table2_markdown([metrics]))
+    return metrics
+
+
+def _cells(metrics: dict) -> list[str]:
+    return [f"{1e3 * metrics['mae_radps']:.2f}", f"{1e3 * metrics['rmse_radps']:.2f}",
+            f"{1e3 * metrics['medae_radps']:.2f}", f"{metrics['variance_score']:.2f}"]
+
+
+def table2_markdown(rows: list[dict], with_paper: bool = False) -> str:
+    """Table 2's layout: one row per network, MAE/RMSE/MedAE x10^3 and VS."""
+    header = "| Network | MAE ×10³ | RMSE ×10³ | MedAE ×10³ | VS |"
+    if with_paper:
+        header += " paper MAE ×10³ | paper RMSE ×10³ | paper MedAE ×10³ | paper VS |"
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    for metrics in rows:
+        cells = [DISPLAY_NAMES.get(metrics["model"], metrics["model"]), *_cells(metrics)]
+        if with_paper:
+            paper = PAPER_TABLE2.get(metrics["model"])
+            cells += [f"{v:.2f}" for v in paper] if paper else ["–"] * 4
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def table3_markdown(rows: list[dict], with_paper: bool = False) -> str:
+    """Table 3's layout: network x input type (color-only / depth-only training)."""
+    header = "| Network | Input Type | MAE ×10³ | RMSE ×10³ | MedAE ×10³ | VS |"
+    if with_paper:
+        header += " paper MAE ×10³ | paper RMSE ×10³ | paper MedAE ×10³ | paper VS |"
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    for metrics in rows:
+        kind = {"color": "Color Images", "depth": "Depth Images", "fused": "Color + Depth"}[metrics["trained_modality"]]
+        cells = [DISPLAY_NAMES.get(metrics["model"], metrics["model"]), kind, *_cells(metrics)]
+        if with_paper:
+            paper = PAPER_TABLE3.get((metrics["model"], metrics["trained_modality"]))
+            cells += [f"{v:.2f}" for v in paper] if paper else ["–"] * 4
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(rows: list[dict], out_dir: Path, stem: str, markdown: str) -> None:
+    """A table as JSON (the numbers) and Markdown (for people)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out_dir / f"{stem}.json", {"rows": rows})
+    (out_dir / f"{stem}.md").write_text(markdown)
+
+
+def read_json(path: Path) -> dict:
+    return json.loads(Path(path).read_text())

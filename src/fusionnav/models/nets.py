@@ -1,0 +1,169 @@
+"""NetEmb, NetConEmb and NetGated: two per-modality CNN trunks and three ways to fuse them.
+
+The three nets share one trunk class and one head class; they differ only at the fusion point,
+as in the paper. Layer sizes are the reconstruction in DESIGN.md section 3 (the paper gives the
+topology, the FC-1440 embedding and NetEmb's parameter count, not every layer), and every size
+is a config field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import torch
+from torch import nn
+
+
+@dataclass
+class ModelConfig:
+    """Sizes shared by all three nets. Input is color (3, H, W) and depth (1, H, W)."""
+
+    input_hw: tuple[int, int] = (90, 160)
+    trunk_channels: tuple[int, ...] = (32, 64, 128, 128)
+    embed_dim: int = 1440  # per-modality embedding (NetEmb, NetGated)
+    head_dims: tuple[int, ...] = (712, 100)  # FC layers between fusion and the 1-unit output
+    dropout: float = 0.0  # on the FC layers
+
+    name = "base"
+
+    def to_json(self) -> dict:
+        return {"name": self.name, **asdict(self)}
+
+
+@dataclass
+class NetEmbConfig(ModelConfig):
+    name = "netemb"
+
+
+@dataclass
+class NetConEmbConfig(ModelConfig):
+    fusion_dims: tuple[int, ...] = (2048,)  # FC layers right after concatenating the trunks
+    name = "netconemb"
+
+
+@dataclass
+class NetGatedConfig(ModelConfig):
+    gate_hidden: int = 64
+    name = "netgated"
+
+
+class Trunk(nn.Module):
+    """Per-modality feature extractor: [Conv3x3 -> BatchNorm -> ReLU -> MaxPool2] per stage."""
+
+    def __init__(self, in_channels: int, channels: tuple[int, ...]):
+        super().__init__()
+        layers: list[nn.Module] = []
+        for out_channels in channels:
+            layers += [nn.Conv2d(in_channels, out_channels, 3, padding=1), nn.BatchNorm2d(out_channels),
+                       nn.ReLU(inplace=True), nn.MaxPool2d(2)]
+            in_channels = out_channels
+        self.layers = nn.Sequential(*layers)
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.layers(image).flatten(1)  # (B, C*h*w), e.g. (B, 6400) at 90x160
+
+    @staticmethod
+    def output_features(config: ModelConfig) -> int:
+        h, w = config.input_hw
+        for _ in config.trunk_channels:
+            h, w = h // 2, w // 2
+        if h == 0 or w == 0:
+            raise ValueError(f"input {config.input_hw} is too small for {len(config.trunk_channels)} pooling stages")
+        return config.trunk_channels[-1] * h * w
+
+
+def mlp(in_features: int, dims: tuple[int, ...], dropout: float, final_activation: bool) -> nn.Sequential:
+    """FC stack with ReLU (and optional dropout) between layers."""
+    layers: list[nn.Module] = []
+    for i, out_features in enumerate(dims):
+        layers.append(nn.Linear(in_features, out_features))
+        if i < len(dims) - 1 or final_activation:
+            layers.append(nn.ReLU(inplace=True))
+            if dropout > 0:
+                layers.append(nn.Dropout(dropout))
+        in_features = out_features
+    return nn.Sequential(*layers)
+
+
+class FusionNet(nn.Module):
+    """Two trunks, a fusion step (the subclass's), and a regression head to angular velocity."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        self.color_trunk = Trunk(3, config.trunk_channels)
+        self.depth_trunk = Trunk(1, config.trunk_channels)
+        self.trunk_features = Trunk.output_features(config)
+
+    def fuse(self, color_features: torch.Tensor, depth_features: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """color (B, 3, H, W), depth (B, 1, H, W) -> angular velocity (B,) in rad/s."""
+        fused = self.fuse(self.color_trunk(color), self.depth_trunk(depth))
+        return self.head(fused).squeeze(-1)
+
+
+class NetEmb(FusionNet):
+    """Each modality is embedded to FC-`embed_dim` first; the embeddings are concatenated."""
+
+    def __init__(self, config: NetEmbConfig):
+        super().__init__(config)
+        self.color_embed = mlp(self.trunk_features, (config.embed_dim,), config.dropout, final_activation=True)
+        self.depth_embed = mlp(self.trunk_features, (config.embed_dim,), config.dropout, final_activation=True)
+        self.head = mlp(2 * config.embed_dim, (*config.head_dims, 1), config.dropout, final_activation=False)
+
+    def fuse(self, color_features, depth_features):
+        return torch.cat([self.color_embed(color_features), self.depth_embed(depth_features)], dim=1)  # (B, 2880)
+
+
+class NetConEmb(FusionNet):
+    """The flattened trunk outputs are concatenated right after feature extraction."""
+
+    def __init__(self, config: NetConEmbConfig):
+        super().__init__(config)
+        self.fusion = mlp(2 * self.trunk_features, config.fusion_dims, config.dropout, final_activation=True)
+        self.head = mlp(config.fusion_dims[-1], (*config.head_dims, 1), config.dropout, final_activation=False)
+
+    def fuse(self, color_features, depth_features):
+        return self.fusion(torch.cat([color_features, depth_features], dim=1))  # (B, 12800) -> (B, 2048)
+
+
+class NetGated(FusionNet):
+    """Gated fusion (Patel et al. 2019): a gate MLP weighs the two embeddings, weights sum to 1.
+
+    `last_gate_weights` holds the (B, 2) [color, depth] weights of the latest forward pass.
+    """
+
+    def __init__(self, config: NetGatedConfig):
+        super().__init__(config)
+        self.color_embed = mlp(self.trunk_features, (config.embed_dim,), config.dropout, final_activation=True)
+        self.depth_embed = mlp(self.trunk_features, (config.embed_dim,), config.dropout, final_activation=True)
+        self.gate = mlp(2 * config.embed_dim, (config.gate_hidden, 2), 0.0, final_activation=False)
+        self.head = mlp(config.embed_dim, (*config.head_dims, 1), config.dropout, final_activation=False)
+        self.last_gate_weights: torch.Tensor | None = None
+
+    def fuse(self, color_features, depth_features):
+        color_embedding = self.color_embed(color_features)  # (B, 1440)
+        depth_embedding = self.depth_embed(depth_features)
+        weights = torch.softmax(self.gate(torch.cat([color_embedding, depth_embedding], dim=1)), dim=1)  # (B, 2)
+        self.last_gate_weights = weights.detach()
+        return weights[:, :1] * color_embedding + weights[:, 1:] * depth_embedding
+
+    def forward_with_gates(self, color, depth) -> tuple[torch.Tensor, torch.Tensor]:
+        angular_velocity = self.forward(color, depth)
+        return angular_velocity, self.last_gate_weights
+
+
+@dataclass
+class ModelSpec:
+    config_class: type[ModelConfig]
+    model_class: type[FusionNet]
+    summary: str = field(default="")
+
+
+MODELS: dict[str, ModelSpec] = {
+    "netemb": ModelSpec(NetEmbConfig, NetEmb, "per-modality FC embedding, then concat (the paper's net)"),
+    "netconemb": ModelSpec(NetConEmbConfig, NetConEmb, "concat right after the trunks, then FC"),
+    "netgated": ModelSpec(NetGatedConfig, NetGated, "gated fusion of the two embeddings"),
+}

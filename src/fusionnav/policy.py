@@ -1,0 +1,59 @@
+"""A policy maps raw sensor frames to an angular velocity: the one interface every consumer uses.
+
+The simulator's closed loop, the ROS node and the direct runtime all call
+`policy(color, depth, depth_scale_m)` with frames as the sensor delivers them (color (H, W, 3)
+uint8 RGB, depth (H, W) uint16 in units of `depth_scale_m` metres); the policy owns
+preprocessing, so what runs on the robot is what was evaluated offline.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fusionnav.data.transforms import InputConfig, check_modality, preprocess
+from fusionnav.models import FusionNet
+
+
+class Policy:
+    """A trained net (torch backend) behind the sensor-frame interface."""
+
+    def __init__(self, model: FusionNet, input_config: InputConfig, modality: str = "fused",
+                 run_config: dict | None = None):
+        self.model = model.eval()
+        self.input_config = input_config
+        self.modality = check_modality(modality)
+        self.run_config = run_config or {}
+
+    @classmethod
+    def from_run(cls, run_dir: str | Path, modality: str | None = None) -> Policy:
+        """Load a finished run; `modality` zeroes an input at run time (sensor failure), default the run's own."""
+        from fusionnav.train.checkpoint import load_run
+
+        model, input_config, config = load_run(run_dir)
+        return cls(model, input_config, modality or config.get("modality", "fused"), config)
+
+    @property
+    def name(self) -> str:
+        return self.run_config.get("model", {}).get("name", type(self.model).__name__)
+
+    @torch.inference_mode()
+    def predict_tensors(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """Preprocessed batches (B, 3, h, w), (B, 1, h, w) -> angular velocity (B,) rad/s."""
+        return self.model(color, depth)
+
+    def __call__(self, color: np.ndarray, depth: np.ndarray, depth_scale_m: float = 0.001) -> float:
+        color_t, depth_t = preprocess(color, depth, depth_scale_m, self.input_config, self.modality)
+        return float(self.predict_tensors(color_t[None], depth_t[None])[0])
+
+
+def load_policy(path: str | Path, modality: str | None = None):
+    """A policy from a run directory (torch) or an exported `.onnx` file (ONNX Runtime)."""
+    path = Path(path)
+    if path.suffix == ".onnx":
+        from fusionnav.robot.onnx_policy import OnnxPolicy
+
+        return OnnxPolicy.from_file(path, modality=modality)
+    return Policy.from_run(path, modality)

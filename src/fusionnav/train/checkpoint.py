@@ -1,0 +1,76 @@
+"""A run directory: trained weights (safetensors) and everything needed to rebuild the net.
+
+    RUN/
+      config.json          # model config, input config, modality, data split, training settings
+      model.safetensors    # best weights (by validation loss); no pickled code is ever loaded
+      loss_curve.csv/.png  # per-epoch train/val loss and learning rate (like the paper's Fig. 7)
+      checkpoints/last.ckpt  # Lightning state for resuming an interrupted run
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from fusionnav.data.transforms import InputConfig
+from fusionnav.errors import UserError
+from fusionnav.models import FusionNet, build_model, config_from_json
+
+CONFIG_FILE = "config.json"
+WEIGHTS_FILE = "model.safetensors"
+
+
+def write_json_atomic(path: Path, payload: dict) -> None:
+    """Write JSON so that a reader sees the old file or the new one, never half of one."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def save_weights(model: torch.nn.Module, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp))
+    os.replace(tmp, path)
+
+
+def read_run_config(run_dir: str | Path) -> dict:
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise UserError(f"run directory {run_dir} does not exist; train one with 'fusionnav train'")
+    path = run_dir / CONFIG_FILE
+    if not path.is_file():
+        raise UserError(f"{run_dir} is not a fusionnav run (no {CONFIG_FILE}); train one with 'fusionnav train'")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise UserError(f"{path} is not valid JSON ({err})") from None
+
+
+def load_run(run_dir: str | Path, expect_model: str | None = None) -> tuple[FusionNet, InputConfig, dict]:
+    """Rebuild the trained net of a run directory (eval mode, CPU), its input config and run config."""
+    run_dir = Path(run_dir)
+    config = read_run_config(run_dir)
+    name = config["model"]["name"]
+    if expect_model is not None and name != expect_model:
+        raise UserError(f"{run_dir} holds a {name} run, not {expect_model}")
+    if config.get("status") != "complete":
+        raise UserError(f"training of {run_dir} has not finished; rerun 'fusionnav train' with the same --out to resume it")
+    weights = run_dir / WEIGHTS_FILE
+    if not weights.is_file():
+        raise UserError(f"{run_dir} has no trained weights ({WEIGHTS_FILE}); its training has not finished an epoch")
+    model = build_model(config_from_json(config["model"]))
+    try:
+        state = load_file(str(weights))
+    except Exception as err:  # safetensors raises its own error types for corrupt files
+        raise UserError(f"{weights} is unreadable ({err})") from None
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        first = str(err).splitlines()[1].strip() if len(str(err).splitlines()) > 1 else str(err)
+        raise UserError(f"{weights} does not fit the {name} net in {CONFIG_FILE} ({first})") from None
+    model.eval()
+    return model, InputConfig.from_json(config["input"]), config

@@ -1,0 +1,136 @@
+"""`fusionnav lr-search`, `fusionnav train` and `fusionnav ablate`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from fusionnav.models import MODELS
+from fusionnav.train.trainer import PAPER_LR_GRID, TrainConfig
+
+DEFAULTS = TrainConfig()
+
+
+def _learning_rate(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"not a number or 'auto': {text}") from None
+
+
+def model_sizes(text: str) -> dict:
+    """A JSON object of net size overrides."""
+    value = json.loads(text)
+    if not isinstance(value, dict):
+        raise ValueError("expected a JSON object")
+    return value
+
+
+def add_training_flags(parser, with_model: bool = True, with_modality: bool = True) -> None:
+    """The knobs of TrainConfig, shared by every command that trains."""
+    if with_model:
+        parser.add_argument("--model", required=True, choices=list(MODELS), help="network to train")
+    parser.add_argument("--data", required=True, help="dataset directory (episodes)")
+    if with_modality:
+        parser.add_argument("--modality", default=DEFAULTS.modality, choices=["fused", "color", "depth"],
+                            help="inputs to train on; 'color' or 'depth' zeroes the other, as in the paper's ablation")
+    parser.add_argument("--modality-dropout", type=float, default=DEFAULTS.modality_dropout,
+                        help="probability of zeroing one input per training sample (robustness to a dead sensor)")
+    parser.add_argument("--input-hw", type=int, nargs=2, default=DEFAULTS.input_hw, metavar=("H", "W"),
+                        help="model input size; frames are resized to it")
+    parser.add_argument("--max-depth-m", type=float, default=DEFAULTS.max_depth_m,
+                        help="depth clipped here and scaled to [0, 1]")
+    parser.add_argument("--model-config", type=model_sizes, default={}, metavar="JSON",
+                        help='override net sizes, e.g. \'{"trunk_channels": [8, 16, 32, 32], "embed_dim": 128}\'')
+    parser.add_argument("--batch-size", type=int, default=DEFAULTS.batch_size)
+    parser.add_argument("--epochs", type=int, default=DEFAULTS.max_epochs, help="maximum epochs")
+    parser.add_argument("--plateau-factor", type=float, default=DEFAULTS.plateau_factor,
+                        help="ReduceLROnPlateau factor on validation loss")
+    parser.add_argument("--plateau-patience", type=int, default=DEFAULTS.plateau_patience)
+    parser.add_argument("--early-stopping-patience", type=int, default=DEFAULTS.early_stopping_patience)
+    parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay)
+    parser.add_argument("--lr-grid", type=float, nargs="+", default=PAPER_LR_GRID, help="rates the grid search tries")
+    parser.add_argument("--lr-search-epochs", type=int, default=DEFAULTS.lr_search_epochs)
+    parser.add_argument("--seed", type=int, default=DEFAULTS.seed, help="weight init and shuffling")
+    parser.add_argument("--split-seed", type=int, default=DEFAULTS.split_seed, help="train/val/test split by episode")
+    parser.add_argument("--val-fraction", type=float, default=DEFAULTS.val_fraction)
+    parser.add_argument("--test-fraction", type=float, default=DEFAULTS.test_fraction)
+    parser.add_argument("--workers", type=int, default=DEFAULTS.num_workers, help="data loader processes")
+    parser.add_argument("--accelerator", default=DEFAULTS.accelerator, help="cpu, gpu, or auto")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def config_from_args(args, **fixed) -> TrainConfig:
+    values = dict(
+        model=getattr(args, "model", DEFAULTS.model), data_dir=args.data, out_dir=getattr(args, "out", ""),
+        model_overrides=args.model_config, input_hw=tuple(args.input_hw), max_depth_m=args.max_depth_m,
+        modality=getattr(args, "modality", "fused"), modality_dropout=args.modality_dropout,
+        lr=getattr(args, "lr", DEFAULTS.lr), lr_grid=tuple(args.lr_grid), lr_search_epochs=args.lr_search_epochs,
+        batch_size=args.batch_size, max_epochs=args.epochs, plateau_factor=args.plateau_factor,
+        plateau_patience=args.plateau_patience, early_stopping_patience=args.early_stopping_patience,
+        weight_decay=args.weight_decay, seed=args.seed, split_seed=args.split_seed,
+        val_fraction=args.val_fraction, test_fraction=args.test_fraction, num_workers=args.workers,
+        accelerator=args.accelerator, progress=not args.no_progress)
+    values.update(fixed)
+    return TrainConfig(**values)
+
+
+def register(subparsers, formatter_class) -> None:
+    search = subparsers.add_parser(
+        "lr-search", formatter_class=formatter_class, help="the paper's initial learning-rate grid search (Table 1)",
+        description="Train a fresh net for a few epochs at each rate of the grid; the lowest final training "
+                    "loss wins, as in the paper. Writes RUN/lr_search.{json,csv,md}; an interrupted search resumes.")
+    search.add_argument("--out", required=True, help="output directory")
+    add_training_flags(search)
+    search.set_defaults(func=run_lr_search_command)
+
+    train = subparsers.add_parser(
+        "train", formatter_class=formatter_class, help="train one net (MSE, Adam, plateau schedule, early stop)",
+        description="Train by imitation on a dataset split by episode. The learning rate drops by --plateau-factor "
+                    "after --plateau-patience epochs without validation improvement; training stops after "
+                    "--early-stopping-patience. The best weights go to RUN/model.safetensors with RUN/config.json, "
+                    "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out to resume an interrupted run.")
+    train.add_argument("--out", required=True, help="run directory")
+    train.add_argument("--lr", type=_learning_rate, default=DEFAULTS.lr,
+                       help="initial learning rate, or 'auto' to run the grid search first")
+    add_training_flags(train)
+    train.set_defaults(func=run_train_command)
+
+    ablate = subparsers.add_parser(
+        "ablate", formatter_class=formatter_class, help="single-modality ablation of the nets (Table 3)",
+        description="Retrain each net on color only and on depth only (the other input zeroed), evaluate each on "
+                    "the test split, and write OUT/table3.{json,md}.")
+    ablate.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    ablate.add_argument("--out", required=True, help="output directory (one run per net and modality)")
+    ablate.add_argument("--lr", type=_learning_rate, default=DEFAULTS.lr)
+    add_training_flags(ablate, with_model=False, with_modality=False)
+    ablate.set_defaults(func=run_ablate_command)
+
+
+def run_lr_search_command(args) -> int:
+    from fusionnav.train.lr_search import run_lr_search
+
+    result = run_lr_search(config_from_args(args), args.out)
+    print((Path(args.out) / "lr_search.md").read_text())
+    print(f"best initial learning rate: {result.best_lr:g}")
+    return 0
+
+
+def run_train_command(args) -> int:
+    from fusionnav.train.trainer import train_model
+
+    run_dir = train_model(config_from_args(args))
+    summary = json.loads((run_dir / "config.json").read_text())
+    print(f"{run_dir}: best val loss {summary['best_val_loss']:.6g} at epoch {summary['best_epoch']} "
+          f"of {summary['epochs_run']}; weights in {run_dir / 'model.safetensors'}")
+    return 0
+
+
+def run_ablate_command(args) -> int:
+    from fusionnav.evaluate.ablation import run_ablation
+
+    run_ablation(config_from_args(args), args.models, args.out)
+    print((Path(args.out) / "table3.md").read_text())
+    return 0

@@ -1,0 +1,78 @@
+"""The paper's initial learning-rate grid search (Table 1).
+
+Each rate trains a fresh net (same seed) for a few epochs with a constant rate; the rate with
+the lowest final-epoch *training* loss wins, as in the paper. Results are saved per rate, so
+an interrupted search resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import lightning as L
+
+from fusionnav.data.dataset import FrameDataset, load_split
+from fusionnav.data.transforms import InputConfig
+from fusionnav.errors import UserError
+from fusionnav.models import build_model, make_config
+from fusionnav.train.checkpoint import write_json_atomic
+from fusionnav.train.trainer import ImitationModule, TrainConfig, make_loader, make_trainer
+
+
+@dataclass
+class LRSearchResult:
+    train_loss_by_lr: dict[float, float]
+    best_lr: float
+
+
+def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None = None) -> LRSearchResult:
+    """Train `config.model` at each rate of `config.lr_grid`; write lr_search.{json,csv,md} to out_dir."""
+    out_dir = Path(out_dir)
+    if not config.lr_grid or any(lr <= 0 for lr in config.lr_grid):
+        raise UserError("the learning-rate grid must hold positive rates")
+    if split is None:
+        split = load_split(config.data_dir, config.split_seed, config.val_fraction, config.test_fraction)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    state_path = out_dir / "lr_search.json"
+    done: dict[str, float] = {}
+    if state_path.exists():
+        previous = json.loads(state_path.read_text())
+        if previous["model"] != config.model:
+            raise UserError(f"{out_dir} holds a grid search for {previous['model']}; use another --out")
+        done = previous["train_loss_by_lr"]
+    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m)
+    train_set = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout)
+    for i, lr in enumerate(config.lr_grid):
+        if repr(lr) in done:
+            continue
+        print(f"[{config.model}] grid search {i + 1}/{len(config.lr_grid)}: lr {lr:g}, {config.lr_search_epochs} epochs")
+        L.seed_everything(config.seed, verbose=False)
+        net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides))
+        module = ImitationModule(net, lr, config.weight_decay, plateau_patience=-1)
+        trainer = make_trainer(replace(config), config.lr_search_epochs, [], out_dir)
+        trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed),
+                    val_dataloaders=None)
+        loss = float(trainer.callback_metrics["train_loss"])
+        done[repr(lr)] = loss if math.isfinite(loss) else float("inf")
+        write_json_atomic(state_path, {"model": config.model, "epochs": config.lr_search_epochs,
+                                       "train_loss_by_lr": done})
+    losses = {float(k): v for k, v in done.items() if float(k) in config.lr_grid}
+    best_lr = min(losses, key=losses.get)
+    write_lr_table(config.model, losses, best_lr, out_dir)
+    return LRSearchResult(losses, best_lr)
+
+
+def write_lr_table(model: str, losses: dict[float, float], best_lr: float, out_dir: Path) -> None:
+    """One row of Table 1 as CSV and Markdown (the winner in bold)."""
+    rates = sorted(losses)
+    (out_dir / "lr_search.csv").write_text(
+        "model," + ",".join(f"{lr:g}" for lr in rates) + ",best_lr\n"
+        + model + "," + ",".join(f"{losses[lr]:.6f}" for lr in rates) + f",{best_lr:g}\n")
+    cells = [f"**{losses[lr]:.6f}**" if lr == best_lr else f"{losses[lr]:.6f}" for lr in rates]
+    (out_dir / "lr_search.md").write_text(
+        "| Network / LR | " + " | ".join(f"{lr:.0e}" for lr in rates) + " |\n"
+        + "|---" * (len(rates) + 1) + "|\n"
+        + f"| {model} | " + " | ".join(cells) + " |\n")

@@ -1,0 +1,230 @@
+"""Training one net by imitation: MSE on angular velocity, Adam, plateau LR schedule, early stop.
+
+`train_model(TrainConfig(...))` is what `fusionnav train` and `fusionnav reproduce` call. The
+run directory it fills is described in `fusionnav.train.checkpoint`. Rerunning with the same
+output directory resumes an interrupted run from its last finished epoch and does nothing for a
+finished one.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from lightning.pytorch.callbacks import Callback, EarlyStopping, ModelCheckpoint, TQDMProgressBar
+from torch.utils.data import DataLoader
+
+from fusionnav.data.dataset import FrameDataset, load_split
+from fusionnav.data.transforms import InputConfig, check_modality
+from fusionnav.errors import UserError
+from fusionnav.models import build_model, count_trainable_parameters, make_config
+from fusionnav.train.checkpoint import CONFIG_FILE, WEIGHTS_FILE, read_run_config, save_weights, write_json_atomic
+from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
+
+PAPER_LR_GRID = (1e-6, 3e-6, 3e-5, 1e-4, 3e-4)
+
+
+@dataclass
+class TrainConfig:
+    """Every knob of a training run. Defaults follow the paper where it says, else common practice."""
+
+    model: str = "netemb"
+    data_dir: str = ""
+    out_dir: str = ""
+    model_overrides: dict = field(default_factory=dict)  # e.g. {"trunk_channels": [8, 16, 32, 32]}
+    input_hw: tuple[int, int] = (90, 160)
+    max_depth_m: float = 6.0
+    modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
+    modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
+    lr: float | str = 1e-4  # a number, or "auto" for the paper's grid search first
+    lr_grid: tuple[float, ...] = PAPER_LR_GRID
+    lr_search_epochs: int = 5
+    batch_size: int = 32
+    max_epochs: int = 50
+    plateau_factor: float = 0.2
+    plateau_patience: int = 3
+    early_stopping_patience: int = 5
+    weight_decay: float = 0.0
+    seed: int = 0
+    split_seed: int = 0
+    val_fraction: float = 0.15
+    test_fraction: float = 0.15
+    num_workers: int = 2
+    accelerator: str = "auto"
+    progress: bool = True
+
+
+class ImitationModule(L.LightningModule):
+    """The net plus its loss and optimizer; nothing else."""
+
+    def __init__(self, net: torch.nn.Module, lr: float, weight_decay: float = 0.0,
+                 plateau_factor: float = 0.2, plateau_patience: int = 3):
+        super().__init__()
+        self.net = net
+        self.lr, self.weight_decay = lr, weight_decay
+        self.plateau_factor, self.plateau_patience = plateau_factor, plateau_patience
+
+    def _loss(self, batch) -> torch.Tensor:
+        color, depth, angular_velocity = batch
+        return F.mse_loss(self.net(color, depth), angular_velocity)
+
+    def training_step(self, batch, batch_idx):
+        loss = self._loss(batch)
+        self.log("train_loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+        return loss
+
+    def validation_step(self, batch, batch_idx):
+        self.log("val_loss", self._loss(batch), on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+
+    def configure_optimizers(self):
+        optimizer = torch.optim.Adam(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        if self.plateau_patience < 0:
+            return optimizer
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, mode="min", factor=self.plateau_factor, patience=self.plateau_patience)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val_loss"}}
+
+
+class RunRecorder(Callback):
+    """After each epoch: append the loss curve, and save the weights when validation improves."""
+
+    def __init__(self, run_dir: Path):
+        self.run_dir = run_dir
+        self.history: list[dict] = []
+        self.best_val_loss = float("inf")
+        self.best_epoch = -1
+
+    def on_train_epoch_end(self, trainer, module):
+        metrics = trainer.callback_metrics
+        if "val_loss" not in metrics:
+            return
+        row = {"epoch": trainer.current_epoch + 1, "train_loss": float(metrics["train_loss"]),
+               "val_loss": float(metrics["val_loss"]), "lr": trainer.optimizers[0].param_groups[0]["lr"]}
+        self.history = [r for r in self.history if r["epoch"] < row["epoch"]] + [row]
+        if row["val_loss"] < self.best_val_loss:
+            self.best_val_loss, self.best_epoch = row["val_loss"], row["epoch"]
+            save_weights(module.net, self.run_dir / WEIGHTS_FILE)
+        write_loss_curve_csv(self.history, self.run_dir / "loss_curve.csv")
+
+    def state_dict(self):
+        return {"history": self.history, "best_val_loss": self.best_val_loss, "best_epoch": self.best_epoch}
+
+    def load_state_dict(self, state):
+        self.history = state["history"]
+        self.best_val_loss, self.best_epoch = state["best_val_loss"], state["best_epoch"]
+
+
+def quiet_lightning() -> None:
+    """Keep Lightning's banner lines and advice warnings off the user's terminal."""
+    for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+    warnings.filterwarnings("ignore", ".*does not have many workers.*")
+    warnings.filterwarnings("ignore", ".*LeafSpec.*")
+    warnings.filterwarnings("ignore", ".*tensorboardX.*")
+    warnings.filterwarnings("ignore", ".*have no `val_dataloader`.*")
+
+
+def make_loader(dataset: FrameDataset, batch_size: int, shuffle: bool, num_workers: int, seed: int = 0) -> DataLoader:
+    generator = torch.Generator().manual_seed(seed)
+    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
+                      persistent_workers=num_workers > 0, generator=generator, drop_last=False)
+
+
+def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir: Path) -> L.Trainer:
+    quiet_lightning()
+    if config.progress:
+        callbacks = [*callbacks, TQDMProgressBar(leave=True)]
+    checkpointing = any(isinstance(c, ModelCheckpoint) for c in callbacks)
+    return L.Trainer(max_epochs=max_epochs, accelerator=config.accelerator, devices=1, logger=False,
+                     callbacks=callbacks, enable_checkpointing=checkpointing, enable_progress_bar=config.progress, enable_model_summary=False,
+                     num_sanity_val_steps=0, default_root_dir=str(run_dir), deterministic=False)
+
+
+def _validate(config: TrainConfig) -> None:
+    check_modality(config.modality)
+    if not config.data_dir:
+        raise UserError("no dataset given; pass --data DATA (record one with 'fusionnav sim record')")
+    if not config.out_dir:
+        raise UserError("no run directory given; pass --out RUN")
+    if config.batch_size < 1 or config.max_epochs < 1:
+        raise UserError("batch size and epochs must be at least 1")
+    if not (isinstance(config.lr, str) and config.lr == "auto") and not (isinstance(config.lr, float) and config.lr > 0):
+        raise UserError(f"learning rate must be a positive number or 'auto', got {config.lr!r}")
+
+
+def _datasets(config: TrainConfig, split: dict, input_config: InputConfig):
+    train = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout)
+    val = FrameDataset(config.data_dir, split["val"], input_config, config.modality)
+    return train, val
+
+
+def train_model(config: TrainConfig) -> Path:
+    """Train (or resume, or skip a finished) run and return its directory."""
+    _validate(config)
+    run_dir = Path(config.out_dir)
+    model_config = make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides)
+    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m)
+    previous = read_run_config(run_dir) if (run_dir / CONFIG_FILE).exists() else None
+    if previous is not None:
+        if previous["model"]["name"] != config.model:
+            raise UserError(f"{run_dir} already holds a {previous['model']['name']} run; "
+                            f"use another --out for {config.model}")
+        if previous.get("status") == "complete":
+            print(f"{run_dir}: training already finished (best val loss {previous['best_val_loss']:.6g}); skipping")
+            return run_dir
+        split = previous["data"]["split"]
+        lr = previous["training"]["lr"]
+    else:
+        split = load_split(config.data_dir, config.split_seed, config.val_fraction, config.test_fraction)
+        lr = config.lr
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if lr == "auto":
+        from fusionnav.train.lr_search import run_lr_search
+
+        lr = run_lr_search(config, run_dir / "lr_search", split=split).best_lr
+        print(f"grid search picked initial learning rate {lr:g}")
+    L.seed_everything(config.seed, verbose=False)
+    net = build_model(model_config)
+    train_set, val_set = _datasets(config, split, input_config)
+    run_config = {
+        "status": "training",
+        "model": model_config.to_json(),
+        "trainable_parameters": count_trainable_parameters(net),
+        "input": input_config.to_json(),
+        "modality": config.modality,
+        "modality_dropout": config.modality_dropout,
+        "data": {"root": str(Path(config.data_dir).resolve()), "split": split,
+                 "split_seed": config.split_seed, "frames": {"train": len(train_set), "val": len(val_set)}},
+        "training": {**asdict(config), "lr": lr},
+    }
+    write_json_atomic(run_dir / CONFIG_FILE, run_config)
+    module = ImitationModule(net, float(lr), config.weight_decay, config.plateau_factor, config.plateau_patience)
+    recorder = RunRecorder(run_dir)
+    stopper = EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stopping_patience)
+    last = ModelCheckpoint(dirpath=run_dir / "checkpoints", save_last=True, save_top_k=0)
+    trainer = make_trainer(config, config.max_epochs, [recorder, stopper, last], run_dir)
+    resume = run_dir / "checkpoints" / "last.ckpt"
+    started = time.perf_counter()
+    trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed),
+                make_loader(val_set, config.batch_size, False, config.num_workers),
+                ckpt_path=str(resume) if resume.exists() else None, weights_only=True)
+    if trainer.interrupted:  # Lightning swallows Ctrl-C; the finished epochs are in last.ckpt
+        raise KeyboardInterrupt
+    if recorder.best_epoch < 0:
+        raise UserError("training ran no full epoch; nothing was saved")
+    run_config.update(
+        status="complete", best_epoch=recorder.best_epoch, best_val_loss=recorder.best_val_loss,
+        epochs_run=len(recorder.history), stopped_early=bool(stopper.stopped_epoch),
+        final_lr=recorder.history[-1]["lr"], train_seconds=round(time.perf_counter() - started, 1))
+    plot_loss_curve(recorder.history, run_dir / "loss_curve.png", title=f"{config.model} ({config.modality})",
+                    best_epoch=recorder.best_epoch)
+    write_json_atomic(run_dir / CONFIG_FILE, run_config)
+    os.environ.pop("PL_GLOBAL_SEED", None)
+    return run_dir

@@ -1,0 +1,21 @@
+"""Shared fixtures: a small learnable dataset and a tiny net config that trains in seconds."""
+
+import pytest
+
+from fusionnav.data.synthetic import write_synthetic_dataset
+from fusionnav.train.trainer import TrainConfig
+
+TINY_NET = {"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [32, 16]}
+
+
+def tiny_train_config(data_dir, out_dir, **overrides) -> TrainConfig:
+    values = dict(model="netemb", data_dir=str(data_dir), out_dir=str(out_dir), input_hw=(45, 80),
+                  model_overrides=dict(TINY_NET), lr=1e-3, batch_size=32, max_epochs=12,
+                  num_workers=0, progress=False)
+    values.update(overrides)
+    return TrainConfig(**values)
+
+
+@pytest.fixture(scope="session")
+def toy_data(tmp_path_factory):
+    return write_synthetic_dataset(tmp_path_factory.mktemp("toy") / "data", episodes=8, frames_per_episode=50)

@@ -1,0 +1,47 @@
+import pytest
+import torch
+
+from fusionnav.cli import main
+from fusionnav.errors import UserError
+from fusionnav.models import build_model, count_trainable_parameters, make_config
+
+
+def test_netemb_has_21_040_049_parameters():
+    assert count_trainable_parameters(build_model("netemb")) == 21_040_049
+
+
+def test_netconemb_has_28_229_233_parameters_and_netemb_about_25_percent_fewer():
+    netconemb = count_trainable_parameters(build_model("netconemb"))
+    assert netconemb == 28_229_233
+    assert 0.24 < 1 - 21_040_049 / netconemb < 0.27
+
+
+def test_netgated_has_about_20_2_million_parameters():
+    assert 20.1e6 < count_trainable_parameters(build_model("netgated")) < 20.3e6
+
+
+@pytest.mark.parametrize("name", ["netemb", "netconemb", "netgated"])
+@pytest.mark.parametrize("height,width", [(90, 160), (48, 80), (120, 212)])
+def test_forward_at_other_input_sizes_gives_one_angular_velocity_per_sample(name, height, width):
+    model = build_model(make_config(name, input_hw=(height, width), trunk_channels=(4, 8, 8, 8),
+                                    embed_dim=16, head_dims=(8, 4)))
+    out = model(torch.rand(3, 3, height, width), torch.rand(3, 1, height, width))
+    assert out.shape == (3,)
+
+
+def test_netgated_returns_gate_weights_that_sum_to_one():
+    model = build_model(make_config("netgated", input_hw=(48, 80), trunk_channels=(4, 8, 8, 8), embed_dim=16))
+    out, gates = model.forward_with_gates(torch.rand(5, 3, 48, 80), torch.rand(5, 1, 48, 80))
+    assert out.shape == (5,) and gates.shape == (5, 2)
+    assert torch.allclose(gates.sum(1), torch.ones(5))
+
+
+def test_unknown_model_name_is_a_user_error():
+    with pytest.raises(UserError, match="unknown model 'resnet'"):
+        build_model("resnet")
+
+
+def test_models_command_lists_each_net_with_its_count(capsys):
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    assert "21,040,049" in out and "28,229,233" in out and "netgated" in out and "3x90x160" in out

@@ -1,0 +1,133 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from conftest import tiny_train_config
+from fusionnav.cli import main
+from fusionnav.data.synthetic import write_synthetic_dataset
+from fusionnav.errors import UserError
+from fusionnav.evaluate.metrics import evaluate_run
+from fusionnav.train.curves import read_loss_curve_csv
+from fusionnav.train.lr_search import run_lr_search
+from fusionnav.train.trainer import train_model
+
+
+@pytest.fixture(scope="module")
+def trained_run(toy_data, tmp_path_factory):
+    return train_model(tiny_train_config(toy_data, tmp_path_factory.mktemp("runs") / "netemb"))
+
+
+def test_training_learns_the_turn_far_better_than_predicting_the_mean(trained_run, toy_data):
+    metrics = evaluate_run(trained_run, toy_data, progress=False)
+    config = json.loads((trained_run / "config.json").read_text())
+    from fusionnav.data.dataset import FrameDataset
+    from fusionnav.data.transforms import InputConfig
+
+    test = FrameDataset(toy_data, config["data"]["split"]["test"], InputConfig((45, 80)))
+    train = FrameDataset(toy_data, config["data"]["split"]["train"], InputConfig((45, 80)))
+    mean_predictor_mae = np.abs(test.angular_velocity_radps - train.angular_velocity_radps.mean()).mean()
+    assert metrics["mae_radps"] < 0.35 * mean_predictor_mae
+    assert metrics["variance_score"] > 0.8
+
+
+def test_run_directory_holds_weights_config_and_curves(trained_run):
+    for name in ("model.safetensors", "config.json", "loss_curve.csv", "loss_curve.png"):
+        assert (trained_run / name).is_file(), name
+    config = json.loads((trained_run / "config.json").read_text())
+    curve = read_loss_curve_csv(trained_run / "loss_curve.csv")
+    assert config["status"] == "complete" and len(curve) == config["epochs_run"]
+    assert config["best_val_loss"] == pytest.approx(min(r["val_loss"] for r in curve))
+
+
+def test_split_is_by_episode_and_reproducible(trained_run, toy_data):
+    split = json.loads((trained_run / "config.json").read_text())["data"]["split"]
+    names = split["train"] + split["val"] + split["test"]
+    assert len(names) == len(set(names)) == 8 and all(split.values())
+    from fusionnav.data.dataset import load_split
+
+    assert load_split(toy_data, seed=0) == split
+    assert load_split(toy_data, seed=1) != split
+
+
+def test_plateau_schedule_and_early_stopping_trigger_when_nothing_can_be_learned(tmp_path):
+    data = write_synthetic_dataset(tmp_path / "noise", episodes=5, frames_per_episode=30, random_labels=True)
+    run = train_model(tiny_train_config(data, tmp_path / "run", lr=3e-3, max_epochs=40,
+                                        plateau_patience=1, early_stopping_patience=3))
+    config = json.loads((run / "config.json").read_text())
+    curve = read_loss_curve_csv(run / "loss_curve.csv")
+    assert config["stopped_early"] and config["epochs_run"] < 40
+    assert config["epochs_run"] == config["best_epoch"] + 3
+    assert all(any(np.isclose(r["lr"], 3e-3 * 0.2**k) for k in range(20)) for r in curve)
+    assert curve[-1]["lr"] < 3e-3
+
+
+def test_interrupted_training_resumes_without_losing_finished_epochs(toy_data, tmp_path):
+    run = tmp_path / "run"
+    script = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from conftest import tiny_train_config
+        from fusionnav.train.trainer import train_model
+        train_model(tiny_train_config({str(toy_data)!r}, {str(run)!r}, max_epochs=200, early_stopping_patience=200))
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    curve_file = run / "loss_curve.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (curve_file.exists() and len(curve_file.read_text().splitlines()) > 3):
+        time.sleep(0.1)
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = read_loss_curve_csv(curve_file)
+    assert len(before) >= 3
+    with pytest.raises(UserError, match="has not finished"):
+        evaluate_run(run, toy_data, progress=False)
+    config = tiny_train_config(toy_data, run, max_epochs=len(before) + 2, early_stopping_patience=200)
+    train_model(config)
+    after = read_loss_curve_csv(curve_file)
+    assert len(after) == len(before) + 2 or len(after) == len(before) + 1  # the kill may land after a save
+    assert [r["epoch"] for r in after] == list(range(1, len(after) + 1))
+    assert after[: len(before) - 1] == before[: len(before) - 1]
+
+
+def test_rerunning_a_finished_run_skips_it(trained_run, toy_data, capsys):
+    stamp = (trained_run / "model.safetensors").stat().st_mtime_ns
+    train_model(tiny_train_config(toy_data, trained_run))
+    assert "already finished" in capsys.readouterr().out
+    assert (trained_run / "model.safetensors").stat().st_mtime_ns == stamp
+
+
+def test_run_directory_of_another_net_is_refused(trained_run, toy_data):
+    with pytest.raises(UserError, match="already holds a netemb run"):
+        train_model(tiny_train_config(toy_data, trained_run, model="netgated"))
+
+
+def test_lr_search_picks_the_lowest_training_loss_and_writes_table_1_row(toy_data, tmp_path):
+    config = tiny_train_config(toy_data, tmp_path, lr_grid=(1e-6, 1e-3), lr_search_epochs=2)
+    result = run_lr_search(config, tmp_path / "search")
+    assert result.best_lr == min(result.train_loss_by_lr, key=result.train_loss_by_lr.get) == 1e-3
+    table = (tmp_path / "search" / "lr_search.md").read_text()
+    assert "| netemb |" in table and f"**{result.train_loss_by_lr[1e-3]:.6f}**" in table
+    assert (tmp_path / "search" / "lr_search.csv").read_text().splitlines()[1].endswith(",0.001")
+
+
+def test_train_cli_rejects_nan_labels_with_one_line(tmp_path, capsys):
+    data = write_synthetic_dataset(tmp_path / "data", episodes=3, frames_per_episode=4)
+    frames = data / "episodes" / "toy-002" / "frames.csv"
+    lines = frames.read_text().splitlines()
+    lines[2] = lines[2].split(",")[0] + ",nan,0.1"
+    frames.write_text("\n".join(lines) + "\n")
+    assert main(["train", "--model", "netemb", "--data", str(data), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "toy-002" in err and "NaN" in err
+
+
+def test_train_cli_rejects_a_missing_dataset(tmp_path, capsys):
+    assert main(["train", "--model", "netconemb", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "r")]) == 2
+    assert "does not exist" in capsys.readouterr().err
