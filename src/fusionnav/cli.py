@@ -23,7 +23,7 @@ COMMAND_MODULES = [
     "fusionnav.data.cli",  # data info, data show, import-bag
     "fusionnav.ros.cli",  # ros record, ros node
     "fusionnav.robot.cli",  # drive, export
-    "fusionnav.reproduce",  # reproduce
+    "fusionnav.reproduce.cli",  # reproduce
 ]
 
 

@@ -1,0 +1,252 @@
+"""The paper's study end to end, as resumable stages that each leave files in the study directory.
+
+    DIR/profile.json               the profile that made this directory (a rerun must match it)
+    DIR/stages/<stage>.json        written when a stage finishes: rerunning skips it
+    DIR/data/                      demonstrations (episodes)
+    DIR/lr_search/<net>/           Table 1 rows
+    DIR/runs/<net>[-color|-depth|-dropout]/   trained runs
+    DIR/tables/                    Table 1, 2, 3 as JSON and Markdown
+    DIR/trials/<run>/<family>-<modality>/     closed-loop trials (results, path plots)
+    DIR/latency.json               control latency per net
+    DIR/report.md + DIR/figures/   the report
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from fusionnav.errors import UserError
+from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, table3_markdown, write_table
+from fusionnav.reproduce.profiles import NETS, Profile
+from fusionnav.train.checkpoint import write_json_atomic
+from fusionnav.train.trainer import TrainConfig, train_model
+
+
+@dataclass
+class Study:
+    profile: Profile
+    out_dir: Path
+    progress: bool = True
+
+    @property
+    def data_dir(self) -> Path:
+        return self.out_dir / "data"
+
+    def run_dir(self, net: str, variant: str = "") -> Path:
+        return self.out_dir / "runs" / (f"{net}-{variant}" if variant else net)
+
+    def train_config(self, net: str, out_dir: Path, **overrides) -> TrainConfig:
+        p = self.profile
+        sizes = dict(p.nets.sizes)
+        if net == "netconemb":
+            sizes["fusion_dims"] = list(p.nets.netconemb_fusion_dims)
+        values = dict(model=net, data_dir=str(self.data_dir), out_dir=str(out_dir), model_overrides=sizes,
+                      input_hw=tuple(p.nets.input_hw), batch_size=p.train.batch_size, max_epochs=p.train.max_epochs,
+                      lr_grid=tuple(p.train.lr_grid), lr_search_epochs=p.train.lr_search_epochs,
+                      plateau_patience=p.train.plateau_patience,
+                      early_stopping_patience=p.train.early_stopping_patience,
+                      num_workers=p.train.workers, progress=self.progress)
+        values.update(overrides)
+        return TrainConfig(**values)
+
+    def best_lr(self, net: str) -> float:
+        return json.loads((self.out_dir / "lr_search" / net / "lr_search.json").read_text())["best_lr"]
+
+    def trial_runs(self) -> list[tuple[str, str]]:
+        """(label, run directory name) of every net that goes into closed-loop trials."""
+        return [(net, net) for net in NETS] + [(f"{net}+dropout", f"{net}-dropout") for net in NETS]
+
+
+# ---- stages -------------------------------------------------------------------------------------
+
+def stage_record(study: Study) -> dict:
+    from fusionnav.sim.record import record_dataset
+
+    p = study.profile.record
+    summary = record_dataset(study.data_dir, family="known", episodes=p.episodes, seed_start=p.seed_start,
+                             camera_hw=tuple(p.camera_hw), world_overrides=p.world,
+                             noise_injection=p.noise_injection, workers=p.workers, progress=study.progress)
+    return summary
+
+
+def stage_lr_search(study: Study) -> dict:
+    from fusionnav.train.lr_search import run_lr_search
+
+    rows = {}
+    for net in NETS:
+        out = study.out_dir / "lr_search" / net
+        result = run_lr_search(study.train_config(net, out), out)
+        state = json.loads((out / "lr_search.json").read_text())
+        write_json_atomic(out / "lr_search.json", {**state, "best_lr": result.best_lr})
+        rows[net] = {"train_loss_by_lr": {f"{lr:g}": v for lr, v in result.train_loss_by_lr.items()},
+                     "best_lr": result.best_lr}
+    (study.out_dir / "tables").mkdir(parents=True, exist_ok=True)
+    write_json_atomic(study.out_dir / "tables" / "table1.json", rows)
+    return rows
+
+
+def stage_train(study: Study) -> dict:
+    results = {}
+    for net in NETS:
+        run = train_model(study.train_config(net, study.run_dir(net), lr=study.best_lr(net)))
+        results[net] = _run_summary(run)
+    return results
+
+
+def stage_evaluate(study: Study) -> dict:
+    rows = [evaluate_run(study.run_dir(net), study.data_dir, progress=study.progress) for net in NETS]
+    write_table(rows, study.out_dir / "tables", "table2", table2_markdown(rows, with_paper=True))
+    return {"rows": rows}
+
+
+def stage_ablate(study: Study) -> dict:
+    rows = []
+    for net in NETS:
+        for modality in ("color", "depth"):
+            run = study.run_dir(net, modality)
+            train_model(study.train_config(net, run, lr=study.best_lr(net), modality=modality))
+            rows.append(evaluate_run(run, study.data_dir, progress=study.progress))
+    write_table(rows, study.out_dir / "tables", "table3", table3_markdown(rows, with_paper=True))
+    return {"rows": rows}
+
+
+def stage_train_dropout(study: Study) -> dict:
+    results = {}
+    for net in NETS:
+        run = study.run_dir(net, "dropout")
+        train_model(study.train_config(net, run, lr=study.best_lr(net),
+                                       modality_dropout=study.profile.train.modality_dropout))
+        results[net] = {**_run_summary(run), "offline": {
+            modality: evaluate_run(run, study.data_dir, modality=modality, progress=study.progress)
+            for modality in ("fused", "color", "depth")}}
+    return results
+
+
+def stage_navigate(study: Study) -> dict:
+    from fusionnav.policy import load_policy
+    from fusionnav.sim.trials import run_trials
+
+    p = study.profile.trials
+    cells = []
+    for label, run_name in study.trial_runs():
+        for family in p.families:
+            for modality in p.modalities:
+                out = study.out_dir / "trials" / run_name / f"{family}-{modality}"
+                summary_file = out / "summary.json"
+                if not summary_file.exists():
+                    policy = load_policy(study.out_dir / "runs" / run_name, modality=modality)
+                    run_trials(policy, family=family, trials=p.per_cell, seed_start=p.seed_start, out_dir=out,
+                               camera_hw=tuple(study.profile.record.camera_hw),
+                               world_overrides=study.profile.record.world, workers=p.workers,
+                               progress=study.progress, title=f"{label}, {modality} input, {family} family")
+                summary = json.loads(summary_file.read_text())
+                cells.append({"net": label, "run": run_name, "family": family, "modality": modality,
+                              "successes": summary["successes"], "trials": summary["trials"],
+                              "success_rate": summary["success_rate"], "ci95": summary["ci95"],
+                              "collisions": summary.get("collisions"), "plot": str(Path(
+                                  "trials", run_name, f"{family}-{modality}", summary.get("plot", "paths.png")))})
+    return {"cells": cells}
+
+
+def stage_latency(study: Study) -> dict:
+    """Per net: time from raw frames to angular velocity (preprocess + forward), batch 1, this CPU."""
+    import torch
+
+    from fusionnav.data.dataset import FrameDataset
+    from fusionnav.policy import load_policy
+
+    results = {}
+    for net in NETS:
+        policy = load_policy(study.run_dir(net))
+        dataset = FrameDataset(study.data_dir, policy.run_config["data"]["split"]["test"], policy.input_config)
+        frames = [dataset.raw_frame(i) for i in np.linspace(0, len(dataset) - 1, study.profile.latency_frames, dtype=int)]
+        policy(*frames[0])  # warm-up
+        times_ms = []
+        for color, depth, scale in frames:
+            started = time.perf_counter()
+            policy(color, depth, scale)
+            times_ms.append(1e3 * (time.perf_counter() - started))
+        results[net] = {"p50_ms": float(np.percentile(times_ms, 50)), "p99_ms": float(np.percentile(times_ms, 99)),
+                        "frames": len(times_ms), "torch_threads": torch.get_num_threads(),
+                        "parameters": policy.run_config["trainable_parameters"]}
+    write_json_atomic(study.out_dir / "latency.json", results)
+    return results
+
+
+def stage_report(study: Study) -> dict:
+    from fusionnav.reproduce.report import write_report
+
+    path = write_report(study)
+    return {"report": str(path)}
+
+
+def _run_summary(run: Path) -> dict:
+    config = json.loads((run / "config.json").read_text())
+    return {key: config[key] for key in ("best_epoch", "best_val_loss", "epochs_run", "stopped_early",
+                                          "final_lr", "train_seconds", "trainable_parameters")}
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    title: str
+    weight: float  # rough share of the study's time, for the estimate of time left
+    run: Callable[[Study], dict]
+
+
+STAGES = (
+    Stage("record", "record demonstrations in the known family", 0.08, stage_record),
+    Stage("lr_search", "learning-rate grid search per net (Table 1)", 0.12, stage_lr_search),
+    Stage("train", "train NetEmb, NetConEmb, NetGated (Fig. 7)", 0.12, stage_train),
+    Stage("evaluate", "test-split metrics (Table 2)", 0.01, stage_evaluate),
+    Stage("ablate", "single-modality ablation (Table 3)", 0.2, stage_ablate),
+    Stage("train_dropout", "train the nets with modality dropout (beyond the paper)", 0.12, stage_train_dropout),
+    Stage("navigate", "closed-loop trials: nets x modality x family", 0.33, stage_navigate),
+    Stage("latency", "control latency per net", 0.01, stage_latency),
+    Stage("report", "write the report", 0.01, stage_report),
+)
+
+
+def _format_minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f} min"
+
+
+def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> Path:
+    """Run every unfinished stage; return the report's path."""
+    out_dir = Path(out_dir)
+    study = Study(profile, out_dir, progress)
+    profile_file = out_dir / "profile.json"
+    if profile_file.exists():
+        previous = json.loads(profile_file.read_text())
+        if previous != json.loads(json.dumps(profile.to_json())):
+            raise UserError(f"{out_dir} was made with different settings (profile {previous['name']!r}); "
+                            "rerun with the same --profile and --set values, or use a new --out")
+    elif out_dir.exists() and any(out_dir.iterdir()):
+        raise UserError(f"{out_dir} exists and is not a fusionnav study directory; use a new --out")
+    (out_dir / "stages").mkdir(parents=True, exist_ok=True)
+    write_json_atomic(profile_file, profile.to_json())
+    started = time.perf_counter()
+    weight_done = 0.0
+    total_weight = sum(s.weight for s in STAGES)
+    for index, stage in enumerate(STAGES, 1):
+        marker = out_dir / "stages" / f"{stage.name}.json"
+        head = f"[{index}/{len(STAGES)}] {stage.title}"
+        if marker.exists():
+            print(f"{head}: done earlier, skipping")
+            total_weight -= stage.weight
+            continue
+        elapsed = time.perf_counter() - started
+        eta = f", about {_format_minutes(elapsed / weight_done * (total_weight - weight_done))} left" if weight_done else ""
+        print(f"{head} (elapsed {_format_minutes(elapsed)}{eta})", flush=True)
+        stage_started = time.perf_counter()
+        result = stage.run(study)
+        write_json_atomic(marker, {"seconds": round(time.perf_counter() - stage_started, 1), "result": result})
+        weight_done += stage.weight
+    print(f"study finished in {_format_minutes(time.perf_counter() - started)}; report: {out_dir / 'report.md'}")
+    return out_dir / "report.md"

@@ -1,0 +1,157 @@
+"""The study's scale, in one readable place: `tiny` (tests), `quick` (2-core CPU, < 30 min), `paper`.
+
+Every value can be overridden from the command line with `--set SECTION.FIELD=VALUE`, e.g.
+`--set train.max_epochs=10 --set trials.per_cell=20 --set record.episodes=80`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+
+from fusionnav.errors import UserError
+
+NETS = ("netemb", "netconemb", "netgated")
+
+
+@dataclass(frozen=True)
+class RecordSettings:
+    episodes: int = 60  # demonstrations in the known family
+    seed_start: int = 0  # world seeds seed_start .. seed_start + episodes - 1
+    camera_hw: tuple[int, int] = (90, 160)  # rendered color + depth resolution (16:9 like a D415 mode)
+    world: dict = field(default_factory=dict)  # WorldParams overrides, e.g. {"length_m": [5, 7]}
+    noise_injection: float = 0.3  # share of steps where the demonstrator's command is perturbed
+    workers: int = 2
+
+
+@dataclass(frozen=True)
+class NetSettings:
+    input_hw: tuple[int, int] = (90, 160)
+    sizes: dict = field(default_factory=dict)  # ModelConfig overrides shared by the three nets
+    netconemb_fusion_dims: tuple[int, ...] = (2048,)
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    batch_size: int = 32
+    max_epochs: int = 50
+    lr_grid: tuple[float, ...] = (1e-6, 3e-6, 3e-5, 1e-4, 3e-4)
+    lr_search_epochs: int = 5
+    plateau_patience: int = 3
+    early_stopping_patience: int = 5
+    modality_dropout: float = 0.3  # for the "beyond the paper" nets
+    workers: int = 2
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    per_cell: int = 20  # closed-loop trials per net x modality x family
+    seed_start: int = 1_000_000  # disjoint from every recording seed
+    families: tuple[str, ...] = ("known", "unknown")
+    modalities: tuple[str, ...] = ("fused", "color", "depth")
+    workers: int = 2
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    description: str
+    record: RecordSettings = RecordSettings()
+    nets: NetSettings = NetSettings()
+    train: TrainSettings = TrainSettings()
+    trials: TrialSettings = TrialSettings()
+    latency_frames: int = 50
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+_SMALL_NETS = NetSettings(input_hw=(45, 80), sizes={"trunk_channels": [8, 16, 32, 32], "embed_dim": 128,
+                                                    "head_dims": [64, 32]}, netconemb_fusion_dims=(256,))
+
+PROFILES: dict[str, Profile] = {
+    "paper": Profile(
+        name="paper",
+        description="the paper's input size (90x160) and reference nets, a data set of the paper's scale "
+                    "(~3,500 frames at 424x240, ≈1.8 GB like the paper's 1.745 GB), 20 trials per cell; for a GPU",
+        record=RecordSettings(episodes=120, camera_hw=(240, 424)),
+        nets=NetSettings(),
+        train=TrainSettings(),
+        trials=TrialSettings(per_cell=20),
+    ),
+    "quick": Profile(
+        name="quick",
+        description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
+                    "with 128-unit embeddings, short corridors, 10 trials per cell",
+        record=RecordSettings(episodes=40, camera_hw=(90, 160), world={}),
+        nets=_SMALL_NETS,
+        train=TrainSettings(batch_size=64, max_epochs=15, lr_grid=(1e-6, 3e-6, 3e-5, 1e-4, 3e-4, 1e-3),
+                            lr_search_epochs=2, plateau_patience=2, early_stopping_patience=4),
+        trials=TrialSettings(per_cell=10),
+    ),
+    "tiny": Profile(
+        name="tiny",
+        description="a smoke-test scale for the test suite: a few episodes, a few epochs, 2 trials per cell",
+        record=RecordSettings(episodes=4, camera_hw=(36, 64), world={}),
+        nets=NetSettings(input_hw=(36, 64), sizes={"trunk_channels": [4, 8, 8, 8], "embed_dim": 16,
+                                                   "head_dims": [16, 8]}, netconemb_fusion_dims=(16,)),
+        train=TrainSettings(batch_size=32, max_epochs=2, lr_grid=(1e-4, 1e-3), lr_search_epochs=1,
+                            plateau_patience=1, early_stopping_patience=2, workers=0),
+        trials=TrialSettings(per_cell=2, families=("known", "unknown")),
+        latency_frames=5,
+    ),
+}
+
+
+def _json_or_text(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text.strip()
+
+
+def _coerce(text: str, current):
+    """A CLI string in the type of the field's current value: numbers, JSON, or comma lists."""
+    try:
+        if isinstance(current, bool):
+            return text.lower() in ("1", "true", "yes")
+        if isinstance(current, (int, float)):
+            return type(current)(text)
+    except ValueError:
+        raise UserError(f"cannot read {text!r} as a number like {current!r}") from None
+    if isinstance(current, dict):
+        value = _json_or_text(text)
+        if not isinstance(value, dict):
+            raise UserError(f"expected a JSON object like {json.dumps(current)}, got {text!r}")
+        return value
+    if isinstance(current, (tuple, list)):
+        value = _json_or_text(text)
+        items = value if isinstance(value, list) else [_json_or_text(x) for x in text.split(",")]
+        return tuple(items) if isinstance(current, tuple) else items
+    return text
+
+
+def resolve_profile(name: str, settings: list[str] | None = None) -> Profile:
+    """The named profile with `SECTION.FIELD=VALUE` overrides applied."""
+    if name not in PROFILES:
+        raise UserError(f"unknown profile {name!r}; choose one of {', '.join(PROFILES)}")
+    profile = PROFILES[name]
+    for item in settings or []:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise UserError(f"--set takes SECTION.FIELD=VALUE, got {item!r}")
+        section_name, dot, field_name = key.partition(".")
+        if not dot:
+            if section_name not in {f.name for f in fields(profile)} or section_name in ("name", "description"):
+                raise UserError(f"unknown profile setting {key!r}")
+            profile = replace(profile, **{section_name: _coerce(text, getattr(profile, section_name))})
+            continue
+        section = getattr(profile, section_name, None)
+        if section is None or not hasattr(section, "__dataclass_fields__"):
+            raise UserError(f"unknown profile section {section_name!r}; use record, nets, train or trials")
+        if field_name not in section.__dataclass_fields__:
+            raise UserError(f"{section_name} has no setting {field_name!r}; it has "
+                            f"{', '.join(section.__dataclass_fields__)}")
+        section = replace(section, **{field_name: _coerce(text, getattr(section, field_name))})
+        profile = replace(profile, **{section_name: section})
+    return profile

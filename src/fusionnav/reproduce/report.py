@@ -1,0 +1,209 @@
+"""DIR/report.md: the paper's tables with our numbers beside the paper's, success rates, figures.
+
+Every number in the report is read from the files the stages wrote (tables/*.json,
+trials/*/summary.json, latency.json, runs/*/config.json), never computed a second way.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from fusionnav.evaluate.metrics import DISPLAY_NAMES, table2_markdown, table3_markdown  # noqa: E402
+from fusionnav.reproduce.profiles import NETS  # noqa: E402
+from fusionnav.train.curves import read_loss_curve_csv  # noqa: E402
+
+PAPER_TABLE1 = {
+    "netemb": {1e-6: 0.004212, 3e-6: 0.003807, 3e-5: 0.002483, 1e-4: 0.002042, 3e-4: 0.002245},
+    "netconemb": {1e-6: 0.004170, 3e-6: 0.004128, 3e-5: 0.001919, 1e-4: 0.001897, 3e-4: 0.001543},
+    "netgated": {1e-6: 0.004328, 3e-6: 0.004327, 3e-5: 0.002787, 1e-4: 0.004444, 3e-4: 0.004257},
+}
+# Real-robot closed loop (3 trials per environment per net); sensor-failure trials are pooled over both.
+PAPER_SUCCESS = {
+    ("netemb", "fused"): {"known": "3/3", "unknown": "0/3", "pooled": "3/6"},
+    ("netconemb", "fused"): {"known": "3/3", "unknown": "3/3", "pooled": "6/6"},
+    ("netgated", "fused"): {"known": "3/3", "unknown": "0/3", "pooled": "3/6"},
+    ("netemb", "color"): {"pooled": "0/6"}, ("netconemb", "color"): {"pooled": "0/6"},
+    ("netgated", "color"): {"pooled": "3/6"},
+    ("netemb", "depth"): {"pooled": "6/6"}, ("netconemb", "depth"): {"pooled": "6/6"},
+    ("netgated", "depth"): {"pooled": "5/6"},
+}
+QUICK_TARGET = 0.8  # the quick profile must give a net with >= 80% known-family fused success
+
+
+def _stage(out_dir: Path, name: str) -> dict:
+    return json.loads((out_dir / "stages" / f"{name}.json").read_text())["result"]
+
+
+def _display(label: str) -> str:
+    net, _, extra = label.partition("+")
+    return DISPLAY_NAMES.get(net, net) + (" + modality dropout" if extra else "")
+
+
+def table1_markdown(rows: dict) -> str:
+    rates = sorted({float(lr) for row in rows.values() for lr in row["train_loss_by_lr"]} | set(PAPER_TABLE1["netemb"]))
+    lines = ["| Network / LR | " + " | ".join(f"{lr:.0e}" for lr in rates) + " |",
+             "|" + "---|" * (len(rates) + 1)]
+    for source, table in (("ours (sim)", {n: {float(k): v for k, v in r["train_loss_by_lr"].items()} for n, r in rows.items()}),
+                          ("paper (real robot)", PAPER_TABLE1)):
+        for net in NETS:
+            losses = table.get(net, {})
+            best = min(losses, key=losses.get) if losses else None
+            cells = [("**{:.6f}**" if lr == best else "{:.6f}").format(losses[lr]) if lr in losses else "–" for lr in rates]
+            lines.append(f"| {DISPLAY_NAMES[net]}, {source} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_loss_curves(out_dir: Path, path: Path) -> None:
+    fig, axes = plt.subplots(1, len(NETS), figsize=(4.2 * len(NETS), 3.4), dpi=110, sharey=True)
+    for ax, net in zip(axes, NETS):
+        curve = read_loss_curve_csv(out_dir / "runs" / net / "loss_curve.csv")
+        epochs = [r["epoch"] for r in curve]
+        ax.plot(epochs, [r["train_loss"] for r in curve], "o-", ms=3, label="training")
+        ax.plot(epochs, [r["val_loss"] for r in curve], "s-", ms=3, label="validation")
+        ax.set_yscale("log")
+        ax.set_title(DISPLAY_NAMES[net])
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("MSE loss (rad/s)$^2$")
+    axes[0].legend()
+    fig.suptitle("Training and validation loss (simulation; cf. the paper's Fig. 7)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_success_rates(cells: list[dict], families: list[str], path: Path) -> None:
+    labels = list(dict.fromkeys(c["net"] for c in cells))
+    modalities = list(dict.fromkeys(c["modality"] for c in cells))
+    fig, axes = plt.subplots(1, len(families), figsize=(6.5 * len(families), 3.8), dpi=110, sharey=True, squeeze=False)
+    width = 0.8 / len(modalities)
+    for ax, family in zip(axes[0], families):
+        for m, modality in enumerate(modalities):
+            chosen = [next(c for c in cells if c["net"] == label and c["family"] == family and c["modality"] == modality)
+                      for label in labels]
+            rates = [c["success_rate"] for c in chosen]
+            errors = [[r - c["ci95"][0] for r, c in zip(rates, chosen)], [c["ci95"][1] - r for r, c in zip(rates, chosen)]]
+            xs = [i + (m - (len(modalities) - 1) / 2) * width for i in range(len(labels))]
+            ax.bar(xs, rates, width, yerr=errors, capsize=2, label=f"{modality} input")
+        ax.set_xticks(range(len(labels)), [_display(label).replace(" + ", "\n+ ") for label in labels], fontsize=8)
+        ax.set_title(f"{family} family ({chosen[0]['trials']} trials per bar, 95% CI)")
+        ax.set_ylim(0, 1.05)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("success rate")
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def success_markdown(cells: list[dict], with_paper: bool) -> str:
+    header = "| Network | Input | Family | Successes / trials | Success rate | 95% CI | Collisions |"
+    if with_paper:
+        header += " Paper (real robot) |"
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    for c in cells:
+        row = [_display(c["net"]), c["modality"], c["family"], f"{c['successes']}/{c['trials']}",
+               f"{100 * c['success_rate']:.0f}%", f"{100 * c['ci95'][0]:.0f}–{100 * c['ci95'][1]:.0f}%",
+               str(c.get("collisions", "–"))]
+        if with_paper:
+            paper = PAPER_SUCCESS.get((c["net"], c["modality"]), {})
+            row.append(paper.get(c["family"], f"{paper['pooled']} (both environments)" if paper else "–"))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(study) -> Path:
+    out_dir, profile = study.out_dir, study.profile
+    figures = out_dir / "figures"
+    figures.mkdir(exist_ok=True)
+    table1 = _stage(out_dir, "lr_search")
+    table2 = _stage(out_dir, "evaluate")["rows"]
+    table3 = _stage(out_dir, "ablate")["rows"]
+    trained = _stage(out_dir, "train")
+    dropout = _stage(out_dir, "train_dropout")
+    cells = _stage(out_dir, "navigate")["cells"]
+    latency = json.loads((out_dir / "latency.json").read_text())
+    record = _stage(out_dir, "record")
+    plot_loss_curves(out_dir, figures / "loss_curves.png")
+    plot_success_rates(cells, list(profile.trials.families), figures / "success_rates.png")
+
+    paper_cells = [c for c in cells if "+" not in c["net"]]
+    dropout_cells = [c for c in cells if "+" in c["net"]]
+    known_fused = {c["net"]: c for c in paper_cells if c["family"] == "known" and c["modality"] == "fused"}
+    best = max(known_fused.values(), key=lambda c: c["success_rate"]) if known_fused else None
+
+    sizes = ", ".join(f"{DISPLAY_NAMES[n]} {trained[n]['trainable_parameters']:,}" for n in NETS)
+    lines = [
+        f"# fusionnav reproduction report — profile `{profile.name}`",
+        "",
+        "**All our numbers come from simulation** (MuJoCo worlds, a simulated D415, a scripted demonstrator), "
+        "not from the paper's real robot and private dataset; the paper's numbers are printed beside ours "
+        "for orientation, and equality is not expected.",
+        "",
+        f"Scale: {profile.description}. Model input {profile.nets.input_hw[0]}×{profile.nets.input_hw[1]}; "
+        f"trainable parameters {sizes} (the paper's reference nets have 21,040,049 / 28,229,233 / ≈20.2 M at "
+        f"90×160). Data: {record.get('episodes', '?')} demonstrations, {record.get('frames', '?')} frames at "
+        f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]}, known family.",
+        "",
+    ]
+    if best is not None:
+        verdict = "meets" if best["success_rate"] >= QUICK_TARGET else "does NOT meet"
+        lines += [
+            f"**Closed-loop headline:** best known-family success with fused input is {_display(best['net'])} at "
+            f"{best['successes']}/{best['trials']} ({100 * best['success_rate']:.0f}%); this {verdict} the "
+            f"{100 * QUICK_TARGET:.0f}% bar. Per net (known, fused): "
+            + "; ".join(f"{_display(n)} {100 * c['success_rate']:.0f}% "
+                        f"({100 * (c['success_rate'] - QUICK_TARGET):+.0f} points from the bar)" for n, c in known_fused.items())
+            + ".", ""]
+    lines += [
+        "## Table 1 — initial learning-rate grid search (final training loss after "
+        f"{profile.train.lr_search_epochs} epochs; paper: 5)", "", table1_markdown(table1),
+        "## Fig. 7 — loss curves", "", "![loss curves](figures/loss_curves.png)", "",
+        "| Network | best epoch | epochs run | stopped early | best val loss | final LR | train time (s) |",
+        "|---|---|---|---|---|---|---|",
+        *[f"| {DISPLAY_NAMES[n]} | {t['best_epoch']} | {t['epochs_run']} | {t['stopped_early']} | "
+          f"{t['best_val_loss']:.6f} | {t['final_lr']:.1e} | {t['train_seconds']} |" for n, t in trained.items()],
+        "",
+        "## Table 2 — test-split metrics (fused input)", "", table2_markdown(table2, with_paper=True),
+        "## Table 3 — single-modality training", "", table3_markdown(table3, with_paper=True),
+        "## Closed-loop trials (cf. the paper's Fig. 8–10)", "",
+        "A trial succeeds when the robot crosses the goal line with no collision before the time limit. "
+        "Color-only and depth-only rows zero the other input at run time (a failed sensor), as the paper does. "
+        "Intervals are Wilson 95% intervals.", "",
+        success_markdown(paper_cells, with_paper=True),
+        "![success rates](figures/success_rates.png)", "",
+        "Path plots (top-down over the world map):", "",
+        *[f"- {_display(c['net'])}, {c['modality']} input, {c['family']} family: [{c['plot']}]({c['plot']})"
+          for c in paper_cells],
+        "",
+        "## Beyond the paper: modality dropout",
+        "",
+        f"The same nets trained with modality dropout p = {profile.train.modality_dropout} (one input zeroed "
+        "at random per training sample). Offline test MAE ×10³ by input at evaluation time:", "",
+        "| Network | fused | color only | depth only |", "|---|---|---|---|",
+        *[f"| {DISPLAY_NAMES[n]} + dropout | " + " | ".join(f"{1e3 * d['offline'][m]['mae_radps']:.2f}"
+                                                            for m in ("fused", "color", "depth")) + " |"
+          for n, d in dropout.items()],
+        "", success_markdown(dropout_cells, with_paper=False),
+        "## Control latency (raw frames → angular velocity, batch 1, this machine's CPU)", "",
+        "| Network | parameters | p50 (ms) | p99 (ms) | frames | torch threads |", "|---|---|---|---|---|---|",
+        *[f"| {DISPLAY_NAMES[n]} | {v['parameters']:,} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['frames']} | "
+          f"{v['torch_threads']} |" for n, v in latency.items()],
+        "", "The paper's robot published a command about every 0.2 s (5 Hz) from a Jetson Nano.", "",
+        "## Stage times", "",
+        "| stage | seconds |", "|---|---|",
+        *[f"| {p.stem} | {json.loads(p.read_text())['seconds']} |" for p in sorted((out_dir / "stages").glob("*.json"),
+                                                                             key=lambda p: p.stat().st_mtime)],
+        "",
+    ]
+    path = out_dir / "report.md"
+    tmp = path.with_name("report.md.tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+    return path
