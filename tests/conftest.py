@@ -3,7 +3,7 @@
 import pytest
 
 from fusionnav.data.synthetic import write_synthetic_dataset
-from fusionnav.train.trainer import TrainConfig
+from fusionnav.train.config import TrainConfig
 
 TINY_NET = {"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [32, 16]}
 

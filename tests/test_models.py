@@ -45,3 +45,10 @@ def test_models_command_lists_each_net_with_its_count(capsys):
     assert main(["models"]) == 0
     out = capsys.readouterr().out
     assert "21,040,049" in out and "28,229,233" in out and "netgated" in out and "3x90x160" in out
+
+
+def test_registry_holds_exactly_the_names_the_cli_offers():
+    from fusionnav.models import MODELS
+    from fusionnav.train.config import MODEL_NAMES
+
+    assert tuple(MODELS) == MODEL_NAMES

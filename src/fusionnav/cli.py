@@ -16,9 +16,8 @@ from fusionnav.errors import UserError
 
 # Modules whose register(subparsers) adds subcommands, in --help order.
 COMMAND_MODULES = [
-    "fusionnav.models.cli",  # models
     "fusionnav.sim.cli",  # sim record, sim show, navigate
-    "fusionnav.train.cli",  # lr-search, train, ablate
+    "fusionnav.train.cli",  # models, lr-search, train, ablate
     "fusionnav.evaluate.cli",  # evaluate
     "fusionnav.data.cli",  # data info, data show, import-bag
     "fusionnav.ros.cli",  # ros record, ros node
@@ -28,7 +27,12 @@ COMMAND_MODULES = [
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    pass
+    """Shows defaults, except empty ones, and keeps descriptions' line breaks."""
+
+    def _get_help_string(self, action):
+        if action.required or action.default in (None, False, "", []):
+            return action.help
+        return super()._get_help_string(action)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fusionnav: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
+        return 0
     return int(result or 0)
 
 

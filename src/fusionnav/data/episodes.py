@@ -214,14 +214,13 @@ class Episode:
         frames_path = self.path / "frames.csv"
         if not frames_path.is_file():
             raise DatasetError(f"episode {self.path}: frames.csv is missing")
-        with open(frames_path, newline="") as handle:
-            rows = list(csv.reader(handle))
+        text = frames_path.read_text()
+        if text and not text.endswith("\n"):  # a kill mid-row: the last row was never committed
+            text = text[: text.rfind("\n") + 1]
+        rows = list(csv.reader(text.splitlines()))
         if not rows or rows[0] != FRAMES_HEADER:
             raise DatasetError(f"episode {self.path}: frames.csv must start with the header {','.join(FRAMES_HEADER)}")
         body = rows[1:]
-        # A kill mid-row leaves one partial last line: drop it, it was never committed.
-        if body and (len(body[-1]) != 3 or not _parses(body[-1])):
-            body = body[:-1]
         values = np.empty((len(body), 3), dtype=np.float64)
         for i, row in enumerate(body):
             if len(row) != 3 or not _parses(row):

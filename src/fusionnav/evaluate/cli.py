@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
 
 
 def register(subparsers, formatter_class) -> None:
@@ -25,6 +24,8 @@ def register(subparsers, formatter_class) -> None:
 
 
 def run(args) -> int:
+    from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
+
     rows = [evaluate_run(run_dir, args.data, args.split, args.modality, args.batch_size, not args.no_progress)
             for run_dir in args.runs]
     table = table2_markdown(rows)

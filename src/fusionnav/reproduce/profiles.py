@@ -10,8 +10,7 @@ import json
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from fusionnav.errors import UserError
-
-NETS = ("netemb", "netconemb", "netgated")
+from fusionnav.train.config import MODEL_NAMES as NETS
 
 
 @dataclass(frozen=True)

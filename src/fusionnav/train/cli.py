@@ -1,12 +1,11 @@
-"""`fusionnav lr-search`, `fusionnav train` and `fusionnav ablate`."""
+"""`fusionnav models`, `fusionnav lr-search`, `fusionnav train` and `fusionnav ablate`."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from fusionnav.models import MODELS
-from fusionnav.train.trainer import PAPER_LR_GRID, TrainConfig
+from fusionnav.train.config import MODEL_NAMES, PAPER_LR_GRID, TrainConfig
 
 DEFAULTS = TrainConfig()
 
@@ -31,7 +30,7 @@ def model_sizes(text: str) -> dict:
 def add_training_flags(parser, with_model: bool = True, with_modality: bool = True) -> None:
     """The knobs of TrainConfig, shared by every command that trains."""
     if with_model:
-        parser.add_argument("--model", required=True, choices=list(MODELS), help="network to train")
+        parser.add_argument("--model", required=True, choices=list(MODEL_NAMES), help="network to train")
     parser.add_argument("--data", required=True, help="dataset directory (episodes)")
     if with_modality:
         parser.add_argument("--modality", default=DEFAULTS.modality, choices=["fused", "color", "depth"],
@@ -78,6 +77,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
 
 
 def register(subparsers, formatter_class) -> None:
+    _add_models_command(subparsers, formatter_class)
     search = subparsers.add_parser(
         "lr-search", formatter_class=formatter_class, help="the paper's initial learning-rate grid search (Table 1)",
         description="Train a fresh net for a few epochs at each rate of the grid; the lowest final training "
@@ -102,11 +102,33 @@ def register(subparsers, formatter_class) -> None:
         "ablate", formatter_class=formatter_class, help="single-modality ablation of the nets (Table 3)",
         description="Retrain each net on color only and on depth only (the other input zeroed), evaluate each on "
                     "the test split, and write OUT/table3.{json,md}.")
-    ablate.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    ablate.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=list(MODEL_NAMES))
     ablate.add_argument("--out", required=True, help="output directory (one run per net and modality)")
     ablate.add_argument("--lr", type=_learning_rate, default=DEFAULTS.lr)
     add_training_flags(ablate, with_model=False, with_modality=False)
     ablate.set_defaults(func=run_ablate_command)
+
+
+def _add_models_command(subparsers, formatter_class) -> None:
+    parser = subparsers.add_parser(
+        "models", help="list the networks with input shapes and parameter counts",
+        description="List NetEmb, NetConEmb and NetGated at the reference sizes (DESIGN.md section 3) "
+                    "or at another input size.", formatter_class=formatter_class)
+    parser.add_argument("--input-hw", type=int, nargs=2, default=(90, 160), metavar=("H", "W"),
+                        help="input height and width in pixels")
+    parser.set_defaults(func=run_models_command)
+
+
+def run_models_command(args) -> int:
+    from fusionnav.models import MODELS, build_model, count_trainable_parameters, make_config
+
+    height, width = args.input_hw
+    print(f"{'model':<10} {'color input':<12} {'depth input':<12} {'trainable parameters':>21}  fusion")
+    for name, spec in MODELS.items():
+        model = build_model(make_config(name, input_hw=(height, width)))
+        print(f"{name:<10} {f'3x{height}x{width}':<12} {f'1x{height}x{width}':<12} "
+              f"{count_trainable_parameters(model):>21,}  {spec.summary}")
+    return 0
 
 
 def run_lr_search_command(args) -> int:

@@ -12,7 +12,7 @@ import logging
 import os
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import lightning as L
@@ -25,41 +25,9 @@ from fusionnav.data.dataset import FrameDataset, load_split
 from fusionnav.data.transforms import InputConfig, check_modality
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, count_trainable_parameters, make_config
+from fusionnav.train.config import TrainConfig
 from fusionnav.train.checkpoint import CONFIG_FILE, WEIGHTS_FILE, read_run_config, save_weights, write_json_atomic
 from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
-
-PAPER_LR_GRID = (1e-6, 3e-6, 3e-5, 1e-4, 3e-4)
-
-
-@dataclass
-class TrainConfig:
-    """Every knob of a training run. Defaults follow the paper where it says, else common practice."""
-
-    model: str = "netemb"
-    data_dir: str = ""
-    out_dir: str = ""
-    model_overrides: dict = field(default_factory=dict)  # e.g. {"trunk_channels": [8, 16, 32, 32]}
-    input_hw: tuple[int, int] = (90, 160)
-    max_depth_m: float = 6.0
-    modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
-    modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
-    lr: float | str = 1e-4  # a number, or "auto" for the paper's grid search first
-    lr_grid: tuple[float, ...] = PAPER_LR_GRID
-    lr_search_epochs: int = 5
-    batch_size: int = 32
-    max_epochs: int = 50
-    plateau_factor: float = 0.2
-    plateau_patience: int = 3
-    early_stopping_patience: int = 5
-    weight_decay: float = 0.0
-    seed: int = 0
-    split_seed: int = 0
-    val_fraction: float = 0.15
-    test_fraction: float = 0.15
-    num_workers: int = 2
-    accelerator: str = "auto"
-    progress: bool = True
-
 
 class ImitationModule(L.LightningModule):
     """The net plus its loss and optimizer; nothing else."""
