@@ -111,3 +111,13 @@ def test_corrupt_episode_makes_train_exit_non_zero_with_one_line(tmp_path, capsy
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "toy-001" in err[0] and "meta.json is invalid" in err[0]
     assert not (tmp_path / "run").exists()
+
+
+def test_a_row_cut_mid_number_is_not_taken_for_a_committed_frame(tmp_path):
+    with EpisodeWriter(tmp_path, "cut", META) as writer:
+        for i in range(3):
+            writer.append(*_frame(i), angular_velocity_radps=0.05, linear_velocity_mps=0.1, timestamp_s=i)
+    frames = tmp_path / "episodes" / "cut" / "frames.csv"
+    frames.write_text(frames.read_text()[:-2])  # "...,0.05,0.1\n" cut to "...,0.05,0."
+    episode = Episode(tmp_path / "episodes" / "cut")
+    assert len(episode) == 2 and episode.linear_velocity_mps.tolist() == [0.1, 0.1]
