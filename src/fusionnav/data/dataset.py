@@ -82,7 +82,7 @@ class FrameDataset(Dataset):
             self._episodes = self._open()
         episode = self._episodes[self._episode_index[index]]
         frame = self._frame_index[index]
-        return np.array(episode.color[frame]), np.array(episode.depth[frame]), episode.meta.depth_scale_m
+        return episode.color[frame], episode.depth[frame], episode.meta.depth_scale_m
 
     def __getitem__(self, index: int):
         color, depth, depth_scale_m = self.raw_frame(index)

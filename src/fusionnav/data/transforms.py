@@ -8,6 +8,7 @@ Modality masking zeroes one input after preprocessing, as the paper does for sen
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -17,6 +18,9 @@ import torch.nn.functional as F
 from fusionnav.errors import UserError
 
 MODALITIES = ("fused", "color", "depth")
+# Frames may be read-only views (memory maps, ROS message buffers); preprocess never writes into
+# the tensors that share their memory (it converts to float first), so torch's warning is moot.
+warnings.filterwarnings("ignore", "The given NumPy array is not writable")
 
 
 @dataclass

@@ -14,12 +14,15 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from tqdm import tqdm
 
 from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, table3_markdown, write_table
@@ -51,7 +54,7 @@ class Study:
                       lr_grid=tuple(p.train.lr_grid), lr_search_epochs=p.train.lr_search_epochs,
                       plateau_patience=p.train.plateau_patience,
                       early_stopping_patience=p.train.early_stopping_patience,
-                      num_workers=p.train.workers, progress=self.progress)
+                      num_workers=p.train.workers, threads=p.train.threads, progress=self.progress)
         values.update(overrides)
         return TrainConfig(**values)
 
@@ -66,13 +69,23 @@ class Study:
 # ---- stages -------------------------------------------------------------------------------------
 
 def stage_record(study: Study) -> dict:
+    from fusionnav.sim.demonstrator import DemonstratorParams
     from fusionnav.sim.record import record_dataset
 
     p = study.profile.record
     summary = record_dataset(study.data_dir, family="known", episodes=p.episodes, seed_start=p.seed_start,
-                             camera_hw=tuple(p.camera_hw), world_overrides=p.world,
-                             noise_injection=p.noise_injection, workers=p.workers, progress=study.progress)
-    return summary
+                             workers=p.workers, world=p.world, camera=_camera(study),
+                             demonstrator=DemonstratorParams(noise_probability=p.noise_injection),
+                             progress=study.progress)
+    return {"episodes": len(summary.episodes), "frames": summary.frames, "outcomes": summary.outcomes,
+            "seconds": round(summary.seconds, 1)}
+
+
+def _camera(study: Study):
+    from fusionnav.sim.camera import CameraParams
+
+    height, width = study.profile.record.camera_hw
+    return CameraParams(width=width, height=height)
 
 
 def stage_lr_search(study: Study) -> dict:
@@ -128,30 +141,63 @@ def stage_train_dropout(study: Study) -> dict:
     return results
 
 
-def stage_navigate(study: Study) -> dict:
+def _trial_cell(task: tuple) -> dict:
+    """One net x family x modality cell of closed-loop trials (run in a worker process)."""
+    import torch
+
     from fusionnav.policy import load_policy
     from fusionnav.sim.trials import run_trials
 
+    run_dir, out_dir, family, modality, trials, seed_start, world, camera, label, progress = task
+    torch.set_num_threads(1)
+    summary = run_trials(load_policy(run_dir), family=family, trials=trials, seed_start=seed_start,
+                         modality=modality, out_dir=out_dir, world=world, camera=camera, policy_name=label,
+                         progress=progress)
+    return {"line": summary.line()}
+
+
+def stage_navigate(study: Study) -> dict:
     p = study.profile.trials
-    cells = []
+    camera = _camera(study)
+    world = study.profile.record.world
+    tasks, cells = [], []
     for label, run_name in study.trial_runs():
         for family in p.families:
             for modality in p.modalities:
                 out = study.out_dir / "trials" / run_name / f"{family}-{modality}"
-                summary_file = out / "summary.json"
-                if not summary_file.exists():
-                    policy = load_policy(study.out_dir / "runs" / run_name, modality=modality)
-                    run_trials(policy, family=family, trials=p.per_cell, seed_start=p.seed_start, out_dir=out,
-                               camera_hw=tuple(study.profile.record.camera_hw),
-                               world_overrides=study.profile.record.world, workers=p.workers,
-                               progress=study.progress, title=f"{label}, {modality} input, {family} family")
-                summary = json.loads(summary_file.read_text())
-                cells.append({"net": label, "run": run_name, "family": family, "modality": modality,
-                              "successes": summary["successes"], "trials": summary["trials"],
-                              "success_rate": summary["success_rate"], "ci95": summary["ci95"],
-                              "collisions": summary.get("collisions"), "plot": str(Path(
-                                  "trials", run_name, f"{family}-{modality}", summary.get("plot", "paths.png")))})
-    return {"cells": cells}
+                cells.append((label, run_name, family, modality, out))
+                if not (out / "trials.json").exists():  # finished cells survive a crash
+                    tasks.append((study.out_dir / "runs" / run_name, out, family, modality, p.per_cell,
+                                  p.seed_start, world, camera, label, False))
+    if tasks:
+        bar = tqdm(total=len(tasks), unit="cell", desc="closed-loop trials", disable=not study.progress)
+        if p.workers > 1:
+            previous = os.environ.get("LP_NUM_THREADS")
+            os.environ["LP_NUM_THREADS"] = "1"
+            try:
+                with multiprocessing.get_context("spawn").Pool(p.workers) as pool:
+                    for result in pool.imap_unordered(_trial_cell, tasks):
+                        bar.write(result["line"])
+                        bar.update()
+            finally:
+                if previous is None:
+                    os.environ.pop("LP_NUM_THREADS", None)
+                else:
+                    os.environ["LP_NUM_THREADS"] = previous
+        else:
+            for task in tasks:
+                bar.write(_trial_cell(task)["line"])
+                bar.update()
+        bar.close()
+    rows = []
+    for label, run_name, family, modality, out in cells:
+        summary = json.loads((out / "trials.json").read_text())
+        rows.append({"net": label, "run": run_name, "family": family, "modality": modality,
+                     "successes": summary["successes"], "trials": summary["trials"],
+                     "success_rate": summary["success_rate"], "ci95": summary["ci95"],
+                     "collisions": summary["collisions"], "timeouts": summary["timeouts"],
+                     "plot": str(Path("trials", run_name, f"{family}-{modality}", "paths.png"))})
+    return {"cells": rows}
 
 
 def stage_latency(study: Study) -> dict:

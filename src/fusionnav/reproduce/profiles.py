@@ -19,7 +19,7 @@ class RecordSettings:
     seed_start: int = 0  # world seeds seed_start .. seed_start + episodes - 1
     camera_hw: tuple[int, int] = (90, 160)  # rendered color + depth resolution (16:9 like a D415 mode)
     world: dict = field(default_factory=dict)  # WorldParams overrides, e.g. {"length_m": [5, 7]}
-    noise_injection: float = 0.3  # share of steps where the demonstrator's command is perturbed
+    noise_injection: float = 0.04  # chance per step that the demonstrator starts a perturbation (recovery data)
     workers: int = 2
 
 
@@ -39,7 +39,8 @@ class TrainSettings:
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
-    workers: int = 2
+    workers: int = 1  # loader processes
+    threads: int = 1  # torch threads per training step (1 + 1 loader process fills 2 cores)
 
 
 @dataclass(frozen=True)

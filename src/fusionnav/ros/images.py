@@ -67,7 +67,12 @@ def color_to_rgb(msg) -> np.ndarray:
             f"color image encoding {msg.encoding!r} is not supported; publish one of {', '.join(COLOR_ENCODINGS)}")
     channels, rgb_order = COLOR_ENCODINGS[msg.encoding]
     pixels = image_to_array(msg, np.dtype(np.uint8), channels)
-    return np.ascontiguousarray(pixels[:, :, list(rgb_order)])
+    if channels == 3 and rgb_order == (0, 1, 2):
+        return pixels  # rgb8 (realsense-ros' default) is already what we want
+    rgb = np.empty((*pixels.shape[:2], 3), dtype=np.uint8)
+    for out_channel, in_channel in enumerate(rgb_order):  # 3 strided copies: ~8x faster than fancy indexing
+        rgb[:, :, out_channel] = pixels[:, :, in_channel]
+    return rgb
 
 
 def depth_to_millimetres(msg) -> np.ndarray:

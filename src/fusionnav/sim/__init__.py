@@ -1,1 +1,37 @@
+"""The simulator: seeded worlds, a D415-like camera, the demonstrator, recording and closed-loop trials.
 
+Modules, in the order data flows through them:
+
+- `worlds`: procedural corridors (`known`) and lab lanes (`unknown`), `generate_world(family, seed)`
+- `planning`: clearance map, passability check, cost-to-go field of a world
+- `robot`: the robot disc moved by `fusionnav.robot.kinematics`, collisions, goal line
+- `camera`, `scene`: the D415's mounting and sensor traits; MuJoCo rendering of a world
+- `demonstrator`: the teleoperator-like expert (and `DemonstratorPolicy`, the oracle)
+- `record`: `record_dataset(...)`, demonstrations into episodes
+- `trials`: `run_trials(policy, ...)`, closed-loop success rates with path plots
+- `plots`, `cli`: figures, and the `sim record`, `sim show` and `navigate` commands
+
+The main entry points are importable from here: `from fusionnav.sim import record_dataset, run_trials`.
+Importing this package is cheap; MuJoCo loads (headless, `MUJOCO_GL=egl` unless set) on first render.
+"""
+
+import importlib
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+_EXPORTS = {
+    "generate_world": "worlds", "world_params": "worlds", "WorldParams": "worlds", "FAMILIES": "worlds",
+    "CameraParams": "camera", "SensorParams": "camera", "RobotParams": "robot",
+    "DemonstratorParams": "demonstrator", "DemonstratorPolicy": "demonstrator",
+    "record_dataset": "record", "TRIAL_SEED_START": "record",
+    "run_trials": "trials", "wilson_interval": "trials", "MODALITIES": "trials",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"fusionnav.sim.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'fusionnav.sim' has no attribute {name!r}")

@@ -57,6 +57,8 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
     parser.add_argument("--val-fraction", type=float, default=DEFAULTS.val_fraction)
     parser.add_argument("--test-fraction", type=float, default=DEFAULTS.test_fraction)
     parser.add_argument("--workers", type=int, default=DEFAULTS.num_workers, help="data loader processes")
+    parser.add_argument("--threads", type=int, default=DEFAULTS.threads,
+                        help="torch threads for training (0: all cores); 1 is fastest for small nets on a shared CPU")
     parser.add_argument("--accelerator", default=DEFAULTS.accelerator, help="cpu, gpu, or auto")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -70,7 +72,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         batch_size=args.batch_size, max_epochs=args.epochs, plateau_factor=args.plateau_factor,
         plateau_patience=args.plateau_patience, early_stopping_patience=args.early_stopping_patience,
         weight_decay=args.weight_decay, seed=args.seed, split_seed=args.split_seed,
-        val_fraction=args.val_fraction, test_fraction=args.test_fraction, num_workers=args.workers,
+        val_fraction=args.val_fraction, test_fraction=args.test_fraction, num_workers=args.workers, threads=args.threads,
         accelerator=args.accelerator, progress=not args.no_progress)
     values.update(fixed)
     return TrainConfig(**values)

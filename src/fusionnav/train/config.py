@@ -34,5 +34,6 @@ class TrainConfig:
     val_fraction: float = 0.15
     test_fraction: float = 0.15
     num_workers: int = 2
+    threads: int = 0  # torch threads for the training step; 0 = torch's default (all cores)
     accelerator: str = "auto"
     progress: bool = True

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import lightning as L
@@ -19,7 +19,7 @@ from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, make_config
 from fusionnav.train.checkpoint import write_json_atomic
-from fusionnav.train.trainer import ImitationModule, TrainConfig, make_loader, make_trainer
+from fusionnav.train.trainer import ImitationModule, TrainConfig, make_loader, make_trainer, torch_threads
 
 
 @dataclass
@@ -52,9 +52,9 @@ def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None =
         L.seed_everything(config.seed, verbose=False)
         net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides))
         module = ImitationModule(net, lr, config.weight_decay, plateau_patience=-1)
-        trainer = make_trainer(replace(config), config.lr_search_epochs, [], out_dir)
-        trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed),
-                    val_dataloaders=None)
+        trainer = make_trainer(config, config.lr_search_epochs, [], out_dir)
+        with torch_threads(config.threads):
+            trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed))
         loss = float(trainer.callback_metrics["train_loss"])
         done[repr(lr)] = loss if math.isfinite(loss) else float("inf")
         write_json_atomic(state_path, {"model": config.model, "epochs": config.lr_search_epochs,

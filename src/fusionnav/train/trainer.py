@@ -8,6 +8,7 @@ finished one.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import time
@@ -99,6 +100,20 @@ def quiet_lightning() -> None:
     warnings.filterwarnings("ignore", ".*have no `val_dataloader`.*")
 
 
+@contextlib.contextmanager
+def torch_threads(threads: int):
+    """Run the block with `threads` torch threads (0: leave as is). Small nets train fastest on one
+    thread when other processes (loader workers, renderers) share the cores: a parallel op then
+    waits for a descheduled thread at every layer."""
+    previous = torch.get_num_threads()
+    if threads > 0:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 def make_loader(dataset: FrameDataset, batch_size: int, shuffle: bool, num_workers: int, seed: int = 0) -> DataLoader:
     generator = torch.Generator().manual_seed(seed)
     return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
@@ -180,9 +195,10 @@ def train_model(config: TrainConfig) -> Path:
     trainer = make_trainer(config, config.max_epochs, [recorder, stopper, last], run_dir)
     resume = run_dir / "checkpoints" / "last.ckpt"
     started = time.perf_counter()
-    trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed),
-                make_loader(val_set, config.batch_size, False, config.num_workers),
-                ckpt_path=str(resume) if resume.exists() else None, weights_only=True)
+    with torch_threads(config.threads):
+        trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed),
+                    make_loader(val_set, config.batch_size, False, config.num_workers),
+                    ckpt_path=str(resume) if resume.exists() else None, weights_only=True)
     if trainer.interrupted:  # Lightning swallows Ctrl-C; the finished epochs are in last.ckpt
         raise KeyboardInterrupt
     if recorder.best_epoch < 0:

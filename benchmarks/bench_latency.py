@@ -1,0 +1,247 @@
+"""Per-frame latency of NetEmb at the paper's input size, batch 1, 2 threads: eager PyTorch, a plain
+ONNX export, and the deployed path, against this machine's roofline bound measured in the same run.
+
+    python benchmarks/bench_latency.py [--rounds 7] [--iters 20]
+
+Prints (all times are the lowest per-round median, rounds interleaved so load bursts hit every
+variant alike):
+
+- eager PyTorch, plain ONNX Runtime (float32 graph on preprocessed tensors) and the deployed path
+  (what `fusionnav export RUN --onnx` writes for 640x360 frames: preprocessing in the graph, 8-bit
+  weights in the large fully connected layers) on raw frames;
+- the roofline bound: max(FLOPs / matrix-multiply peak, weight bytes / copy bandwidth), with the
+  peak (float32 2048^3 matmul) and the bandwidth (bytes read + written per second copying 512 MiB)
+  measured here, in the same interleaved rounds;
+- the loop's own overhead per frame: decoding two sensor_msgs/Image messages, preprocessing (the
+  deployed graph on raw frames minus the same graph on ready tensors), and building the command
+  (clamp, Eq. 9, a geometry_msgs/Twist serialized when ROS is installed, else the serial line);
+- the deployed path's max |onnx - torch| on the dataset's frames, for a net whose fully connected
+  layers were fitted to the dataset's labels (see `make_run`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+
+FRAME_HW = (360, 640)  # a D415 mode; 4x the net's 90x160 input in both directions
+TARGETS = {"bound_ratio": 1.3, "speedup_vs_eager": 3.0, "max_error_radps": 1e-3, "overhead_share": 0.15}
+
+
+def timed(fn, iters: int) -> float:
+    """Median seconds per call over `iters` calls."""
+    samples = []
+    for _ in range(iters):
+        start = time.perf_counter()
+        fn()
+        samples.append(time.perf_counter() - start)
+    return float(np.median(samples))
+
+
+def interleaved(variants: dict, rounds: int) -> dict:
+    """Lowest per-round median of each variant `name: (fn, calls per round)`, the variants taking
+    turns within every round so that a burst of load elsewhere hits all of them alike."""
+    for fn, _ in variants.values():  # warm up: first calls allocate and pick kernels
+        for _ in range(3):
+            fn()
+    best = {name: float("inf") for name in variants}
+    for _ in range(rounds):
+        for name, (fn, iters) in variants.items():
+            best[name] = min(best[name], timed(fn, iters))
+    return best
+
+
+def machine_variants() -> tuple[dict, dict]:
+    """Work done and timed calls for the matrix-multiply peak (float32 2048^3) and the copy bandwidth
+    (an array larger than the caches; bytes read + written)."""
+    n = 2048
+    a, b = torch.rand(n, n), torch.rand(n, n)
+    source = np.ones(512 * 2 ** 20 // 4, dtype=np.float32)
+    target = np.empty_like(source)
+    work = {"matmul_flop": 2 * n ** 3, "copy_bytes": 2 * source.nbytes}
+    return work, {"matmul_flop": (lambda: torch.mm(a, b), 3), "copy_bytes": (lambda: np.copyto(target, source), 2)}
+
+
+def model_flops(model, color, depth) -> int:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter, torch.inference_mode():
+        model(color, depth)
+    return int(counter.get_total_flops())
+
+
+def make_run(root: Path):
+    """A NetEmb run at the reference sizes, and a dataset of 640x360 frames for the parity check.
+
+    Training all of NetEmb would take this benchmark minutes, so the trunks keep their seeded
+    random weights and only the fully connected layers (the ones that get 8-bit weights) are
+    fitted to the dataset's labels: their activations and outputs then vary with the image as a
+    trained net's do, and the parity error is measured where it matters.
+    """
+    from fusionnav.data.episodes import list_episodes
+    from fusionnav.data.synthetic import write_synthetic_dataset
+    from fusionnav.data.transforms import InputConfig, preprocess
+    from fusionnav.models import build_model, make_config
+    from fusionnav.train.checkpoint import save_weights, write_json_atomic
+
+    data = write_synthetic_dataset(root / "data", episodes=2, frames_per_episode=16, height=FRAME_HW[0],
+                                   width=FRAME_HW[1])
+    torch.manual_seed(0)
+    config, input_config = make_config("netemb"), InputConfig()
+    model = build_model(config).eval()
+    episodes = list_episodes(data)
+    frames = [(np.array(e.color[i]), np.array(e.depth[i])) for e in episodes for i in range(len(e))]
+    labels = torch.tensor(np.concatenate([e.angular_velocity_radps for e in episodes]), dtype=torch.float32)
+    inputs = [preprocess(c, d, 0.001, input_config) for c, d in frames]
+    with torch.no_grad():
+        color_features = model.color_trunk(torch.stack([i[0] for i in inputs]))
+        depth_features = model.depth_trunk(torch.stack([i[1] for i in inputs]))
+    fitted = [*model.color_embed.parameters(), *model.depth_embed.parameters(), *model.head.parameters()]
+    optimizer = torch.optim.Adam(fitted, lr=1e-4)
+    for _ in range(60):
+        pick = torch.randint(0, len(labels), (16,))
+        predicted = model.head(model.fuse(color_features[pick], depth_features[pick])).squeeze(-1)
+        loss = torch.nn.functional.mse_loss(predicted, labels[pick])
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    run = root / "run"
+    run.mkdir()
+    save_weights(model, run / "model.safetensors")
+    write_json_atomic(run / "config.json", {
+        "status": "complete", "model": config.to_json(), "input": input_config.to_json(), "modality": "fused",
+        "data": {"root": str(data), "split": {"test": [e.name for e in episodes]}}})
+    return run, frames
+
+
+def ros_twist_publisher():
+    """A function that builds and serializes a geometry_msgs/Twist, or None without ROS."""
+    try:
+        from fusionnav.ros.env import import_ros
+
+        twist_class = import_ros("geometry_msgs.msg").Twist
+    except Exception:  # no ROS on this machine: the serial line stands in
+        return None
+
+    def publish(command):
+        message = twist_class()
+        message.linear.x = command.linear_velocity_mps
+        message.angular.z = command.angular_velocity_radps
+        message.serialize(io.BytesIO())
+
+    return publish
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--iters", type=int, default=20)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(2)
+
+    from fusionnav.data.transforms import preprocess
+    from fusionnav.policy import Policy
+    from fusionnav.robot.loop import ControlLoop
+    from fusionnav.robot.onnx_policy import OnnxPolicy, export_onnx
+    from fusionnav.ros.images import color_image_fields, color_to_rgb, depth_image_fields, depth_to_millimetres
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        run, frames = make_run(root)
+        reference = Policy.from_run(run)
+        model = reference.model
+        color_t, depth_t = (t[None] for t in preprocess(*frames[0], 0.001, reference.input_config))
+        plain = export_onnx(run, root / "plain.onnx", frames=8, quantize=False, preprocess_in_graph=False)
+        deployed = export_onnx(run, root / "deployed.onnx", frames=8)
+        deployed_tensors = export_onnx(run, root / "deployed_tensors.onnx", frames=8, preprocess_in_graph=False)
+        if not deployed.quantized or not deployed.raw_frames or not deployed_tensors.quantized:
+            print(f"note: the deployed export is not the expected one: {deployed.format()}", file=sys.stderr)
+        plain_session = OnnxPolicy(plain.path).session
+        deployed_policy = OnnxPolicy(deployed.path)
+        tensor_session = OnnxPolicy(deployed_tensors.path).session
+        tensor_feeds = {"color": color_t.numpy(), "depth": depth_t.numpy()}
+        color, depth = frames[0]
+
+        color_msg = SimpleNamespace(**color_image_fields(color, "rgb8"))
+        depth_msg = SimpleNamespace(**depth_image_fields(depth, "16UC1"))
+        loop = ControlLoop(None, None, None)
+        publish = ros_twist_publisher()
+        if publish is None:
+            def publish(command):  # the serial driver's line, without the port
+                return f"V 1 {command.left_wheel_radps:.4f} {command.right_wheel_radps:.4f}\n".encode("ascii")
+            publish_what = "serial line"
+        else:
+            publish_what = "geometry_msgs/Twist"
+
+        def eager():
+            with torch.inference_mode():
+                model(color_t, depth_t)
+
+        work, machine = machine_variants()
+        n = args.iters
+        times = interleaved({
+            "eager": (eager, n),
+            "onnx_plain": (lambda: plain_session.run(None, tensor_feeds), n),
+            "deployed": (lambda: deployed_policy(color, depth, 0.001), n),
+            "deployed_model": (lambda: tensor_session.run(None, tensor_feeds), n),
+            "decode": (lambda: (color_to_rgb(color_msg), depth_to_millimetres(depth_msg)), n),
+            "publish": (lambda: publish(loop.command_for(0.3)), n),
+            **machine,
+        }, args.rounds)
+        errors = [abs(deployed_policy(c, d, 0.001) - reference(c, d, 0.001)) for c, d in frames]
+
+    flops = model_flops(model, color_t, depth_t)
+    weight_bytes = sum(p.numel() * p.element_size() for p in model.parameters())
+    peak = work["matmul_flop"] / times.pop("matmul_flop")
+    bandwidth = work["copy_bytes"] / times.pop("copy_bytes")
+    bound = max(flops / peak, weight_bytes / bandwidth)
+    preprocess_s = max(0.0, times["deployed"] - times["deployed_model"])
+    overhead_s = times["decode"] + preprocess_s + times["publish"]
+    ms = {k: v * 1e3 for k, v in times.items()}
+    figures = {
+        "bound_ratio": times["deployed"] / bound,
+        "speedup_vs_eager": times["eager"] / times["deployed"],
+        "max_error_radps": max(errors),
+        "overhead_share": overhead_s / times["deployed_model"],
+    }
+    passed = {
+        "bound_ratio": figures["bound_ratio"] <= TARGETS["bound_ratio"],
+        "speedup_vs_eager": figures["speedup_vs_eager"] >= TARGETS["speedup_vs_eager"],
+        "max_error_radps": figures["max_error_radps"] <= TARGETS["max_error_radps"],
+        "overhead_share": figures["overhead_share"] <= TARGETS["overhead_share"],
+    }
+    mark = {True: "ok", False: "MISSED"}
+    print(f"NetEmb, input 3x90x160 + 1x90x160, batch 1, {torch.get_num_threads()} threads; "
+          f"frames {FRAME_HW[1]}x{FRAME_HW[0]}; best of {args.rounds} rounds x {args.iters} calls (median)")
+    print(f"machine: matmul peak {peak / 1e9:.0f} GFLOP/s, copy bandwidth {bandwidth / 1e9:.1f} GB/s (read + write)")
+    print(f"net: {flops / 1e9:.3f} GFLOP, {weight_bytes / 1e6:.1f} MB float32 weights -> roofline bound "
+          f"{bound * 1e3:.2f} ms ({'compute' if flops / peak >= weight_bytes / bandwidth else 'memory'} bound)")
+    print(f"eager PyTorch            {ms['eager']:7.2f} ms   {times['eager'] / bound:5.2f}x bound")
+    print(f"ONNX Runtime, plain      {ms['onnx_plain']:7.2f} ms   {times['onnx_plain'] / bound:5.2f}x bound")
+    print(f"deployed, raw frames     {ms['deployed']:7.2f} ms   {figures['bound_ratio']:5.2f}x bound "
+          f"(target <= {TARGETS['bound_ratio']}: {mark[passed['bound_ratio']]}); "
+          f"{figures['speedup_vs_eager']:.2f}x faster than eager (target >= {TARGETS['speedup_vs_eager']:g}: "
+          f"{mark[passed['speedup_vs_eager']]})")
+    print(f"deployed, model only     {ms['deployed_model']:7.2f} ms   (same graph on ready tensors)")
+    print(f"parity: max |deployed - torch| {figures['max_error_radps']:.2e} rad/s on {len(errors)} dataset frames "
+          f"(target <= {TARGETS['max_error_radps']:g}: {mark[passed['max_error_radps']]})")
+    print(f"loop overhead per frame: decode {ms['decode']:.3f} ms + preprocess {preprocess_s * 1e3:.3f} ms + "
+          f"command/{publish_what} {ms['publish']:.3f} ms = {overhead_s * 1e3:.3f} ms, "
+          f"{figures['overhead_share']:.1%} of model time (target <= {TARGETS['overhead_share']:.0%}: "
+          f"{mark[passed['overhead_share']]})")
+    print(json.dumps({"times_ms": ms, "bound_ms": bound * 1e3, **figures, "passed": passed}))
+    return 0 if all(passed.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,238 @@
+"""`fusionnav drive` (the policy on a robot without ROS) and `fusionnav export` (ONNX)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import signal
+import sys
+import threading
+
+from fusionnav.errors import UserError
+
+EMULATOR_PORT = "emulator"
+
+
+def register(subparsers, formatter_class) -> None:
+    drive = subparsers.add_parser(
+        "drive", help="run a policy on the robot directly: RealSense camera (or a replay) -> Arduino base",
+        description="Run a trained policy in a fixed-rate control loop: newest color + depth pair -> policy -> "
+                    "clamped angular velocity -> wheel velocities (Eq. 9) -> the Arduino base in firmware/ over "
+                    "serial. A watchdog stops the base when frames are stale, the output is not finite or the base "
+                    "stops answering. Ctrl-C or SIGTERM stops the base and exits.", formatter_class=formatter_class)
+    drive.add_argument("run", metavar="RUN", help="run directory (torch) or an exported .onnx file (ONNX Runtime)")
+    source = drive.add_argument_group("frame source")
+    source.add_argument("--replay", metavar="DATA", help="replay the episodes of a dataset instead of the camera")
+    source.add_argument("--episode", help="with --replay: only this episode")
+    source.add_argument("--speed", type=float, default=1.0, help="with --replay: playback speed factor")
+    source.add_argument("--camera-size", type=_size, default="360x640", metavar="HxW",
+                        help="RealSense color and depth resolution (a whole multiple of the net's input is fastest)")
+    source.add_argument("--fps", type=int, default=30, help="RealSense frame rate")
+    source.add_argument("--camera-serial", metavar="SERIAL", help="serial number of the RealSense to use; none: the first one found")
+    base = drive.add_argument_group("base")
+    base.add_argument("--port", default="/dev/ttyACM0",
+                      help=f"serial port of the Arduino base, or '{EMULATOR_PORT}' for a simulated one on a pty")
+    base.add_argument("--ack-timeout", type=float, default=0.05, metavar="S",
+                      help="seconds to wait for the base's acknowledgement")
+    add_loop_arguments(drive)
+    drive.set_defaults(func=run_drive)
+
+    export = subparsers.add_parser(
+        "export", help="export a trained run to ONNX and check it against torch",
+        description="Export RUN's net to ONNX (with preprocessing inside the graph when the frame size allows) "
+                    "and verify it against torch on real frames of a dataset; the file is written only if every "
+                    "output is within the tolerance.", formatter_class=formatter_class)
+    export.add_argument("run", metavar="RUN", help="run directory")
+    export.add_argument("--onnx", action="store_true", help="export to ONNX (the only format so far)")
+    export.add_argument("--out", metavar="FILE", help="output file; none: RUN/model.onnx")
+    export.add_argument("--data", metavar="DATA", help="dataset for the parity frames; none: the test split of the dataset the run was trained on")
+    export.add_argument("--frames", type=int, default=16, help="how many dataset frames to check")
+    export.add_argument("--no-quantize", action="store_true", help="keep float32 weights in every layer")
+    export.add_argument("--tolerance", type=float, default=1e-3, help="largest allowed |onnx - torch|, rad/s")
+    export.set_defaults(func=run_export)
+
+
+LOOP_DEFAULTS = {"rate": 5.0, "linear_velocity": 0.1, "max_angular_velocity": 1.0, "frame_timeout": 0.5,
+                 "wheel_radius": 0.035, "half_track": 0.115}
+
+
+def add_loop_arguments(parser, ros_params: bool = False) -> None:
+    """The control-loop options `drive` and `ros node` share; with `ros_params`, an option not given
+    falls back to the node's private ROS parameter of the same name (`--max-angular-velocity` -> `~max_angular_velocity`)."""
+    group = parser.add_argument_group("control loop")
+
+    def option(flag, help_text, **kwargs):
+        name = flag[2:].replace("-", "_")
+        if name in LOOP_DEFAULTS:
+            if ros_params:
+                kwargs["default"] = argparse.SUPPRESS
+                help_text += f" (default {LOOP_DEFAULTS[name]:g}, or the ROS param ~{name})"
+            else:
+                kwargs["default"] = LOOP_DEFAULTS[name]
+        group.add_argument(flag, help=help_text, **kwargs)
+
+    option("--modality", "zero an input at run time (sensor-failure test); none: the run's own",
+           choices=("fused", "color", "depth"))
+    option("--rate", "control rate, Hz", type=float)
+    option("--linear-velocity", "fixed forward speed, m/s", type=float)
+    option("--max-angular-velocity", "angular velocity bound, rad/s", type=float)
+    option("--frame-timeout", "frames older than this stop the base, s", type=float)
+    option("--wheel-radius", "wheel radius R, m", type=float)
+    option("--half-track", "half the wheel track L, m", type=float)
+    option("--duration", "stop after this many seconds; none: run until stopped", type=float)
+    option("--stats", "print frame->command latency p50/p99 and missed deadlines at the end", action="store_true")
+
+
+def add_ros_node_parser(commands, formatter_class) -> None:
+    """`fusionnav ros node RUN`, added to the `ros` command group by fusionnav.ros.cli."""
+    from fusionnav.ros.topics import DEFAULT_COLOR_TOPIC, DEFAULT_COMMAND_TOPIC, DEFAULT_DEPTH_TOPIC
+
+    node = commands.add_parser(
+        "node", help="run a policy on a robot over ROS 1: camera topics in, /cmd_vel out",
+        description="A ROS 1 node running the control loop of 'fusionnav drive': it synchronizes the color and "
+                    "aligned depth topics, runs the policy on the newest pair at a fixed rate and publishes "
+                    "geometry_msgs/Twist on the command topic (and, if asked, [left, right] wheel velocities in "
+                    "rad/s as std_msgs/Float32MultiArray). Options not given fall back to the node's private ROS "
+                    "parameters of the same name (e.g. 'rosparam set /fusionnav_node/rate 5'). A zero Twist "
+                    "goes out when frames go stale, the output is not finite, and on every exit.",
+        formatter_class=formatter_class)
+    node.add_argument("run", metavar="RUN", help="run directory (torch) or an exported .onnx file (ONNX Runtime)")
+    topics = node.add_argument_group("topics")
+    for flag, default, what in (("--color-topic", DEFAULT_COLOR_TOPIC, "sensor_msgs/Image rgb8 or bgr8"),
+                                ("--depth-topic", DEFAULT_DEPTH_TOPIC, "sensor_msgs/Image 16UC1 mm or 32FC1 m, aligned to color"),
+                                ("--cmd-vel-topic", DEFAULT_COMMAND_TOPIC, "geometry_msgs/Twist out"),
+                                ("--wheel-velocities-topic", "", "std_msgs/Float32MultiArray [left, right] rad/s out; '' for none")):
+        name = flag[2:].replace("-", "_")
+        topics.add_argument(flag, default=argparse.SUPPRESS, metavar="TOPIC",
+                            help=f"{what} (default {default!r}, or the ROS param ~{name})")
+    topics.add_argument("--slop", type=float, default=argparse.SUPPRESS,
+                        help="largest color/depth stamp difference of a pair, s (default 0.02, or ~slop)")
+    topics.add_argument("--queue-size", type=int, default=argparse.SUPPRESS,
+                        help="messages per topic the synchronizer holds (default 10, or ~queue_size)")
+    topics.add_argument("--node-name", default="fusionnav_node", help="ROS node name")
+    add_loop_arguments(node, ros_params=True)
+    node.set_defaults(func=run_ros_node)
+
+
+def loop_parts_from(args):
+    """(LoopConfig, DiffDrive) from the shared options."""
+    from fusionnav.robot.kinematics import DiffDrive
+    from fusionnav.robot.loop import LoopConfig
+
+    try:
+        config = LoopConfig(rate_hz=args.rate, linear_velocity_mps=args.linear_velocity,
+                            max_angular_velocity_radps=args.max_angular_velocity, frame_timeout_s=args.frame_timeout)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    return config, DiffDrive(args.wheel_radius, args.half_track)
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever sys.stderr is at the time (rospy and test harnesses swap it)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value):
+        pass
+
+
+def log_to_stderr() -> None:
+    """Show the runtime's log lines (watchdog stops and resumes) on stderr, once per process.
+
+    Only fusionnav's logger gets the handler: rospy's chatter stays in its own log files.
+    """
+    logger = logging.getLogger("fusionnav")
+    if not any(isinstance(h, _StderrHandler) for h in logger.handlers):
+        handler = _StderrHandler()
+        handler.setFormatter(logging.Formatter("fusionnav: %(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
+@contextlib.contextmanager
+def stop_on_sigterm():
+    """An event set by SIGTERM, so `kill PID` ends the loop like Ctrl-C does: base stopped first."""
+    stop = threading.Event()
+    try:
+        previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
+    except ValueError:  # not the main thread: nothing to install
+        previous = None
+    try:
+        yield stop
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        height, width = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} must look like HEIGHTxWIDTH, e.g. 360x640") from None
+    return height, width
+
+
+def run_drive(args) -> int:
+    from fusionnav.policy import load_policy
+    from fusionnav.robot.loop import ControlLoop
+
+    log_to_stderr()
+    config, drive = loop_parts_from(args)
+    policy = load_policy(args.run, args.modality)
+    with contextlib.ExitStack() as stack:
+        source = stack.enter_context(contextlib.closing(_open_source(args)))
+        port = args.port
+        if port == EMULATOR_PORT:
+            from fusionnav.robot.base_emulator import EmulatedBase
+
+            port = stack.enter_context(EmulatedBase()).port
+        from fusionnav.robot.serial_base import SerialBase
+
+        base = stack.enter_context(contextlib.closing(SerialBase(port, ack_timeout_s=args.ack_timeout)))
+        stop = stack.enter_context(stop_on_sigterm())
+        where = f"replay of {args.replay}" if args.replay else "the RealSense camera"
+        logging.getLogger("fusionnav.robot").info(
+            "driving with %s (%s) from %s at %g Hz, base on %s; Ctrl-C stops", args.run, policy.modality, where,
+            config.rate_hz, args.port)
+        stats = ControlLoop(source, policy, base, drive, config).run(duration_s=args.duration, stop=stop)
+    if args.stats:
+        print(stats.format())
+    return 0
+
+
+def _open_source(args):
+    if args.replay:
+        from fusionnav.robot.frames import ReplayFrameSource
+
+        return ReplayFrameSource(args.replay, episode=args.episode, speed=args.speed)
+    from fusionnav.robot.realsense import RealSenseSource
+
+    height, width = args.camera_size
+    return RealSenseSource(width=width, height=height, fps=args.fps, serial_number=args.camera_serial)
+
+
+def run_ros_node(args) -> int:
+    from fusionnav.robot.ros_node import run_node
+
+    log_to_stderr()
+    flags = {k: v for k, v in vars(args).items() if k not in ("run", "node_name", "duration", "stats", "func")}
+    with stop_on_sigterm() as stop:
+        stats = run_node(args.run, flags, node_name=args.node_name, duration_s=args.duration, stop=stop)
+    if args.stats:
+        print(stats.format())
+    return 0
+
+
+def run_export(args) -> int:
+    from fusionnav.robot.onnx_policy import export_onnx
+
+    if not args.onnx:
+        raise UserError("choose an export format: --onnx")
+    report = export_onnx(args.run, out_path=args.out, data_dir=args.data, frames=args.frames,
+                         quantize=not args.no_quantize, tolerance_radps=args.tolerance)
+    print(report.format())
+    return 0

@@ -1,0 +1,57 @@
+"""The watchdog: decides, every control period, whether the base may move.
+
+It stops the base (the loop sends zero velocity that same period) when the newest frame pair is
+older than `frame_timeout_s`, when the policy's output is not a finite number, or when the base
+stopped acknowledging commands; it lets the base move again as soon as the cause clears. It logs
+one line when it stops the base and one when it resumes, not one per period.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+from fusionnav.robot.frames import Frame
+
+log = logging.getLogger("fusionnav.robot")
+
+NO_FRAMES = "no_frames"
+STALE_FRAMES = "stale_frames"
+BAD_OUTPUT = "bad_output"
+BASE_SILENT = "base_silent"
+
+
+class Watchdog:
+    def __init__(self, frame_timeout_s: float = 0.5):
+        if frame_timeout_s <= 0:
+            raise ValueError(f"frame timeout must be positive, got {frame_timeout_s}")
+        self.frame_timeout_s = frame_timeout_s
+        self.fault: str | None = NO_FRAMES  # the kind of fault in force, None while the base may move
+        self.stops = 0  # how many times the watchdog stopped a moving base
+
+    def check_frame(self, frame: Frame | None, now_s: float) -> tuple[str, str] | None:
+        """(kind, message) if this frame must not drive the base, else None."""
+        if frame is None:
+            return NO_FRAMES, "no frames have arrived yet"
+        age_s = now_s - frame.timestamp_s
+        if age_s > self.frame_timeout_s:
+            return STALE_FRAMES, f"the newest frames are {age_s:.2f} s old (timeout {self.frame_timeout_s:g} s)"
+        return None
+
+    @staticmethod
+    def check_output(angular_velocity_radps: float) -> tuple[str, str] | None:
+        if not math.isfinite(angular_velocity_radps):
+            return BAD_OUTPUT, f"the policy returned {angular_velocity_radps} rad/s"
+        return None
+
+    def update(self, fault: tuple[str, str] | None) -> None:
+        """Record this period's verdict and log a line on each change between moving and stopped."""
+        kind = fault[0] if fault else None
+        if kind == self.fault:
+            return
+        if kind is None:
+            log.info("watchdog: driving (frames fresh, output finite, base answering)")
+        else:
+            self.stops += self.fault is None
+            log.warning("watchdog: base stopped, %s", fault[1])
+        self.fault = kind

@@ -1,0 +1,185 @@
+"""`fusionnav sim record`, `fusionnav sim show` and `fusionnav navigate`: thin wrappers of the library."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+from fusionnav.errors import UserError
+
+WORLD_HELP = """\
+worlds:
+  known     office corridors: 1.4-2.2 m wide, 90-degree turns, boxes, bins, chairs,
+            people standing or walking across
+  unknown   narrow lab lanes: 1.1-1.4 m wide, 25-50-degree bends, benches, cones,
+            carts, stools, drums, balls (nothing from the known family)
+  Change how worlds are drawn with --world-param KEY=VALUE (repeatable); ranges take
+  LOW,HIGH. Keys: length_m, width_m, turns, turn_angle_deg, min_segment_m,
+  obstacle_density_per_m, obstacle_spacing_m, obstacle_kinds, walker_fraction,
+  walker_speed_mps, min_gap_m, start_clear_m, goal_clear_m, wall_height_m,
+  light_intensity, start_heading_jitter_deg, start_lateral_jitter_m.
+  Seeds below 1,000,000 are for recording, seeds from 1,000,000 up for trials."""
+
+
+def _describe(text: str, *blocks: str) -> str:
+    """A --help description: `text` wrapped to the terminal's usual width, then preformatted blocks."""
+    return "\n\n".join([textwrap.fill(text, 88), *blocks])
+
+
+def _add_world_flags(parser, default_width: int = 424, default_height: int = 240) -> None:
+    parser.add_argument("--family", default="known", help="world family: known or unknown")
+    parser.add_argument("--world-param", action="append", default=[], metavar="KEY=VALUE",
+                        help="change a world parameter, e.g. length_m=6 or width_m=1.2,1.6 (repeatable)")
+    parser.add_argument("--width", type=int, default=default_width, help="camera image width (pixels)")
+    parser.add_argument("--height", type=int, default=default_height, help="camera image height (pixels)")
+    parser.add_argument("--ideal-sensor", action="store_true",
+                        help="switch off every sensor trait (range limits, noise, edge holes, exposure)")
+
+
+def _settings(args):
+    from fusionnav.sim.camera import CameraParams, SensorParams
+    from fusionnav.sim.worlds import check_family, parse_overrides, world_params
+
+    check_family(args.family)
+    params = world_params(args.family, parse_overrides(args.world_param))
+    camera = CameraParams(width=args.width, height=args.height)
+    sensor = SensorParams.ideal() if args.ideal_sensor else SensorParams()
+    return params, camera, sensor
+
+
+def register(subparsers, formatter_class) -> None:
+    sim = subparsers.add_parser(
+        "sim", help="simulator: record demonstrations, look at a world",
+        description=_describe("The simulated robot, D415 camera and worlds (DESIGN.md section 6).", WORLD_HELP),
+        formatter_class=formatter_class)
+    sim_commands = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
+    sim_commands.required = True
+
+    record = sim_commands.add_parser(
+        "record", help="record demonstrations into a dataset directory",
+        description=_describe(
+            "Record one episode per world: the demonstrator drives from the start to the goal line at 5 Hz and "
+            "0.1 m/s, with noise injection, and every frame stores colour, depth (uint16 mm) and the "
+            "demonstrator's angular velocity. Rerunning into the same --out keeps finished episodes and "
+            "re-records interrupted ones.", WORLD_HELP,
+            "example:\n  fusionnav sim record --family known --episodes 40 --out data --workers 2"),
+        formatter_class=formatter_class)
+    record.add_argument("--episodes", type=int, required=True, help="how many episodes (one world each)")
+    record.add_argument("--out", required=True, help="dataset directory to create or add to")
+    record.add_argument("--seed-start", type=int, default=0, help="world seed of the first episode")
+    record.add_argument("--workers", type=int, default=1, help="recording processes")
+    record.add_argument("--noise-probability", type=float, default=0.04,
+                        help="chance per control step that the demonstrator's command is perturbed for a moment "
+                             "(labels stay clean); 0 switches noise injection off")
+    _add_world_flags(record)
+    record.add_argument("--no-progress", action="store_true", help="no progress bar")
+    record.set_defaults(func=run_record)
+
+    show = sim_commands.add_parser(
+        "show", help="draw a world: map with the route, and what the camera sees at the start",
+        description=_describe(
+            "Write one PNG: the world's top-down map with walls, obstacles, walkers, start, goal line and the "
+            "demonstrator's route, next to the colour and depth images from the start pose.", WORLD_HELP,
+            "example:\n  fusionnav sim show --family unknown --seed 1000003 --out world.png"),
+        formatter_class=formatter_class)
+    show.add_argument("--seed", type=int, default=0, help="world seed")
+    show.add_argument("--out", required=True, help="PNG file to write")
+    _add_world_flags(show)
+    show.set_defaults(func=run_show)
+
+    navigate = subparsers.add_parser(
+        "navigate", help="closed-loop trials of a trained policy in simulated worlds",
+        description=_describe(
+            "Drive a trained policy in --trials seeded worlds (seeds from 1,000,000 up, never used for recording) "
+            "at 5 Hz through the robot's kinematics. A trial succeeds when the robot crosses the goal line "
+            "without touching anything before its time limit. Writes trials.json (success rate with a 95% Wilson "
+            "interval, every trial with its path), trials.csv and paths.png (paths over the world maps).",
+            WORLD_HELP,
+            "examples:\n  fusionnav navigate runs/netemb --family unknown --trials 20 --modality depth\n"
+            "  fusionnav navigate --demonstrator --family known --trials 100 --out demo-check"),
+        formatter_class=formatter_class)
+    navigate.add_argument("run", nargs="?", metavar="RUN", help="run directory of a trained net, or an exported .onnx")
+    navigate.add_argument("--demonstrator", action="store_true",
+                          help="drive the demonstrator instead of a net (it sees the true geometry): a check of the "
+                               "worlds and the harness")
+    navigate.add_argument("--trials", type=int, default=10, help="how many trials (one world each)")
+    navigate.add_argument("--modality", default="fused",
+                          help="fused, or color / depth to zero the other input at run time (a failed sensor)")
+    navigate.add_argument("--out", metavar="DIR", help="results directory; without it, RUN/navigate/FAMILY-MODALITY")
+    navigate.add_argument("--seed-start", type=int, default=1_000_000, help="world seed of the first trial")
+    navigate.add_argument("--time-limit-factor", type=float, default=1.5,
+                          help="time limit = this x the demonstrator route's duration + 10 s")
+    navigate.add_argument("--plot-trials", type=int, default=12, help="how many trials paths.png draws")
+    _add_world_flags(navigate)
+    navigate.add_argument("--no-progress", action="store_true", help="no progress bar")
+    navigate.set_defaults(func=run_navigate)
+
+
+def run_record(args) -> int:
+    from fusionnav.sim.demonstrator import DemonstratorParams
+    from fusionnav.sim.record import check_recording_seeds, record_dataset
+
+    params, camera, sensor = _settings(args)
+    check_recording_seeds(args.seed_start, args.episodes)
+    demonstrator = DemonstratorParams(noise_probability=args.noise_probability)
+    summary = record_dataset(args.out, args.family, args.episodes, args.seed_start, args.workers, params, camera,
+                             sensor, demonstrator=demonstrator, progress=not args.no_progress)
+    outcomes = ", ".join(f"{count} {name}" for name, count in sorted(summary.outcomes.items()))
+    print(f"recorded {len(summary.episodes)} {args.family} episodes ({summary.frames} frames; {outcomes}) "
+          f"into {summary.out_dir} in {summary.seconds:.0f} s")
+    return 0
+
+
+def run_show(args) -> int:
+    import numpy as np
+
+    from fusionnav.sim.camera import DEPTH_SCALE_M, SensorModel
+    from fusionnav.sim.plots import save_world_view
+    from fusionnav.sim.scene import SceneRenderer
+    from fusionnav.sim.worlds import generate_world
+
+    params, camera, sensor = _settings(args)
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise UserError(f"--out must name a .png file, got {out}")
+    world = generate_world(args.family, args.seed, params)
+    with SceneRenderer(world, camera) as renderer:
+        rgb, depth_m = renderer.render(world.start, 0.0)
+    model = SensorModel(sensor, camera.width, camera.height, np.random.default_rng(args.seed))
+    depth = model.depth(depth_m).astype(np.float32) * DEPTH_SCALE_M
+    save_world_view(world, model.color(rgb), depth, out, max_range_m=sensor.max_range_m)
+    summary = world.summary()
+    print(f"{args.family} world {args.seed}: {summary['length_m']} m long, {summary['width_m']} m wide, "
+          f"{summary['turns']} turns, obstacles {summary['obstacles'] or 'none'}, {summary['walkers']} walkers; "
+          f"wrote {out}")
+    return 0
+
+
+def run_navigate(args) -> int:
+    from fusionnav.sim.demonstrator import DemonstratorPolicy
+    from fusionnav.sim.trials import MODALITIES, check_trial_seeds, run_trials
+
+    params, camera, sensor = _settings(args)
+    check_trial_seeds(args.seed_start, args.trials)
+    if args.modality not in MODALITIES:
+        raise UserError(f"unknown modality {args.modality!r}; choose fused, color or depth")
+    if args.demonstrator == bool(args.run):
+        raise UserError("give either a RUN directory or --demonstrator (exactly one)")
+    if args.demonstrator:
+        if not args.out:
+            raise UserError("--demonstrator needs --out DIR for its results")
+        policy, out = DemonstratorPolicy(), Path(args.out)
+    else:
+        from fusionnav.policy import load_policy
+
+        run = Path(args.run)
+        if not run.exists():
+            raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
+        policy = load_policy(run, modality=args.modality)
+        out = Path(args.out) if args.out else (run if run.is_dir() else run.parent) / "navigate" / f"{args.family}-{args.modality}"
+    summary = run_trials(policy, args.family, args.trials, args.seed_start, args.modality, out, params, camera, sensor,
+                         time_limit_factor=args.time_limit_factor, plot_trials=args.plot_trials,
+                         progress=not args.no_progress)
+    print(summary.line())
+    print(f"wrote {', '.join(summary.files.values())}")
+    return 0

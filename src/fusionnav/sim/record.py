@@ -1,0 +1,230 @@
+"""Recording demonstrations in simulation: one episode per seeded world, in the core episode format.
+
+Each episode is the demonstrator driving one world from its start to its goal line at the
+robot's control rate (5 Hz) and fixed linear velocity (0.1 m/s), with noise injection on by
+default. Every frame holds the camera's colour and depth at that moment and, as its label, the
+demonstrator's angular velocity command in effect (what a teleoperated recording over ROS
+would hold). The demonstrator needs no images, so the run is driven first and rendered after:
+the metadata can then say how many frames the episode has and how it ended.
+
+Seeds: recording uses world seeds below `TRIAL_SEED_START` (1,000,000); closed-loop trials use
+seeds from it upwards, so a policy is never tested in a world it was trained in.
+
+Resuming: episodes are named `<family>-s<seed:06d>`. Rerunning into the same directory keeps
+every finished episode, re-records any that an interruption cut short, and refuses to mix
+episodes recorded with other settings.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import shutil
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from fusionnav import __version__
+from fusionnav.data.episodes import DatasetError, Episode, EpisodeMeta, EpisodeWriter, init_dataset
+from fusionnav.errors import UserError
+from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
+from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
+from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
+
+TRIAL_SEED_START = 1_000_000
+
+
+@dataclass(frozen=True)
+class RecordSettings:
+    """Everything that decides an episode besides its seed."""
+
+    family: str = "known"
+    world: WorldParams | None = None  # None: the family's defaults
+    camera: CameraParams = field(default_factory=CameraParams)
+    sensor: SensorParams = field(default_factory=SensorParams)
+    robot: RobotParams = field(default_factory=RobotParams)
+    demonstrator: DemonstratorParams = field(default_factory=DemonstratorParams.recording)
+
+    @property
+    def world_params(self) -> WorldParams:
+        return self.world or world_params(self.family)
+
+    def to_json(self) -> dict:
+        return {"family": self.family, "world_params": self.world_params.to_json(), "camera": self.camera.to_json(),
+                "sensor": self.sensor.to_json(), "robot": self.robot.to_json(),
+                "demonstrator": self.demonstrator.to_json()}
+
+
+def episode_name(family: str, seed: int) -> str:
+    return f"{family}-s{seed:06d}"
+
+
+@dataclass
+class Demonstration:
+    """A demonstrator run before rendering: poses, times and labels of every frame, and how it ended."""
+
+    world: object
+    poses: list
+    times_s: list[float]
+    labels_radps: list[float]  # the demonstrator's command in effect at each frame
+    executed_radps: list[float]  # what the robot was sent (differs while noise is injected)
+    outcome: str
+
+    @property
+    def perturbed_fraction(self) -> float:
+        pairs = list(zip(self.labels_radps, self.executed_radps))
+        return sum(a != b for a, b in pairs) / len(pairs) if pairs else 0.0
+
+
+def drive_demonstrator(world, settings: RecordSettings, seed: int) -> Demonstration:
+    """Drive the demonstrator (with its noise injection) through `world` until the run ends."""
+    robot = SimulatedRobot(world, settings.robot, time_limit_s(world, settings.robot))
+    rng = np.random.default_rng([seed, FAMILIES.index(settings.family), 2])  # streams: 0 world, 1 sensor, 2 noise
+    demonstrator = Demonstrator(world, settings.demonstrator, settings.robot, rng)
+    poses, times, labels, sent = [], [], [], []
+    while robot.status == RUNNING:
+        label, executed = demonstrator.step(robot.pose, robot.time_s)
+        poses.append(robot.pose)
+        times.append(robot.time_s)
+        labels.append(label)
+        sent.append(executed)
+        robot.step(executed)
+    return Demonstration(world, poses, times, labels, sent, robot.status)
+
+
+def _is_complete(path: Path, settings_json: dict) -> bool:
+    """Whether an existing episode is finished; raises if it was recorded with other settings."""
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    extra = meta.get("extra", {})
+    if extra.get("settings") != settings_json:
+        raise UserError(f"{path} was recorded with other settings than this run's; record into a new --out directory")
+    try:
+        return len(Episode(path)) == extra.get("frames")
+    except DatasetError:
+        return False
+
+
+def record_episode(dataset_root: str | Path, seed: int, settings: RecordSettings) -> dict:
+    """Record (or keep, when already complete) the episode of one seed; returns a one-line summary."""
+    from fusionnav.sim.scene import SceneRenderer
+
+    started = time.perf_counter()
+    name = episode_name(settings.family, seed)
+    path = Path(dataset_root) / "episodes" / name
+    settings_json = settings.to_json()
+    if path.exists():
+        if _is_complete(path, settings_json):
+            return {"name": name, "seed": seed, "frames": len(Episode(path)), "outcome": "kept", "seconds": 0.0}
+        shutil.rmtree(path)  # cut short by an interruption: the same seed records it again identically
+    world = generate_world(settings.family, seed, settings.world_params, settings.robot.radius_m)
+    run = drive_demonstrator(world, settings, seed)
+    cam = settings.camera
+    meta = EpisodeMeta(
+        source="sim", environment=name, family=settings.family,
+        color_shape=(cam.height, cam.width, 3), depth_shape=(cam.height, cam.width),
+        depth_scale_m=DEPTH_SCALE_M, intrinsics=cam.intrinsics(),
+        extra={"world_seed": seed, "family": settings.family, "world_params": settings_json["world_params"],
+               "world": world.summary(), "frames": len(run.poses), "outcome": run.outcome,
+               "perturbed_fraction": round(run.perturbed_fraction, 4),
+               "control_hz": settings.robot.control_hz, "settings": settings_json,
+               "fusionnav_version": __version__})
+    sensor = SensorModel(settings.sensor, cam.width, cam.height,
+                         np.random.default_rng([seed, FAMILIES.index(settings.family), 1]))
+    v = settings.robot.linear_velocity_mps
+    with SceneRenderer(world, cam) as renderer, EpisodeWriter(dataset_root, name, meta) as writer:
+        for pose, t, label in zip(run.poses, run.times_s, run.labels_radps):
+            rgb, depth_m = renderer.render(pose, t)
+            writer.append(sensor.color(rgb), sensor.depth(depth_m), label, v, t)
+    return {"name": name, "seed": seed, "frames": len(run.poses), "outcome": run.outcome,
+            "seconds": time.perf_counter() - started}
+
+
+def _record_task(task) -> dict:
+    root, seed, settings = task
+    return record_episode(root, seed, settings)
+
+
+@dataclass
+class RecordSummary:
+    out_dir: Path
+    family: str
+    episodes: list[dict]  # one summary per seed, in seed order
+    seconds: float
+
+    @property
+    def frames(self) -> int:
+        return sum(e["frames"] for e in self.episodes)
+
+    @property
+    def outcomes(self) -> dict:
+        return dict(Counter(e["outcome"] for e in self.episodes))
+
+
+def check_recording_seeds(seed_start: int, episodes: int) -> None:
+    if seed_start < 0 or episodes < 1:
+        raise UserError(f"need --episodes >= 1 and --seed-start >= 0, got {episodes} and {seed_start}")
+    if seed_start + episodes > TRIAL_SEED_START:
+        raise UserError(f"recording seeds must stay below {TRIAL_SEED_START:,} (trial worlds start there); "
+                        f"seeds {seed_start}..{seed_start + episodes - 1} do not")
+
+
+def record_dataset(out_dir: str | Path, family: str = "known", episodes: int = 10, seed_start: int = 0,
+                   workers: int = 1, world: WorldParams | dict | None = None, camera: CameraParams | None = None,
+                   sensor: SensorParams | None = None, robot: RobotParams | None = None,
+                   demonstrator: DemonstratorParams | None = None, progress: bool = True) -> RecordSummary:
+    """Record `episodes` demonstrations in worlds `seed_start`, `seed_start + 1`, ... of `family`.
+
+    `world` is a WorldParams or a dict of overrides of the family's defaults. With `workers` > 1
+    episodes are recorded in that many processes (each renders with one Mesa thread).
+    """
+    check_family(family)
+    check_recording_seeds(seed_start, episodes)
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    params = world if isinstance(world, WorldParams) else world_params(family, world)
+    settings = RecordSettings(family, params, camera or CameraParams(), sensor or SensorParams(),
+                              robot or RobotParams(), demonstrator or DemonstratorParams.recording())
+    params.validate(settings.robot.radius_m)
+    root = init_dataset(out_dir)
+    seeds = list(range(seed_start, seed_start + episodes))
+    started = time.perf_counter()
+    done: list[dict] = []
+    bar = tqdm(total=episodes, unit="episode", desc=f"sim record {family}", disable=not progress)
+    try:
+        if workers == 1:
+            for seed in seeds:
+                done.append(record_episode(root, seed, settings))
+                _advance(bar, done)
+        else:
+            context = multiprocessing.get_context("spawn")
+            previous = os.environ.get("LP_NUM_THREADS")
+            os.environ["LP_NUM_THREADS"] = "1"  # the workers share the cores; one Mesa thread each
+            try:
+                pool = context.Pool(min(workers, episodes))
+            finally:
+                if previous is None:
+                    os.environ.pop("LP_NUM_THREADS")
+                else:
+                    os.environ["LP_NUM_THREADS"] = previous
+            with pool:
+                for result in pool.imap_unordered(_record_task, [(root, s, settings) for s in seeds]):
+                    done.append(result)
+                    _advance(bar, done)
+    finally:
+        bar.close()
+    done.sort(key=lambda e: e["seed"])
+    return RecordSummary(root, family, done, time.perf_counter() - started)
+
+
+def _advance(bar, done: list[dict]) -> None:
+    bar.update(1)
+    bar.set_postfix(frames=sum(e["frames"] for e in done), refresh=False)

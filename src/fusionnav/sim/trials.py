@@ -1,0 +1,236 @@
+"""Closed-loop trials: a policy drives the simulated robot from images, as it would the real one.
+
+Each trial is one world (`family`, seed); the robot starts at the world's start pose, and at
+every control step (5 Hz) the camera's colour and depth go to the policy, whose angular
+velocity drives the wheels through the paper's kinematics at the fixed linear velocity. A trial
+succeeds when the robot crosses the goal line without touching anything before its time limit
+(1.5 times the demonstrator route's duration, plus 10 s).
+
+A policy is any callable `policy(color, depth, depth_scale_m=0.001) -> angular velocity (rad/s)`
+on raw frames: colour (H, W, 3) uint8 RGB, depth (H, W) uint16 (0 = no reading). `modality`
+"color" or "depth" zeroes the other input before the policy sees it, the paper's way of
+simulating a failed sensor. An oracle may also define `sim_reset(world, robot)` and
+`sim_observe(pose, time_s)` to receive the true state (see `DemonstratorPolicy`).
+
+Trial seeds start at `TRIAL_SEED_START` (1,000,000); recording seeds stay below it, so no
+trial world was ever recorded for training.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from fusionnav.errors import UserError
+from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
+from fusionnav.sim.record import TRIAL_SEED_START
+from fusionnav.sim.robot import COLLISION, GOAL, RUNNING, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
+
+MODALITIES = ("fused", "color", "depth")
+CSV_FIELDS = ["seed", "outcome", "success", "collision", "time_s", "time_limit_s", "path_length_m",
+              "route_length_m", "mean_abs_angular_velocity_radps", "nonfinite_commands", "clipped_commands"]
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a success rate (95% for z = 1.96)."""
+    if trials <= 0:
+        return 0.0, 1.0
+    p = successes / trials
+    denom = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass
+class TrialResult:
+    seed: int
+    outcome: str  # goal | collision | timeout
+    time_s: float
+    time_limit_s: float
+    path_length_m: float
+    route_length_m: float  # the demonstrator route's length in this world, for scale
+    mean_abs_angular_velocity_radps: float
+    nonfinite_commands: int  # NaN/inf outputs, driven as 0 rad/s
+    clipped_commands: int  # outputs beyond the robot's angular velocity limit
+    world: dict
+    path: list = field(repr=False)  # [[x, y], ...] metres, one point per control step
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == GOAL
+
+    @property
+    def collision(self) -> bool:
+        return self.outcome == COLLISION
+
+    def row(self) -> dict:
+        raw = {k: v for k, v in asdict(self).items() if k in CSV_FIELDS}
+        return {**raw, "success": int(self.success), "collision": int(self.collision)}
+
+
+@dataclass
+class TrialSummary:
+    family: str
+    modality: str
+    policy: str
+    seed_start: int
+    results: list[TrialResult]
+    settings: dict
+    seconds: float
+    files: dict = field(default_factory=dict)  # what was written: json, csv, paths
+
+    @property
+    def trials(self) -> int:
+        return len(self.results)
+
+    @property
+    def successes(self) -> int:
+        return sum(r.success for r in self.results)
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / self.trials if self.trials else 0.0
+
+    @property
+    def ci95(self) -> tuple[float, float]:
+        return wilson_interval(self.successes, self.trials)
+
+    def count(self, outcome: str) -> int:
+        return sum(r.outcome == outcome for r in self.results)
+
+    def line(self) -> str:
+        low, high = self.ci95
+        return (f"{self.policy} [{self.modality}] in {self.family} worlds: {self.successes}/{self.trials} succeeded "
+                f"({100 * self.success_rate:.0f}%, 95% CI {100 * low:.0f}–{100 * high:.0f}%), "
+                f"{self.count(COLLISION)} collisions, {self.count(TIMEOUT)} timeouts")
+
+    def to_json(self, with_paths: bool = True) -> dict:
+        low, high = self.ci95
+        results = []
+        for r in self.results:
+            entry = {**asdict(r), "success": r.success, "collision": r.collision}
+            if not with_paths:
+                entry.pop("path")
+            results.append(entry)
+        return {"family": self.family, "modality": self.modality, "policy": self.policy,
+                "trials": self.trials, "successes": self.successes, "success_rate": self.success_rate,
+                "ci95": [low, high], "collisions": self.count(COLLISION), "timeouts": self.count(TIMEOUT),
+                "seed_start": self.seed_start, "seconds": round(self.seconds, 2), "settings": self.settings,
+                "results": results}
+
+
+def check_trial_seeds(seed_start: int, trials: int) -> None:
+    if trials < 1:
+        raise UserError(f"--trials must be >= 1, got {trials}")
+    if seed_start < TRIAL_SEED_START:
+        raise UserError(f"trial seeds start at {TRIAL_SEED_START:,} so that no trial world was recorded for "
+                        f"training; got --seed-start {seed_start}")
+
+
+def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_START, modality: str = "fused",
+               out_dir: str | Path | None = None, world: WorldParams | dict | None = None,
+               camera: CameraParams | None = None, sensor: SensorParams | None = None,
+               robot: RobotParams | None = None, time_limit_factor: float = 1.5, policy_name: str | None = None,
+               plot_trials: int = 12, progress: bool = True) -> TrialSummary:
+    """Drive `policy` in worlds `seed_start`, `seed_start + 1`, ... of `family`; see the module docstring.
+
+    With `out_dir`, writes `trials.json` (summary, success rate with Wilson 95% CI, every trial
+    with its path), `trials.csv` (one row per trial) and `paths.png` (the first `plot_trials`
+    trials drawn over their maps).
+    """
+    check_family(family)
+    check_trial_seeds(seed_start, trials)
+    if modality not in MODALITIES:
+        raise UserError(f"unknown modality {modality!r}; choose fused, color or depth")
+    if not time_limit_factor > 0:
+        raise UserError(f"time_limit_factor must be > 0, got {time_limit_factor}")
+    from fusionnav.sim.scene import SceneRenderer
+
+    params = world if isinstance(world, WorldParams) else world_params(family, world)
+    camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
+    params.validate(robot.radius_m)
+    name = policy_name or getattr(policy, "name", None) or type(policy).__name__
+    settings = {"world_params": params.to_json(), "camera": camera.to_json(), "sensor": sensor.to_json(),
+                "robot": robot.to_json(), "time_limit_factor": time_limit_factor}
+    reset, observe = getattr(policy, "sim_reset", None), getattr(policy, "sim_observe", None)
+    started = time.perf_counter()
+    results, plotted = [], []
+    bar = tqdm(range(seed_start, seed_start + trials), unit="trial", desc=f"navigate {family} {modality}",
+               disable=not progress)
+    for seed in bar:
+        w = generate_world(family, seed, params, robot.radius_m)
+        sim = SimulatedRobot(w, robot, time_limit_s(w, robot, time_limit_factor))
+        sensor_model = SensorModel(sensor, camera.width, camera.height,
+                                   np.random.default_rng([seed, FAMILIES.index(family), 1]))
+        if reset:
+            reset(w, robot)
+        blank_color = np.zeros((camera.height, camera.width, 3), dtype=np.uint8)
+        blank_depth = np.zeros((camera.height, camera.width), dtype=np.uint16)
+        commands, nonfinite = [], 0
+        with SceneRenderer(w, camera) as renderer:
+            while sim.status == RUNNING:
+                rgb, depth_m = renderer.render(sim.pose, sim.time_s)
+                color = blank_color if modality == "depth" else sensor_model.color(rgb)
+                depth = blank_depth if modality == "color" else sensor_model.depth(depth_m)
+                if observe:
+                    observe(sim.pose, sim.time_s)
+                command = float(policy(color, depth, depth_scale_m=DEPTH_SCALE_M))
+                if not math.isfinite(command):
+                    nonfinite += 1
+                    command = 0.0
+                commands.append(command)
+                sim.step(command)
+        path = np.round(sim.path_array(), 4)
+        results.append(TrialResult(
+            seed=seed, outcome=sim.status, time_s=round(sim.time_s, 3), time_limit_s=round(sim.time_limit_s, 3),
+            path_length_m=round(sim.distance_m, 4), route_length_m=round(w.plan(robot.radius_m).route_length_m, 4),
+            mean_abs_angular_velocity_radps=round(float(np.mean(np.abs(commands))) if commands else 0.0, 5),
+            nonfinite_commands=nonfinite, clipped_commands=sim.clipped_commands, world=w.summary(),
+            path=path.tolist()))
+        if len(plotted) < plot_trials:
+            plotted.append((w, path, sim.status, f"seed {seed}: {sim.status} after {sim.time_s:.0f} s"))
+        bar.set_postfix(success=f"{sum(r.success for r in results)}/{len(results)}", refresh=False)
+    bar.close()
+    summary = TrialSummary(family, modality, name, seed_start, results, settings, time.perf_counter() - started)
+    if out_dir is not None:
+        write_trials(summary, out_dir, plotted)
+    return summary
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_trials(summary: TrialSummary, out_dir: str | Path, plotted: list[tuple]) -> dict:
+    """trials.json, trials.csv and paths.png in `out_dir`; returns their paths."""
+    from fusionnav.sim.plots import save_trial_paths
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {"json": out_dir / "trials.json", "csv": out_dir / "trials.csv", "paths": out_dir / "paths.png"}
+    _write_atomic(files["json"], json.dumps(summary.to_json(), indent=1) + "\n")
+    tmp = files["csv"].with_name("trials.csv.tmp")
+    with open(tmp, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        for r in summary.results:
+            writer.writerow(r.row())
+    os.replace(tmp, files["csv"])
+    if plotted:
+        save_trial_paths(plotted, files["paths"], summary.line())
+    else:
+        files.pop("paths")
+    summary.files = {k: str(v) for k, v in files.items()}
+    return summary.files

@@ -1,0 +1,121 @@
+"""`fusionnav drive`: replayed episodes -> policy -> serial base, and every way it can fail."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from conftest import tiny_train_config
+from fusionnav.cli import main
+from fusionnav.data.episodes import list_episodes
+from fusionnav.data.synthetic import write_synthetic_dataset
+from fusionnav.policy import load_policy
+from fusionnav.robot.base_emulator import EmulatedBase
+from fusionnav.robot.frames import ReplayFrameSource
+from fusionnav.robot.loop import ControlLoop, LoopConfig
+from fusionnav.train.trainer import train_model
+
+
+@pytest.fixture(scope="module")
+def robot_data(tmp_path_factory):
+    return write_synthetic_dataset(tmp_path_factory.mktemp("robot") / "data", episodes=3, frames_per_episode=10)
+
+
+@pytest.fixture(scope="module")
+def robot_run(robot_data, tmp_path_factory):
+    return train_model(tiny_train_config(robot_data, tmp_path_factory.mktemp("robot") / "run", max_epochs=1))
+
+
+@pytest.fixture
+def emulator():
+    base = EmulatedBase()
+    yield base
+    base.close()
+
+
+def wheel_lines(emulator):
+    return [line for _, line in emulator.received if line.startswith("V ")]
+
+
+def test_replay_hands_out_frames_at_their_recorded_times(robot_data):
+    now = [0.0]
+    source = ReplayFrameSource(robot_data, episode="toy-001", clock=lambda: now[0])
+    first = source.latest()
+    now[0] = 0.45  # the synthetic episodes are recorded at 5 Hz
+    third = source.latest()
+    now[0] = 10.0
+    last = source.latest()
+    episode = list_episodes(robot_data)[1]
+    assert np.array_equal(first.color, episode.color[0]) and np.array_equal(third.depth, episode.depth[2])
+    assert third.timestamp_s == pytest.approx(0.4) and last.sequence == len(episode) and source.finished
+    assert third.color.flags.writeable
+
+
+def test_drive_replays_episodes_and_sends_the_policys_wheel_velocities(robot_run, robot_data, emulator, capsys):
+    rc = main(["drive", str(robot_run), "--replay", str(robot_data), "--episode", "toy-000", "--speed", "2",
+               "--rate", "25", "--port", emulator.port, "--stats"])
+    assert rc == 0
+    policy = load_policy(robot_run)
+    loop = ControlLoop(None, policy, None, config=LoopConfig())
+    episode = list_episodes(robot_data)[0]
+    expected = set()
+    for color, depth in zip(episode.color, episode.depth):
+        command = loop.command_for(policy(np.array(color), np.array(depth), episode.meta.depth_scale_m))
+        expected.add(f"{command.left_wheel_radps:.4f} {command.right_wheel_radps:.4f}")
+    sent = [line.split(" ", 2)[2] for line in wheel_lines(emulator)]
+    assert len(sent) >= 2 and set(sent) <= expected  # how many frames a period sees depends on the CPU
+    assert emulator.received[-1][1].startswith("S ") and emulator.wheel_radps == (0.0, 0.0)
+    out = capsys.readouterr().out
+    assert "latency p50" in out and "missed 40 ms deadlines" in out
+
+
+def test_drive_ends_with_one_error_line_when_the_serial_port_goes_away(robot_run, robot_data, emulator, capsys):
+    threading.Timer(0.5, emulator.disconnect).start()
+    started = time.monotonic()
+    rc = main(["drive", str(robot_run), "--replay", str(robot_data), "--port", emulator.port])
+    assert rc == 2 and time.monotonic() - started < 5
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("fusionnav: error: serial port") and "is gone" in err[-1]
+    assert wheel_lines(emulator)
+
+
+def test_drive_with_a_missing_model_never_touches_the_base(tmp_path, emulator, capsys):
+    rc = main(["drive", str(tmp_path / "no-such-run"), "--port", emulator.port])
+    assert rc == 2 and "does not exist" in capsys.readouterr().err
+    assert emulator.received == []
+
+
+def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "pyrealsense2", None)
+    assert main(["drive", str(robot_run), "--port", emulator.port]) == 2
+    assert "pip install 'fusionnav[realsense]'" in capsys.readouterr().err
+    assert emulator.received == []
+
+
+def test_drive_without_a_camera_says_no_realsense_camera_found(robot_run, emulator, capsys):
+    pytest.importorskip("pyrealsense2")
+    assert main(["drive", str(robot_run), "--port", emulator.port]) == 2
+    assert "no RealSense camera found" in capsys.readouterr().err
+    assert emulator.received == []
+
+
+def test_sigterm_stops_the_base_and_exits_cleanly(robot_run, robot_data, emulator):
+    process = subprocess.Popen([sys.executable, "-m", "fusionnav.cli", "drive", str(robot_run), "--replay",
+                                str(robot_data), "--port", emulator.port], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not wheel_lines(emulator) and time.monotonic() < deadline and process.poll() is None:
+            time.sleep(0.05)
+        assert wheel_lines(emulator), "drive never sent a wheel command"
+        os.kill(process.pid, signal.SIGTERM)
+        assert process.wait(timeout=10) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert emulator.received[-1][1].startswith("S ") and emulator.wheel_radps == (0.0, 0.0)

@@ -1,0 +1,56 @@
+"""The simulator's commands as a user runs them: outputs where asked, one clear line on bad input."""
+
+import json
+
+import pytest
+
+from fusionnav.cli import main
+
+SMALL = ["--width", "48", "--height", "27", "--world-param", "length_m=5"]
+
+
+def test_sim_show_writes_the_map_and_views(tmp_path, capsys):
+    out = tmp_path / "world.png"
+    assert main(["sim", "show", "--family", "unknown", "--seed", "1000002", "--out", str(out), *SMALL]) == 0
+    assert out.stat().st_size > 20_000
+    assert "unknown world 1000002" in capsys.readouterr().out
+
+
+def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
+    data = tmp_path / "data"
+    assert main(["sim", "record", "--episodes", "2", "--out", str(data), "--no-progress", *SMALL]) == 0
+    assert sorted(p.name for p in (data / "episodes").iterdir()) == ["known-s000000", "known-s000001"]
+    assert "recorded 2 known episodes" in capsys.readouterr().out
+    out = tmp_path / "nav"
+    assert main(["navigate", "--demonstrator", "--trials", "2", "--out", str(out), "--no-progress", *SMALL]) == 0
+    printed = capsys.readouterr().out
+    assert "2/2 succeeded" in printed and "95% CI" in printed
+    assert json.loads((out / "trials.json").read_text())["successes"] == 2
+    assert {p.name for p in out.iterdir()} == {"trials.json", "trials.csv", "paths.png"}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["sim", "record", "--family", "garage", "--episodes", "1", "--out", "{tmp}/d"], "unknown world family 'garage'"),
+    (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--world-param", "width_m=0.3"], "width_m 0.3"),
+    (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--world-param", "height=3"], "unknown world parameter"),
+    (["sim", "show", "--out", "{tmp}/w.jpg"], "must name a .png"),
+    (["navigate", "{tmp}/no-such-run", "--trials", "1"], "does not exist"),
+    (["navigate", "--trials", "1", "--out", "{tmp}/n"], "either a RUN directory or --demonstrator"),
+    (["navigate", "--demonstrator", "--trials", "1", "--out", "{tmp}/n", "--seed-start", "3"], "1,000,000"),
+    (["navigate", "--demonstrator", "--out", "{tmp}/n", "--modality", "sonar"], "unknown modality 'sonar'"),
+])
+def test_bad_input_gets_one_clear_line_and_exit_code_2(argv, message, tmp_path, capsys):
+    assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fusionnav: error: ") and message in err and "\n" not in err
+    assert not (tmp_path / "d").exists() and not (tmp_path / "n").exists()
+
+
+@pytest.mark.parametrize("argv", [["sim", "--help"], ["sim", "record", "--help"], ["sim", "show", "--help"],
+                                  ["navigate", "--help"]])
+def test_help_explains_families_seeds_and_gives_an_example(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    assert "office corridors" in text and "1,000,000" in text

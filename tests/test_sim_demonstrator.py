@@ -1,0 +1,75 @@
+"""The demonstrator: reaches the goal, drives like a teleoperator, injects noise without crashing."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
+from fusionnav.sim.geometry import Box
+from fusionnav.sim.record import RecordSettings, drive_demonstrator
+from fusionnav.sim.robot import GOAL, RUNNING, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.worlds import Obstacle, generate_world, world_params
+
+ROBOT = RobotParams()
+RATES = set(DemonstratorParams().turn_rates_radps)
+
+
+@pytest.mark.parametrize("family", ["known", "unknown"])
+def test_demonstrator_reaches_the_goal_in_every_world_without_noise(family):
+    for seed in range(12):
+        world = generate_world(family, 1_000_000 + seed)
+        robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
+        demonstrator = Demonstrator(world, DemonstratorParams(), ROBOT)
+        while robot.status == RUNNING:
+            label, executed = demonstrator.step(robot.pose, robot.time_s)
+            assert label == executed
+            robot.step(executed)
+        assert robot.status == GOAL, f"{family} seed {seed}"
+
+
+@pytest.mark.parametrize("family", ["known", "unknown"])
+def test_noise_injection_perturbs_what_is_driven_but_labels_stay_the_demonstrators(family):
+    settings = RecordSettings(family, world_params(family), demonstrator=DemonstratorParams(noise_probability=0.08))
+    perturbed, outcomes = [], []
+    for seed in range(8):
+        world = generate_world(family, seed)
+        run = drive_demonstrator(world, settings, seed)
+        outcomes.append(run.outcome)
+        assert set(run.labels_radps) <= RATES
+        clean = Demonstrator(world, DemonstratorParams(), ROBOT)  # the labels are its decisions, one step late
+        assert run.labels_radps[1:] == [clean.decide(pose) for pose in run.poses[:-1]]
+        perturbed.append(run.perturbed_fraction)
+    assert outcomes.count(GOAL) == len(outcomes)
+    assert 0.05 < np.mean(perturbed) < 0.6
+
+
+def test_commands_come_from_a_few_discrete_rates_and_react_one_step_late():
+    world = generate_world("known", 4)
+    demonstrator = Demonstrator(world, DemonstratorParams(reaction_delay_s=0.2), ROBOT)
+    robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
+    decisions, labels = [], []
+    while robot.status == RUNNING:
+        decisions.append(demonstrator.decide(robot.pose))
+        label, executed = demonstrator.step(robot.pose, robot.time_s)
+        labels.append(label)
+        robot.step(executed)
+    assert labels[0] == 0.0 and labels[1:] == decisions[:-1]
+    assert set(labels) <= RATES and len(set(labels)) >= 3
+
+
+@pytest.mark.parametrize("side, expected_sign", [(+1, -1), (-1, +1)])
+def test_demonstrator_turns_toward_the_free_side_of_an_obstacle_ahead(side, expected_sign):
+    params = world_params("known", {"turns": "0", "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0",
+                                    "start_lateral_jitter_m": "0", "width_m": "1.6"})
+    empty = generate_world("known", 0, params)
+    x, y, _ = empty.start
+    box = Box(x + 1.5, y + side * 0.4, 0.25, 0.4)  # covers the left (+1) or right (-1) half, 1.5 m ahead
+    world = dataclasses.replace(empty, obstacles=[Obstacle("box", [box], [])], _plans={})
+    demonstrator = Demonstrator(world, DemonstratorParams(reaction_delay_s=0.0), ROBOT)
+    robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
+    first_turn = 0.0
+    while robot.status == RUNNING and first_turn == 0.0:
+        first_turn, executed = demonstrator.step(robot.pose, robot.time_s)
+        robot.step(executed)
+    assert np.sign(first_turn) == expected_sign

@@ -1,0 +1,119 @@
+"""Closed-loop trials: the oracle succeeds, a policy that only turns fails, results and plots are written."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fusionnav.errors import UserError
+from fusionnav.sim.camera import CameraParams, SensorParams
+from fusionnav.sim.demonstrator import DemonstratorPolicy
+from fusionnav.sim.trials import TRIAL_SEED_START, run_trials, wilson_interval
+
+SHORT = {"length_m": "5"}
+TINY_CAMERA = CameraParams(width=48, height=27)
+
+
+def always_left(color, depth, depth_scale_m=0.001):
+    return 0.5
+
+
+@pytest.mark.parametrize("family", ["known", "unknown"])
+def test_the_demonstrator_as_oracle_policy_succeeds_in_every_trial(family, tmp_path):
+    summary = run_trials(DemonstratorPolicy(), family, 3, world=SHORT, camera=TINY_CAMERA, out_dir=tmp_path,
+                         progress=False)
+    assert summary.successes == 3 and summary.success_rate == 1.0
+    assert all(r.outcome == "goal" and r.time_s < r.time_limit_s for r in summary.results)
+
+
+@pytest.mark.parametrize("family", ["known", "unknown"])
+def test_a_policy_that_always_turns_left_never_succeeds(family):
+    summary = run_trials(always_left, family, 2, world=SHORT, camera=TINY_CAMERA, progress=False)
+    assert summary.successes == 0
+    assert {r.outcome for r in summary.results} <= {"collision", "timeout"}
+    for r in summary.results:  # it circles: the path never gets far from the start
+        path = np.array(r.path)
+        assert np.linalg.norm(path - path[0], axis=1).max() < 0.5
+
+
+def test_results_hold_success_rate_with_wilson_interval_per_trial_rows_and_path_plots(tmp_path):
+    summary = run_trials(DemonstratorPolicy(), "known", 2, world=SHORT, camera=TINY_CAMERA, out_dir=tmp_path,
+                         progress=False)
+    saved = json.loads((tmp_path / "trials.json").read_text())
+    assert saved["trials"] == 2 and saved["success_rate"] == 1.0
+    assert saved["ci95"] == pytest.approx(list(wilson_interval(2, 2)))
+    assert [r["seed"] for r in saved["results"]] == [TRIAL_SEED_START, TRIAL_SEED_START + 1]
+    first = saved["results"][0]
+    assert first["outcome"] == "goal" and len(first["path"]) == round(first["time_s"] * 5) + 1
+    with open(tmp_path / "trials.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["success"]) for r in rows] == [1, 1] and float(rows[0]["path_length_m"]) > 3.5
+    assert (tmp_path / "paths.png").stat().st_size > 10_000
+    assert set(summary.files) == {"json", "csv", "paths"}
+
+
+def test_wilson_interval_matches_known_values():
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+
+
+@pytest.mark.parametrize("modality, zeroed", [("color", "depth"), ("depth", "color"), ("fused", None)])
+def test_modality_zeroes_the_other_input_at_run_time(modality, zeroed):
+    seen = {"color": [], "depth": []}
+
+    def recording_policy(color, depth, depth_scale_m=0.001):
+        assert color.shape == (27, 48, 3) and color.dtype == np.uint8
+        assert depth.shape == (27, 48) and depth.dtype == np.uint16 and depth_scale_m == 0.001
+        seen["color"].append(int(color.max()))
+        seen["depth"].append(int(depth.max()))
+        return 0.5 if len(seen["color"]) < 30 else math.nan  # then stop steering
+
+    run_trials(recording_policy, "known", 1, modality=modality, world=SHORT, camera=TINY_CAMERA, progress=False)
+    for name, maxima in seen.items():
+        assert (max(maxima) == 0) is (name == zeroed)
+
+
+def test_non_finite_commands_are_counted_and_driven_as_straight():
+    summary = run_trials(lambda c, d, depth_scale_m=0.001: float("nan"), "known", 1,
+                         world={**SHORT, "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0"},
+                         camera=TINY_CAMERA,
+                         sensor=SensorParams.ideal(), progress=False)
+    result = summary.results[0]
+    assert result.nonfinite_commands == len(result.path) - 1
+    path = np.array(result.path)
+    assert np.ptp(path[:, 1]) < 0.2  # straight ahead
+
+
+def test_trial_seeds_must_not_overlap_recording_seeds_and_bad_options_are_refused():
+    with pytest.raises(UserError, match="1,000,000"):
+        run_trials(always_left, "known", 1, seed_start=5)
+    with pytest.raises(UserError, match="modality 'infrared'"):
+        run_trials(always_left, "known", 1, modality="infrared")
+    with pytest.raises(UserError, match="family"):
+        run_trials(always_left, "basement", 1)
+    with pytest.raises(UserError, match="trials"):
+        run_trials(always_left, "known", 0)
+
+
+def test_a_short_trained_net_drives_through_the_harness(tmp_path):
+    trainer = pytest.importorskip("fusionnav.train.trainer", reason="the trainer is not in this checkout")
+    from fusionnav.policy import load_policy
+    from fusionnav.sim.record import record_dataset
+
+    camera = CameraParams(width=80, height=45)
+    record_dataset(tmp_path / "data", "known", episodes=4, world=SHORT, camera=camera, progress=False)
+    run = trainer.train_model(trainer.TrainConfig(
+        model="netemb", data_dir=str(tmp_path / "data"), out_dir=str(tmp_path / "run"), input_hw=(45, 80),
+        model_overrides={"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [32, 16]},
+        lr=1e-3, batch_size=32, max_epochs=2, num_workers=0, progress=False))
+    for modality in ("fused", "depth"):
+        policy = load_policy(run, modality=modality)
+        summary = run_trials(policy, "known", 1, modality=modality, world=SHORT, camera=camera,
+                             out_dir=tmp_path / modality, progress=False)
+        result = summary.results[0]
+        assert result.outcome in {"goal", "collision", "timeout"} and result.nonfinite_commands == 0
+        assert len(result.path) > 5 and result.mean_abs_angular_velocity_radps < 1.0
+        assert (tmp_path / modality / "paths.png").is_file()
