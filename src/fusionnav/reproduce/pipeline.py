@@ -74,7 +74,7 @@ def stage_record(study: Study) -> dict:
 
     p = study.profile.record
     summary = record_dataset(study.data_dir, family="known", episodes=p.episodes, seed_start=p.seed_start,
-                             workers=p.workers, world=p.world, camera=_camera(study),
+                             workers=p.workers, world=study.profile.worlds.get("known"), camera=_camera(study),
                              demonstrator=DemonstratorParams(noise_probability=p.noise_injection),
                              progress=study.progress)
     return {"episodes": len(summary.episodes), "frames": summary.frames, "outcomes": summary.outcomes,
@@ -159,7 +159,6 @@ def _trial_cell(task: tuple) -> dict:
 def stage_navigate(study: Study) -> dict:
     p = study.profile.trials
     camera = _camera(study)
-    world = study.profile.record.world
     tasks, cells = [], []
     for label, run_name in study.trial_runs():
         for family in p.families:
@@ -168,7 +167,7 @@ def stage_navigate(study: Study) -> dict:
                 cells.append((label, run_name, family, modality, out))
                 if not (out / "trials.json").exists():  # finished cells survive a crash
                     tasks.append((study.out_dir / "runs" / run_name, out, family, modality, p.per_cell,
-                                  p.seed_start, world, camera, label, False))
+                                  p.seed_start, study.profile.worlds.get(family), camera, label, False))
     if tasks:
         bar = tqdm(total=len(tasks), unit="cell", desc="closed-loop trials", disable=not study.progress)
         if p.workers > 1:

@@ -18,7 +18,6 @@ class RecordSettings:
     episodes: int = 60  # demonstrations in the known family
     seed_start: int = 0  # world seeds seed_start .. seed_start + episodes - 1
     camera_hw: tuple[int, int] = (90, 160)  # rendered color + depth resolution (16:9 like a D415 mode)
-    world: dict = field(default_factory=dict)  # WorldParams overrides, e.g. {"length_m": [5, 7]}
     noise_injection: float = 0.04  # chance per step that the demonstrator starts a perturbation (recovery data)
     workers: int = 2
 
@@ -60,12 +59,15 @@ class Profile:
     nets: NetSettings = NetSettings()
     train: TrainSettings = TrainSettings()
     trials: TrialSettings = TrialSettings()
+    worlds: dict = field(default_factory=dict)  # per family WorldParams overrides, used by recording and trials
     latency_frames: int = 50
 
     def to_json(self) -> dict:
         return asdict(self)
 
 
+_SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
+                 "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]}}
 _SMALL_NETS = NetSettings(input_hw=(45, 80), sizes={"trunk_channels": [8, 16, 32, 32], "embed_dim": 128,
                                                     "head_dims": [64, 32]}, netconemb_fusion_dims=(256,))
 
@@ -83,7 +85,8 @@ PROFILES: dict[str, Profile] = {
         name="quick",
         description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
                     "with 128-unit embeddings, short corridors, 10 trials per cell",
-        record=RecordSettings(episodes=40, camera_hw=(90, 160), world={}),
+        record=RecordSettings(episodes=40, camera_hw=(90, 160)),
+        worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
         train=TrainSettings(batch_size=64, max_epochs=15, lr_grid=(1e-6, 3e-6, 3e-5, 1e-4, 3e-4, 1e-3),
                             lr_search_epochs=2, plateau_patience=2, early_stopping_patience=4),
@@ -91,13 +94,14 @@ PROFILES: dict[str, Profile] = {
     ),
     "tiny": Profile(
         name="tiny",
-        description="a smoke-test scale for the test suite: a few episodes, a few epochs, 2 trials per cell",
-        record=RecordSettings(episodes=4, camera_hw=(36, 64), world={}),
+        description="a smoke-test scale for the test suite: a few episodes, a few epochs, 1 trial per cell",
+        record=RecordSettings(episodes=4, camera_hw=(36, 64)),
+        worlds={"known": {"length_m": [3.6, 4.0], "turns": [0, 0]}, "unknown": {"length_m": [5.0, 5.2], "turns": [1, 1]}},
         nets=NetSettings(input_hw=(36, 64), sizes={"trunk_channels": [4, 8, 8, 8], "embed_dim": 16,
                                                    "head_dims": [16, 8]}, netconemb_fusion_dims=(16,)),
         train=TrainSettings(batch_size=32, max_epochs=2, lr_grid=(1e-4, 1e-3), lr_search_epochs=1,
                             plateau_patience=1, early_stopping_patience=2, workers=0),
-        trials=TrialSettings(per_cell=2, families=("known", "unknown")),
+        trials=TrialSettings(per_cell=1, workers=2),
         latency_frames=5,
     ),
 }

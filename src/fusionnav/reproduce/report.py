@@ -157,7 +157,7 @@ def write_report(study) -> Path:
         lines += [
             f"**Closed-loop headline:** best known-family success with fused input is {_display(best['net'])} at "
             f"{best['successes']}/{best['trials']} ({100 * best['success_rate']:.0f}%); this {verdict} the "
-            f"{100 * QUICK_TARGET:.0f}% bar. Per net (known, fused): "
+            f"{100 * QUICK_TARGET:.0f}% bar set for the quick profile. Per net (known, fused): "
             + "; ".join(f"{_display(n)} {100 * c['success_rate']:.0f}% "
                         f"({100 * (c['success_rate'] - QUICK_TARGET):+.0f} points from the bar)" for n, c in known_fused.items())
             + ".", ""]

@@ -1,0 +1,95 @@
+"""`fusionnav reproduce` end to end at the tiny profile: every stage, a complete report that agrees
+with the metrics files, resumption, and refusal of a directory made with other settings."""
+
+import json
+import re
+
+import pytest
+
+from fusionnav.cli import main
+from fusionnav.errors import UserError
+from fusionnav.reproduce.profiles import resolve_profile
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study") / "out"
+    assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def _table(report: str, heading: str) -> list[list[str]]:
+    section = report.split(heading, 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| Network")]
+    return [[cell.strip() for cell in row.strip("|").split("|")] for row in rows]
+
+
+def test_every_stage_finished_and_the_report_links_existing_figures(study):
+    stages = sorted(p.stem for p in (study / "stages").glob("*.json"))
+    assert stages == sorted(["record", "lr_search", "train", "evaluate", "ablate", "train_dropout",
+                             "navigate", "latency", "report"])
+    report = (study / "report.md").read_text()
+    links = re.findall(r"\]\(([^)]+\.png)\)", report)
+    assert "figures/loss_curves.png" in links and "figures/success_rates.png" in links
+    assert all((study / link).is_file() for link in links)
+    assert "simulation" in report and "paper" in report
+
+
+def test_table_2_in_the_report_agrees_with_each_runs_metrics(study):
+    rows = _table((study / "report.md").read_text(), "## Table 2")
+    assert [r[0] for r in rows] == ["NetEmb", "NetConEmb", "NetGated"]
+    for row, net in zip(rows, ["netemb", "netconemb", "netgated"]):
+        metrics = json.loads((study / "runs" / net / "metrics.json").read_text())
+        assert row[1:5] == [f"{1e3 * metrics['mae_radps']:.2f}", f"{1e3 * metrics['rmse_radps']:.2f}",
+                            f"{1e3 * metrics['medae_radps']:.2f}", f"{metrics['variance_score']:.2f}"]
+        assert row[5] != "–"  # the paper's numbers stand beside ours
+
+
+def test_table_3_has_both_modalities_of_every_net_from_their_runs(study):
+    rows = _table((study / "report.md").read_text(), "## Table 3")
+    assert len(rows) == 6
+    for row in rows:
+        net = row[0].lower()
+        modality = "color" if row[1] == "Color Images" else "depth"
+        metrics = json.loads((study / "runs" / f"{net}-{modality}" / "metrics.json").read_text())
+        assert row[2] == f"{1e3 * metrics['mae_radps']:.2f}"
+
+
+def test_success_table_has_every_cell_with_counts_from_the_trial_files(study):
+    rows = _table((study / "report.md").read_text(), "## Closed-loop trials")
+    assert len(rows) == 3 * 3 * 2  # nets x modalities x families
+    for row in rows:
+        net = {"NetEmb": "netemb", "NetConEmb": "netconemb", "NetGated": "netgated"}[row[0]]
+        trials = json.loads((study / "trials" / net / f"{row[2]}-{row[1]}" / "trials.json").read_text())
+        assert row[3] == f"{trials['successes']}/{trials['trials']}"
+    dropout_rows = _table((study / "report.md").read_text(), "## Beyond the paper")
+    assert sum("modality dropout" in r[0] for r in dropout_rows) == 18
+
+
+def test_table_1_marks_the_learning_rate_each_net_was_trained_with(study):
+    for net in ("netemb", "netconemb", "netgated"):
+        best = json.loads((study / "lr_search" / net / "lr_search.json").read_text())["best_lr"]
+        assert json.loads((study / "runs" / net / "config.json").read_text())["training"]["lr"] == best
+
+
+def test_rerun_skips_finished_stages(study, capsys):
+    before = (study / "report.md").stat().st_mtime_ns
+    assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress"]) == 0
+    assert capsys.readouterr().out.count("done earlier, skipping") == 9
+    assert (study / "report.md").stat().st_mtime_ns == before
+
+
+def test_a_directory_made_with_other_settings_is_refused(study, capsys):
+    assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--set", "trials.per_cell=3"]) == 2
+    assert "different settings" in capsys.readouterr().err
+
+
+def test_profile_overrides_are_typed_and_checked():
+    profile = resolve_profile("quick", ["train.max_epochs=3", "trials.families=known", "nets.input_hw=36,64",
+                                        'worlds={"known": {"length_m": [4, 5]}}'])
+    assert profile.train.max_epochs == 3 and profile.trials.families == ("known",)
+    assert profile.nets.input_hw == (36, 64) and profile.worlds == {"known": {"length_m": [4, 5]}}
+    with pytest.raises(UserError, match="train has no setting 'epochs'"):
+        resolve_profile("quick", ["train.epochs=3"])
+    with pytest.raises(UserError, match="unknown profile 'huge'"):
+        resolve_profile("huge")
