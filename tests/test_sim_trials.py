@@ -98,20 +98,30 @@ def test_trial_seeds_must_not_overlap_recording_seeds_and_bad_options_are_refuse
         run_trials(always_left, "known", 0)
 
 
-def test_a_short_trained_net_drives_through_the_harness(tmp_path):
+@pytest.fixture
+def one_torch_thread():
+    """Two torch threads on a 2-core machine shared with other work slow small nets down many times over."""
+    torch = pytest.importorskip("torch")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_a_short_trained_net_drives_through_the_harness(tmp_path, one_torch_thread):
     trainer = pytest.importorskip("fusionnav.train.trainer", reason="the trainer is not in this checkout")
     from fusionnav.policy import load_policy
     from fusionnav.sim.record import record_dataset
 
-    camera = CameraParams(width=80, height=45)
-    record_dataset(tmp_path / "data", "known", episodes=4, world=SHORT, camera=camera, progress=False)
+    camera, world = CameraParams(width=80, height=45), {"length_m": "4"}
+    record_dataset(tmp_path / "data", "known", episodes=3, world=world, camera=camera, progress=False)
     run = trainer.train_model(trainer.TrainConfig(
         model="netemb", data_dir=str(tmp_path / "data"), out_dir=str(tmp_path / "run"), input_hw=(45, 80),
         model_overrides={"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [32, 16]},
-        lr=1e-3, batch_size=32, max_epochs=2, num_workers=0, progress=False))
+        lr=1e-3, batch_size=32, max_epochs=1, num_workers=0, progress=False))
     for modality in ("fused", "depth"):
         policy = load_policy(run, modality=modality)
-        summary = run_trials(policy, "known", 1, modality=modality, world=SHORT, camera=camera,
+        summary = run_trials(policy, "known", 1, modality=modality, world=world, camera=camera,
                              out_dir=tmp_path / modality, progress=False)
         result = summary.results[0]
         assert result.outcome in {"goal", "collision", "timeout"} and result.nonfinite_commands == 0

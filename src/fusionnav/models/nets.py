@@ -57,10 +57,12 @@ class Trunk(nn.Module):
             layers += [nn.Conv2d(in_channels, out_channels, 3, padding=1), nn.BatchNorm2d(out_channels),
                        nn.ReLU(inplace=True), nn.MaxPool2d(2)]
             in_channels = out_channels
-        self.layers = nn.Sequential(*layers)
+        # channels-last runs CPU convolutions and pooling ~1.5x faster; the math is unchanged
+        self.layers = nn.Sequential(*layers).to(memory_format=torch.channels_last)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        return self.layers(image).flatten(1)  # (B, C*h*w), e.g. (B, 6400) at 90x160
+        features = self.layers(image.contiguous(memory_format=torch.channels_last))
+        return features.flatten(1)  # (B, C*h*w), e.g. (B, 6400) at 90x160
 
     @staticmethod
     def output_features(config: ModelConfig) -> int:

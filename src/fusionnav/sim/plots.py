@@ -80,7 +80,7 @@ def save_world_view(world, color: np.ndarray, depth_m: np.ndarray, out_png: str 
     draw_world(ax_map, world)
     ax_map.legend(loc="best", fontsize=8)
     ax_map.set_title(f"{world.family} world, seed {world.seed}: {world.length_m:.1f} m long, "
-                     f"{world.width_m:.2f} m wide, {len(world.obstacles) + len(world.walkers)} obstacles")
+                     f"{world.width_m:.2f} m wide, obstacles: {len(world.obstacles) + len(world.walkers)}")
     ax_color = fig.add_subplot(grid[0, 1])
     ax_color.imshow(color)
     ax_color.set_title(f"colour from the start pose ({color.shape[1]}x{color.shape[0]})")

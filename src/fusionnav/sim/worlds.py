@@ -592,7 +592,10 @@ def _draw_world(rng, family: str, seed: int, params: WorldParams) -> World | Non
     walls.append(_end_wall(line[-1], dirs[-1], 1, width / 2))
     backdrop = []
     if family == "unknown":  # the lab's tiled walls, 0.6 m behind the benches all round
-        backdrop = _wall_boxes(line, width / 2 + LAB_BENCH_DEPTH_M, WALL_THICKNESS_M)
+        extended = line.copy()
+        extended[0] -= dirs[0] * (LAB_BENCH_DEPTH_M + WALL_THICKNESS_M)
+        extended[-1] += dirs[-1] * (LAB_BENCH_DEPTH_M + WALL_THICKNESS_M)
+        backdrop = _wall_boxes(extended, width / 2 + LAB_BENCH_DEPTH_M, WALL_THICKNESS_M)
         backdrop.append(_end_wall(line[0] - dirs[0] * LAB_BENCH_DEPTH_M, dirs[0], -1, width / 2 + LAB_BENCH_DEPTH_M))
         backdrop.append(_end_wall(line[-1] + dirs[-1] * LAB_BENCH_DEPTH_M, dirs[-1], 1, width / 2 + LAB_BENCH_DEPTH_M))
     total = float(np.sum(np.linalg.norm(np.diff(line, axis=0), axis=1)))
