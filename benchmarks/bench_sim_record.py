@@ -8,7 +8,10 @@ worlds from the same poses at the same resolution, measured in the same run:
 - "one pass": one `mjr_render` with both buffers read back, what the recorder itself does;
   the ratio to it is the recorder's whole overhead.
 
-Targets: one worker >= 0.7x raw rendering; two workers >= 1.7x one worker.
+Targets: one worker >= 0.7x raw rendering; two workers >= 1.7x one worker. Two workers record
+twice the episodes, and their time includes starting the processes (each opens its own GL
+context), as a user's run does. Other load on the machine shows up directly in the two-worker
+ratio: run it on an otherwise idle machine.
 
     python benchmarks/bench_sim_record.py [--width 160 --height 90] [--episodes 4] [--family known]
 """
@@ -71,7 +74,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--width", type=int, default=160)
     parser.add_argument("--height", type=int, default=90)
-    parser.add_argument("--episodes", type=int, default=4)
+    parser.add_argument("--episodes", type=int, default=6, help="episodes per worker")
     parser.add_argument("--family", default="known")
     parser.add_argument("--length-m", type=float, default=8.0, help="world length (shorter: more setup per frame)")
     args = parser.parse_args()

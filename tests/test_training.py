@@ -131,3 +131,16 @@ def test_train_cli_rejects_nan_labels_with_one_line(tmp_path, capsys):
 def test_train_cli_rejects_a_missing_dataset(tmp_path, capsys):
     assert main(["train", "--model", "netconemb", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "r")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_mirroring_flips_both_images_and_negates_the_turn(toy_data):
+    from fusionnav.data.dataset import FrameDataset
+    from fusionnav.data.transforms import InputConfig
+
+    names = sorted(p.name for p in (toy_data / "episodes").iterdir())[:1]
+    plain = FrameDataset(toy_data, names, InputConfig((45, 80)))
+    mirrored = FrameDataset(toy_data, names, InputConfig((45, 80)), mirror_probability=1.0)
+    color, depth, label = plain[3]
+    m_color, m_depth, m_label = mirrored[3]
+    assert float(m_label) == -float(label) != 0
+    assert (m_color == color.flip(-1)).all() and (m_depth == depth.flip(-1)).all()

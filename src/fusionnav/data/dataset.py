@@ -43,11 +43,13 @@ class FrameDataset(Dataset):
     """(color (3,h,w), depth (1,h,w), angular velocity) samples from the named episodes.
 
     `modality` masks an input for every sample; `modality_dropout` is the probability that a
-    sample has one modality (chosen at random) zeroed, for robustness to a failed sensor.
+    sample has one modality (chosen at random) zeroed, for robustness to a failed sensor;
+    `mirror_probability` is the probability that a sample is mirrored left-right with its angular
+    velocity negated (a left turn past a mirrored obstacle is the right turn past the original).
     """
 
     def __init__(self, root: str | Path, episode_names: list[str], input_config: InputConfig,
-                 modality: str = "fused", modality_dropout: float = 0.0):
+                 modality: str = "fused", modality_dropout: float = 0.0, mirror_probability: float = 0.0):
         self.root = Path(root)
         self.episode_names = list(episode_names)
         self.input_config = input_config
@@ -55,6 +57,9 @@ class FrameDataset(Dataset):
         if not 0.0 <= modality_dropout < 1.0:
             raise DatasetError(f"modality dropout must be in [0, 1), got {modality_dropout}")
         self.modality_dropout = modality_dropout
+        if not 0.0 <= mirror_probability <= 1.0:
+            raise DatasetError(f"mirror probability must be in [0, 1], got {mirror_probability}")
+        self.mirror_probability = mirror_probability
         episodes = self._open()
         lengths = [len(e) for e in episodes]
         if sum(lengths) == 0:
@@ -87,9 +92,12 @@ class FrameDataset(Dataset):
     def __getitem__(self, index: int):
         color, depth, depth_scale_m = self.raw_frame(index)
         color_t, depth_t = preprocess(color, depth, depth_scale_m, self.input_config, self.modality)
+        angular_velocity = torch.tensor(self.angular_velocity_radps[index])
         if self.modality_dropout and torch.rand(()) < self.modality_dropout:
             color_t, depth_t = apply_modality(color_t, depth_t, "color" if torch.rand(()) < 0.5 else "depth")
-        return color_t, depth_t, torch.tensor(self.angular_velocity_radps[index])
+        if self.mirror_probability and torch.rand(()) < self.mirror_probability:
+            color_t, depth_t, angular_velocity = color_t.flip(-1), depth_t.flip(-1), -angular_velocity
+        return color_t, depth_t, angular_velocity
 
 
 def load_split(root: str | Path, seed: int = 0, val_fraction: float = 0.15,

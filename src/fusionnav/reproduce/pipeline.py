@@ -276,6 +276,11 @@ def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> P
         raise UserError(f"{out_dir} exists and is not a fusionnav study directory; use a new --out")
     (out_dir / "stages").mkdir(parents=True, exist_ok=True)
     write_json_atomic(profile_file, profile.to_json())
+    # One torch thread everywhere: training shares the cores with a loader process and trials run
+    # two processes; a second thread would only wait for a descheduled one at every layer.
+    import torch
+
+    torch.set_num_threads(1)
     started = time.perf_counter()
     weight_done = 0.0
     total_weight = sum(s.weight for s in STAGES)

@@ -110,6 +110,9 @@ def register(subparsers, formatter_class) -> None:
     navigate.add_argument("--time-limit-factor", type=float, default=1.5,
                           help="time limit = this x the demonstrator route's duration + 10 s")
     navigate.add_argument("--plot-trials", type=int, default=12, help="how many trials paths.png draws")
+    navigate.add_argument("--threads", type=int, default=1,
+                          help="CPU threads for the net's inference; more than 1 slows batch-1 inference down many "
+                               "times over when rendering or other work shares a small machine's cores")
     _add_world_flags(navigate)
     navigate.add_argument("--no-progress", action="store_true", help="no progress bar")
     navigate.set_defaults(func=run_navigate)
@@ -117,10 +120,9 @@ def register(subparsers, formatter_class) -> None:
 
 def run_record(args) -> int:
     from fusionnav.sim.demonstrator import DemonstratorParams
-    from fusionnav.sim.record import check_recording_seeds, record_dataset
+    from fusionnav.sim.record import record_dataset
 
     params, camera, sensor = _settings(args)
-    check_recording_seeds(args.seed_start, args.episodes)
     demonstrator = DemonstratorParams(noise_probability=args.noise_probability)
     summary = record_dataset(args.out, args.family, args.episodes, args.seed_start, args.workers, params, camera,
                              sensor, demonstrator=demonstrator, progress=not args.no_progress)
@@ -157,14 +159,15 @@ def run_show(args) -> int:
 
 def run_navigate(args) -> int:
     from fusionnav.sim.demonstrator import DemonstratorPolicy
-    from fusionnav.sim.trials import MODALITIES, check_trial_seeds, run_trials
+    from fusionnav.sim.trials import check_modality, check_trial_seeds, run_trials
 
     params, camera, sensor = _settings(args)
     check_trial_seeds(args.seed_start, args.trials)
-    if args.modality not in MODALITIES:
-        raise UserError(f"unknown modality {args.modality!r}; choose fused, color or depth")
+    check_modality(args.modality)
     if args.demonstrator == bool(args.run):
         raise UserError("give either a RUN directory or --demonstrator (exactly one)")
+    if args.threads < 1:
+        raise UserError(f"--threads must be >= 1, got {args.threads}")
     if args.demonstrator:
         if not args.out:
             raise UserError("--demonstrator needs --out DIR for its results")
@@ -176,6 +179,9 @@ def run_navigate(args) -> int:
         if not run.exists():
             raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
         policy = load_policy(run, modality=args.modality)
+        import torch
+
+        torch.set_num_threads(args.threads)
         out = Path(args.out) if args.out else (run if run.is_dir() else run.parent) / "navigate" / f"{args.family}-{args.modality}"
     summary = run_trials(policy, args.family, args.trials, args.seed_start, args.modality, out, params, camera, sensor,
                          time_limit_factor=args.time_limit_factor, plot_trials=args.plot_trials,

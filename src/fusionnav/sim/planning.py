@@ -33,6 +33,7 @@ CLEARANCE_WEIGHT = 6.0
 TIGHT_PENALTY = 30.0  # extra cost factor on cells with less than PASS_MARGIN_M to spare
 
 _STEPS = [(1, 0), (0, 1), (1, 1), (1, -1)]  # half of the 8-neighbourhood; edges are undirected
+_CHORD_SAMPLES = np.linspace(0.2, 1.0, 9)  # where a straight line to a lookahead point is checked
 
 
 @dataclass
@@ -63,18 +64,31 @@ class Plan:
         return self.origin[0] + ix * self.resolution_m, self.origin[1] + iy * self.resolution_m
 
     def lookahead(self, x_m: float, y_m: float, distance_m: float) -> tuple[float, float] | None:
-        """The point `distance_m` further along the best route from here; None where no route starts."""
+        """The point up to `distance_m` further along the best route from here that the robot can drive
+        straight at without losing clearance (so pure pursuit never cuts a corner into an obstacle);
+        None where no route starts."""
         index = self.cell_index(x_m, y_m)
         if index < 0 or not math.isfinite(self.cost_to_go[index]):
             return None
-        travelled, current = 0.0, index
+        travelled, chain = 0.0, [index]
         while travelled < distance_m:
-            following = int(self.next_cell[current])
+            following = int(self.next_cell[chain[-1]])
             if following < 0:
                 break
-            travelled += self.resolution_m * (1.4142135623730951 if _is_diagonal(current, following, self.shape[1]) else 1.0)
-            current = following
-        return self.cell_centre(current)
+            travelled += self.resolution_m * (1.4142135623730951 if _is_diagonal(chain[-1], following, self.shape[1]) else 1.0)
+            chain.append(following)
+        needed = min(self.robot_radius_m + PASS_MARGIN_M, float(self.clearance.flat[index]) - 0.01)
+        for candidate in reversed(chain[1:]):
+            target = self.cell_centre(candidate)
+            if self._chord_is_clear(x_m, y_m, target, needed):
+                return target
+        return self.cell_centre(chain[min(1, len(chain) - 1)])
+
+    def _chord_is_clear(self, x_m: float, y_m: float, target: tuple[float, float], needed_m: float) -> bool:
+        t = _CHORD_SAMPLES
+        ix = np.rint((x_m + t * (target[0] - x_m) - self.origin[0]) / self.resolution_m).astype(np.int64)
+        iy = np.rint((y_m + t * (target[1] - y_m) - self.origin[1]) / self.resolution_m).astype(np.int64)
+        return bool((self.clearance[iy, ix] >= needed_m).all())
 
     def clearance_at(self, x_m: float, y_m: float) -> float:
         index = self.cell_index(x_m, y_m)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fusionnav.errors import UserError
-from fusionnav.robot.kinematics import DiffDrive, Pose
+from fusionnav.robot.kinematics import DiffDrive
 from fusionnav.sim.geometry import segments_cross
 
 RUNNING, GOAL, COLLISION, TIMEOUT = "running", "goal", "collision", "timeout"

@@ -129,6 +129,12 @@ class TrialSummary:
                 "results": results}
 
 
+def check_modality(modality: str) -> str:
+    if modality not in MODALITIES:
+        raise UserError(f"unknown modality {modality!r}; choose fused, color or depth")
+    return modality
+
+
 def check_trial_seeds(seed_start: int, trials: int) -> None:
     if trials < 1:
         raise UserError(f"--trials must be >= 1, got {trials}")
@@ -150,8 +156,7 @@ def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_ST
     """
     check_family(family)
     check_trial_seeds(seed_start, trials)
-    if modality not in MODALITIES:
-        raise UserError(f"unknown modality {modality!r}; choose fused, color or depth")
+    check_modality(modality)
     if not time_limit_factor > 0:
         raise UserError(f"time_limit_factor must be > 0, got {time_limit_factor}")
     from fusionnav.sim.scene import SceneRenderer

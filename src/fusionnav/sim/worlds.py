@@ -146,7 +146,7 @@ def _coerce(key: str, raw, current):
 FAMILY_DEFAULTS = {
     "known": WorldParams(
         length_m=(8.0, 12.0), width_m=(1.4, 2.2), turns=(0, 2), turn_angle_deg=(90.0, 90.0),
-        min_segment_m=3.5, obstacle_density_per_m=0.45, obstacle_spacing_m=1.8,
+        min_segment_m=3.2, obstacle_density_per_m=0.45, obstacle_spacing_m=1.8,
         obstacle_kinds=("box", "bin", "chair", "person"), walker_fraction=0.2, walker_speed_mps=(0.2, 0.4),
         min_gap_m=0.6, start_clear_m=1.5, goal_clear_m=0.6, wall_height_m=(2.2, 2.8),
         light_intensity=(0.45, 1.0), start_heading_jitter_deg=8.0, start_lateral_jitter_m=0.1),

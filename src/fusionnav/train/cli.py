@@ -37,6 +37,9 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
                             help="inputs to train on; 'color' or 'depth' zeroes the other, as in the paper's ablation")
     parser.add_argument("--modality-dropout", type=float, default=DEFAULTS.modality_dropout,
                         help="probability of zeroing one input per training sample (robustness to a dead sensor)")
+    parser.add_argument("--mirror", type=float, default=DEFAULTS.mirror_augment, metavar="P",
+                        help="probability of mirroring a training sample left-right with its angular velocity "
+                             "negated (doubles the data for symmetric worlds)")
     parser.add_argument("--input-hw", type=int, nargs=2, default=DEFAULTS.input_hw, metavar=("H", "W"),
                         help="model input size; frames are resized to it")
     parser.add_argument("--max-depth-m", type=float, default=DEFAULTS.max_depth_m,
@@ -68,6 +71,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         model=getattr(args, "model", DEFAULTS.model), data_dir=args.data, out_dir=getattr(args, "out", ""),
         model_overrides=args.model_config, input_hw=tuple(args.input_hw), max_depth_m=args.max_depth_m,
         modality=getattr(args, "modality", "fused"), modality_dropout=args.modality_dropout,
+        mirror_augment=args.mirror,
         lr=getattr(args, "lr", DEFAULTS.lr), lr_grid=tuple(args.lr_grid), lr_search_epochs=args.lr_search_epochs,
         batch_size=args.batch_size, max_epochs=args.epochs, plateau_factor=args.plateau_factor,
         plateau_patience=args.plateau_patience, early_stopping_patience=args.early_stopping_patience,

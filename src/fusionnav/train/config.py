@@ -20,6 +20,7 @@ class TrainConfig:
     max_depth_m: float = 6.0
     modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
+    mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)
     lr: float | str = 1e-4  # a number, or "auto" for the paper's grid search first
     lr_grid: tuple[float, ...] = PAPER_LR_GRID
     lr_search_epochs: int = 5

@@ -44,7 +44,8 @@ def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None =
             raise UserError(f"{out_dir} holds a grid search for {previous['model']}; use another --out")
         done = previous["train_loss_by_lr"]
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m)
-    train_set = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout)
+    train_set = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
+                             config.mirror_augment)
     for i, lr in enumerate(config.lr_grid):
         if repr(lr) in done:
             continue

@@ -143,7 +143,8 @@ def _validate(config: TrainConfig) -> None:
 
 
 def _datasets(config: TrainConfig, split: dict, input_config: InputConfig):
-    train = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout)
+    train = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
+                         config.mirror_augment)
     val = FrameDataset(config.data_dir, split["val"], input_config, config.modality)
     return train, val
 
@@ -183,6 +184,7 @@ def train_model(config: TrainConfig) -> Path:
         "input": input_config.to_json(),
         "modality": config.modality,
         "modality_dropout": config.modality_dropout,
+        "mirror_augment": config.mirror_augment,
         "data": {"root": str(Path(config.data_dir).resolve()), "split": split,
                  "split_seed": config.split_seed, "frames": {"train": len(train_set), "val": len(val_set)}},
         "training": {**asdict(config), "lr": lr},
