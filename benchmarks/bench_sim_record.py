@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import tempfile
 import time
 
@@ -62,12 +63,21 @@ def raw_render_frames_per_s(family: str, seeds: list[int], camera: CameraParams,
     return frames / two_pass, frames / one_pass
 
 
-def record_frames_per_s(family: str, episodes: int, workers: int, camera: CameraParams, overrides: dict) -> float:
+def _cpu_s() -> float:
+    """CPU seconds used so far by this process (all its threads) and its finished child processes."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def record_frames_per_s(family: str, episodes: int, workers: int, camera: CameraParams,
+                        overrides: dict) -> tuple[float, float]:
+    """(frames per wall-clock second, CPU milliseconds per frame) of one `record_dataset` run."""
     with tempfile.TemporaryDirectory() as tmp:
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), _cpu_s()
         summary = record_dataset(tmp + "/data", family, episodes, workers=workers, world=overrides, camera=camera,
                                  progress=False)
-        return summary.frames / (time.perf_counter() - started)
+        wall = time.perf_counter() - started
+        return summary.frames / wall, 1e3 * (_cpu_s() - cpu) / summary.frames
 
 
 def main() -> None:
@@ -81,17 +91,19 @@ def main() -> None:
     camera = CameraParams(width=args.width, height=args.height)
     overrides = {"length_m": str(args.length_m)}
     seeds = list(range(args.episodes))
-    one_worker = record_frames_per_s(args.family, args.episodes, 1, camera, overrides)  # also warms up the GL context
+    record_frames_per_s(args.family, 1, 1, camera, overrides)  # warm up: the GL context, Mesa's shader cache
     two_pass, one_pass = raw_render_frames_per_s(args.family, seeds, camera, overrides)
-    two_workers = record_frames_per_s(args.family, 2 * args.episodes, 2, camera, overrides)
-    one_worker = max(one_worker, record_frames_per_s(args.family, args.episodes, 1, camera, overrides))
-    print(f"{args.family} worlds {args.length_m:g} m long, {args.width}x{args.height}, {os.cpu_count()} CPUs")
+    one_worker, one_cpu = record_frames_per_s(args.family, args.episodes, 1, camera, overrides)
+    two_workers, two_cpu = record_frames_per_s(args.family, 2 * args.episodes, 2, camera, overrides)
+    load = os.getloadavg()[0]
+    print(f"{args.family} worlds {args.length_m:g} m long, {args.width}x{args.height}, {os.cpu_count()} CPUs, "
+          f"load average {load:.1f} at the end")
     print(f"raw render, mujoco.Renderer (colour pass + depth pass): {two_pass:8.0f} frames/s")
     print(f"raw render, one pass (colour + depth buffers):          {one_pass:8.0f} frames/s")
     print(f"recording, 1 worker:  {one_worker:8.0f} frames/s = {one_worker / two_pass:.2f}x Renderer, "
-          f"{one_worker / one_pass:.2f}x one pass   (target >= 0.7x)")
+          f"{one_worker / one_pass:.2f}x one pass   (target >= 0.7x); {one_cpu:.2f} CPU ms/frame")
     print(f"recording, 2 workers: {two_workers:8.0f} frames/s = {two_workers / one_worker:.2f}x one worker"
-          "                  (target >= 1.7x)")
+          f"                  (target >= 1.7x); {two_cpu:.2f} CPU ms/frame")
 
 
 if __name__ == "__main__":
