@@ -52,7 +52,7 @@ class Study:
         values = dict(model=net, data_dir=str(self.data_dir), out_dir=str(out_dir), model_overrides=sizes,
                       input_hw=tuple(p.nets.input_hw), batch_size=p.train.batch_size, max_epochs=p.train.max_epochs,
                       lr_grid=tuple(p.train.lr_grid), lr_search_epochs=p.train.lr_search_epochs,
-                      plateau_patience=p.train.plateau_patience,
+                      plateau_patience=p.train.plateau_patience, mirror_augment=p.train.mirror_augment,
                       early_stopping_patience=p.train.early_stopping_patience,
                       num_workers=p.train.workers, threads=p.train.threads, progress=self.progress)
         values.update(overrides)

@@ -38,6 +38,7 @@ class TrainSettings:
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
+    mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
     workers: int = 1  # loader processes
     threads: int = 1  # torch threads per training step (1 + 1 loader process fills 2 cores)
 
