@@ -77,35 +77,41 @@ def _cells(metrics: dict) -> list[str]:
             f"{1e3 * metrics['medae_radps']:.2f}", f"{metrics['variance_score']:.2f}"]
 
 
-def table2_markdown(rows: list[dict], with_paper: bool = False) -> str:
-    """Table 2's layout: one row per network, MAE/RMSE/MedAE x10^3 and VS."""
-    header = "| Network | MAE ×10³ | RMSE ×10³ | MedAE ×10³ | VS |"
-    if with_paper:
-        header += " paper MAE ×10³ | paper RMSE ×10³ | paper MedAE ×10³ | paper VS |"
+INPUT_TYPES = {"color": "Color Images", "depth": "Depth Images", "fused": "Color + Depth"}
+METRIC_COLUMNS = ["MAE ×10³", "RMSE ×10³", "MedAE ×10³", "VS"]
+
+
+def _metrics_table(rows: list[dict], lead_columns: list[str], lead_cells, paper_numbers) -> str:
+    """A Markdown table: lead columns, our four metrics, and the paper's four where given."""
+    columns = [*lead_columns, *METRIC_COLUMNS]
+    if paper_numbers is not None:
+        columns += [f"paper {name}" for name in METRIC_COLUMNS]
+    header = "| " + " | ".join(columns) + " |"
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for metrics in rows:
-        cells = [DISPLAY_NAMES.get(metrics["model"], metrics["model"]), *_cells(metrics)]
-        if with_paper:
-            paper = PAPER_TABLE2.get(metrics["model"])
+        cells = [*lead_cells(metrics), *_cells(metrics)]
+        if paper_numbers is not None:
+            paper = paper_numbers(metrics)
             cells += [f"{v:.2f}" for v in paper] if paper else ["–"] * 4
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _network(metrics: dict) -> str:
+    return DISPLAY_NAMES.get(metrics["model"], metrics["model"])
+
+
+def table2_markdown(rows: list[dict], with_paper: bool = False) -> str:
+    """Table 2's layout: one row per network, MAE/RMSE/MedAE x10^3 and VS."""
+    paper = (lambda m: PAPER_TABLE2.get(m["model"])) if with_paper else None
+    return _metrics_table(rows, ["Network"], lambda m: [_network(m)], paper)
 
 
 def table3_markdown(rows: list[dict], with_paper: bool = False) -> str:
     """Table 3's layout: network x input type (color-only / depth-only training)."""
-    header = "| Network | Input Type | MAE ×10³ | RMSE ×10³ | MedAE ×10³ | VS |"
-    if with_paper:
-        header += " paper MAE ×10³ | paper RMSE ×10³ | paper MedAE ×10³ | paper VS |"
-    lines = [header, "|" + "---|" * (header.count("|") - 1)]
-    for metrics in rows:
-        kind = {"color": "Color Images", "depth": "Depth Images", "fused": "Color + Depth"}[metrics["trained_modality"]]
-        cells = [DISPLAY_NAMES.get(metrics["model"], metrics["model"]), kind, *_cells(metrics)]
-        if with_paper:
-            paper = PAPER_TABLE3.get((metrics["model"], metrics["trained_modality"]))
-            cells += [f"{v:.2f}" for v in paper] if paper else ["–"] * 4
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    paper = (lambda m: PAPER_TABLE3.get((m["model"], m["trained_modality"]))) if with_paper else None
+    return _metrics_table(rows, ["Network", "Input Type"],
+                          lambda m: [_network(m), INPUT_TYPES[m["trained_modality"]]], paper)
 
 
 def write_table(rows: list[dict], out_dir: Path, stem: str, markdown: str) -> None:
