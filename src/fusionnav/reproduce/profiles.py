@@ -85,12 +85,12 @@ PROFILES: dict[str, Profile] = {
     "quick": Profile(
         name="quick",
         description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
-                    "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, 10 trials per cell",
+                    "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, left-right mirroring, 10 trials per cell",
         record=RecordSettings(episodes=20, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
         train=TrainSettings(batch_size=64, max_epochs=8, lr_search_epochs=2, plateau_patience=2,
-                            early_stopping_patience=3),
+                            early_stopping_patience=3, mirror_augment=0.5),
         trials=TrialSettings(per_cell=10),
     ),
     "tiny": Profile(
