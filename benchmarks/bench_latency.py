@@ -3,8 +3,10 @@ ONNX export, and the deployed path, against this machine's roofline bound measur
 
     python benchmarks/bench_latency.py [--rounds 7] [--iters 20]
 
-Prints (all times are the lowest per-round median, rounds interleaved so load bursts hit every
-variant alike):
+The machine's speed drifts (a shared host: the same call can take twice as long a minute later),
+so every variant is timed in each of many short rounds, the variants taking turns within a round,
+and each figure is a ratio formed *within* a round and then taken as the median over rounds.
+Times printed are medians over rounds. It prints:
 
 - eager PyTorch, plain ONNX Runtime (float32 graph on preprocessed tensors) and the deployed path
   (what `fusionnav export RUN --onnx` writes for 640x360 frames: preprocessing in the graph, 8-bit
@@ -47,17 +49,17 @@ def timed(fn, iters: int) -> float:
     return float(np.median(samples))
 
 
-def interleaved(variants: dict, rounds: int) -> dict:
-    """Lowest per-round median of each variant `name: (fn, calls per round)`, the variants taking
-    turns within every round so that a burst of load elsewhere hits all of them alike."""
+def interleaved(variants: dict, rounds: int) -> dict[str, np.ndarray]:
+    """Per-round median seconds of each variant `name: (fn, calls per round)`, shape (rounds,); the
+    variants take turns within every round so that a burst of load elsewhere hits all of them alike."""
     for fn, _ in variants.values():  # warm up: first calls allocate and pick kernels
         for _ in range(3):
             fn()
-    best = {name: float("inf") for name in variants}
+    times = {name: [] for name in variants}
     for _ in range(rounds):
         for name, (fn, iters) in variants.items():
-            best[name] = min(best[name], timed(fn, iters))
-    return best
+            times[name].append(timed(fn, iters))
+    return {name: np.array(samples) for name, samples in times.items()}
 
 
 def machine_variants() -> tuple[dict, dict]:
@@ -144,8 +146,8 @@ def ros_twist_publisher():
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=7)
-    parser.add_argument("--iters", type=int, default=20)
+    parser.add_argument("--rounds", type=int, default=15)
+    parser.add_argument("--iters", type=int, default=10)
     args = parser.parse_args(argv)
     torch.set_num_threads(2)
 
@@ -202,18 +204,22 @@ def main(argv=None) -> int:
 
     flops = model_flops(model, color_t, depth_t)
     weight_bytes = sum(p.numel() * p.element_size() for p in model.parameters())
-    peak = work["matmul_flop"] / times.pop("matmul_flop")
+    peak = work["matmul_flop"] / times.pop("matmul_flop")  # per round
     bandwidth = work["copy_bytes"] / times.pop("copy_bytes")
-    bound = max(flops / peak, weight_bytes / bandwidth)
-    preprocess_s = max(0.0, times["deployed"] - times["deployed_model"])
+    bound = np.maximum(flops / peak, weight_bytes / bandwidth)
+    preprocess_s = np.maximum(0.0, times["deployed"] - times["deployed_model"])
     overhead_s = times["decode"] + preprocess_s + times["publish"]
-    ms = {k: v * 1e3 for k, v in times.items()}
+    median = lambda per_round: float(np.median(per_round))
     figures = {
-        "bound_ratio": times["deployed"] / bound,
-        "speedup_vs_eager": times["eager"] / times["deployed"],
+        "bound_ratio": median(times["deployed"] / bound),
+        "speedup_vs_eager": median(times["eager"] / times["deployed"]),
         "max_error_radps": max(errors),
-        "overhead_share": overhead_s / times["deployed_model"],
+        "overhead_share": median(overhead_s / times["deployed_model"]),
     }
+    ms = {k: median(v) * 1e3 for k, v in times.items()}
+    ratio_to_bound = {k: median(v / bound) for k, v in times.items()}
+    peak, bandwidth, bound, preprocess_s, overhead_s = map(median, (peak, bandwidth, bound, preprocess_s, overhead_s))
+    spread = {k: float(np.percentile(v, 90) / np.percentile(v, 10)) for k, v in times.items()}
     passed = {
         "bound_ratio": figures["bound_ratio"] <= TARGETS["bound_ratio"],
         "speedup_vs_eager": figures["speedup_vs_eager"] >= TARGETS["speedup_vs_eager"],
@@ -222,12 +228,13 @@ def main(argv=None) -> int:
     }
     mark = {True: "ok", False: "MISSED"}
     print(f"NetEmb, input 3x90x160 + 1x90x160, batch 1, {torch.get_num_threads()} threads; "
-          f"frames {FRAME_HW[1]}x{FRAME_HW[0]}; best of {args.rounds} rounds x {args.iters} calls (median)")
+          f"frames {FRAME_HW[1]}x{FRAME_HW[0]}; {args.rounds} rounds x {args.iters} calls, medians over rounds "
+          f"(eager's slowest/fastest round: {spread['eager']:.2f}x)")
     print(f"machine: matmul peak {peak / 1e9:.0f} GFLOP/s, copy bandwidth {bandwidth / 1e9:.1f} GB/s (read + write)")
     print(f"net: {flops / 1e9:.3f} GFLOP, {weight_bytes / 1e6:.1f} MB float32 weights -> roofline bound "
           f"{bound * 1e3:.2f} ms ({'compute' if flops / peak >= weight_bytes / bandwidth else 'memory'} bound)")
-    print(f"eager PyTorch            {ms['eager']:7.2f} ms   {times['eager'] / bound:5.2f}x bound")
-    print(f"ONNX Runtime, plain      {ms['onnx_plain']:7.2f} ms   {times['onnx_plain'] / bound:5.2f}x bound")
+    print(f"eager PyTorch            {ms['eager']:7.2f} ms   {ratio_to_bound['eager']:5.2f}x bound")
+    print(f"ONNX Runtime, plain      {ms['onnx_plain']:7.2f} ms   {ratio_to_bound['onnx_plain']:5.2f}x bound")
     print(f"deployed, raw frames     {ms['deployed']:7.2f} ms   {figures['bound_ratio']:5.2f}x bound "
           f"(target <= {TARGETS['bound_ratio']}: {mark[passed['bound_ratio']]}); "
           f"{figures['speedup_vs_eager']:.2f}x faster than eager (target >= {TARGETS['speedup_vs_eager']:g}: "
@@ -239,7 +246,7 @@ def main(argv=None) -> int:
           f"command/{publish_what} {ms['publish']:.3f} ms = {overhead_s * 1e3:.3f} ms, "
           f"{figures['overhead_share']:.1%} of model time (target <= {TARGETS['overhead_share']:.0%}: "
           f"{mark[passed['overhead_share']]})")
-    print(json.dumps({"times_ms": ms, "bound_ms": bound * 1e3, **figures, "passed": passed}))
+    print(json.dumps({"times_ms": ms, "bound_ms": bound * 1e3, **figures, "passed": passed, "rounds": args.rounds}))
     return 0 if all(passed.values()) else 1
 
 

@@ -9,8 +9,9 @@ worlds from the same poses at the same resolution, measured in the same run:
   the ratio to it is the recorder's whole overhead.
 
 Targets: one worker >= 0.7x raw rendering; two workers >= 1.7x one worker. Two workers record
-twice the episodes, and their time includes starting the processes (each opens its own GL
-context), as a user's run does. Other load on the machine shows up directly in the two-worker
+twice the episodes, and their time includes starting the second process (it opens its own GL
+context while the first records), as a user's run does. One-worker and two-worker runs take
+turns `--repeats` times; the figures are medians. Other load on the machine shows up directly in the two-worker
 ratio: run it on an otherwise idle machine.
 
     python benchmarks/bench_sim_record.py [--width 160 --height 90] [--episodes 4] [--family known]
@@ -27,6 +28,7 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
 from fusionnav.sim.camera import CameraParams  # noqa: E402
 from fusionnav.sim.record import RecordSettings, drive_demonstrator, record_dataset  # noqa: E402
@@ -87,14 +89,19 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=6, help="episodes per worker")
     parser.add_argument("--family", default="known")
     parser.add_argument("--length-m", type=float, default=8.0, help="world length (shorter: more setup per frame)")
+    parser.add_argument("--repeats", type=int, default=3, help="turns of one-worker and two-worker runs")
     args = parser.parse_args()
     camera = CameraParams(width=args.width, height=args.height)
     overrides = {"length_m": str(args.length_m)}
     seeds = list(range(args.episodes))
     record_frames_per_s(args.family, 1, 1, camera, overrides)  # warm up: the GL context, Mesa's shader cache
     two_pass, one_pass = raw_render_frames_per_s(args.family, seeds, camera, overrides)
-    one_worker, one_cpu = record_frames_per_s(args.family, args.episodes, 1, camera, overrides)
-    two_workers, two_cpu = record_frames_per_s(args.family, 2 * args.episodes, 2, camera, overrides)
+    pairs = []  # one-worker and two-worker runs taking turns, so that drift in the machine's speed hits both
+    for _ in range(args.repeats):
+        pairs.append((record_frames_per_s(args.family, args.episodes, 1, camera, overrides),
+                      record_frames_per_s(args.family, 2 * args.episodes, 2, camera, overrides)))
+    (one_worker, one_cpu), (two_workers, two_cpu) = (tuple(np.median([p[i] for p in pairs], axis=0)) for i in (0, 1))
+    scaling = [two[0] / one[0] for one, two in pairs]
     load = os.getloadavg()[0]
     print(f"{args.family} worlds {args.length_m:g} m long, {args.width}x{args.height}, {os.cpu_count()} CPUs, "
           f"load average {load:.1f} at the end")
@@ -102,8 +109,10 @@ def main() -> None:
     print(f"raw render, one pass (colour + depth buffers):          {one_pass:8.0f} frames/s")
     print(f"recording, 1 worker:  {one_worker:8.0f} frames/s = {one_worker / two_pass:.2f}x Renderer, "
           f"{one_worker / one_pass:.2f}x one pass   (target >= 0.7x); {one_cpu:.2f} CPU ms/frame")
-    print(f"recording, 2 workers: {two_workers:8.0f} frames/s = {two_workers / one_worker:.2f}x one worker"
+    print(f"recording, 2 workers: {two_workers:8.0f} frames/s = {np.median(scaling):.2f}x one worker"
           f"                  (target >= 1.7x); {two_cpu:.2f} CPU ms/frame")
+    print(f"  (medians over {args.repeats} turns; two workers / one worker per turn: "
+          f"{', '.join(f'{r:.2f}' for r in scaling)})")
 
 
 if __name__ == "__main__":

@@ -85,6 +85,35 @@ def test_two_workers_record_the_same_episodes_as_one(recorded, tmp_path):
         assert np.array_equal(np.asarray(one.color), np.asarray(two.color))
 
 
+def test_a_worker_records_seeds_until_none_are_left_and_reports_its_error(recorded, tmp_path):
+    import multiprocessing
+
+    from fusionnav.sim.record import RecordSettings, _worker
+    from fusionnav.sim.worlds import world_params
+
+    root, _ = recorded
+    context = multiprocessing.get_context("spawn")
+    settings = RecordSettings("known", world_params("known", SHORT), TINY_CAMERA)
+    next_index, results = context.Value("i", 0), context.Queue()
+    _worker(root, [10, 11], settings, next_index, results)  # both already complete: kept
+    reports = [results.get(timeout=5) for _ in range(3)]
+    assert [(kind, value["outcome"] if value else None) for kind, value in reports] == [
+        ("episode", "kept"), ("episode", "kept"), ("done", None)]
+    assert next_index.value == 2
+
+    other = RecordSettings("known", world_params("known", {"length_m": "5"}), TINY_CAMERA)
+    _worker(root, [10], other, context.Value("i", 0), results)  # seed 10 exists with other settings
+    (kind, error), (last, _) = results.get(timeout=5), results.get(timeout=5)
+    assert kind == "error" and isinstance(error, UserError) and "other settings" in str(error) and last == "done"
+
+
+def test_a_parallel_run_stops_with_the_error_of_whichever_process_met_it(tmp_path):
+    record_dataset(tmp_path / "d", "known", episodes=1, seed_start=11, world=SHORT, camera=TINY_CAMERA, progress=False)
+    with pytest.raises(UserError, match="other settings"):  # seed 11 exists with other settings
+        record_dataset(tmp_path / "d", "known", episodes=3, seed_start=10, workers=2, world={"length_m": "5"},
+                       camera=TINY_CAMERA, progress=False)
+
+
 def test_recording_seeds_stay_below_the_trial_seeds(tmp_path):
     with pytest.raises(UserError, match="below 1,000,000"):
         record_dataset(tmp_path / "d", "known", episodes=2, seed_start=TRIAL_SEED_START - 1, progress=False)

@@ -46,9 +46,9 @@ class RawFrameNet(nn.Module):
 
     For frames `fh` x `fw` times the input size, `preprocess`'s area resize is the mean of each
     fh x fw block, and its nearest resize picks every fh-th row and fw-th column from the first.
-    The block sums are one small matrix product (fw pixels x 3 channels -> 3 sums per row
-    segment) and one sum over fh rows, so each raw pixel is read once; depth pixels are picked
-    before they are converted. `export_onnx` checks the result against `preprocess` itself.
+    The block sums are one sum over fh rows (the only pass over every raw pixel) and then one
+    small matrix product (fw pixels x 3 channels -> 3 sums) on a quarter of the data; depth
+    pixels are picked before they are converted. `export_onnx` checks the result against `preprocess` itself.
     """
 
     def __init__(self, model: nn.Module, input_config: InputConfig, frame_hw: tuple[int, int]):
@@ -60,16 +60,17 @@ class RawFrameNet(nn.Module):
         self.input_hw = (h, w)
         self.factors = (frame_hw[0] // h, frame_hw[1] // w)
         self.max_depth_m = float(input_config.max_depth_m)
-        fw = self.factors[1]
-        self.register_buffer("segment_sum", torch.eye(3).repeat(fw, 1), persistent=False)  # (fw * 3, 3)
+        fh, fw = self.factors
+        # (fw * 3, 3): sums each channel over fw pixels and scales the block sum to a [0, 1] mean
+        block_mean = torch.eye(3).repeat(fw, 1) / (255.0 * fh * fw)
+        self.register_buffer("block_mean", block_mean, persistent=False)
 
     def forward(self, color: torch.Tensor, depth: torch.Tensor, depth_scale_m: torch.Tensor) -> torch.Tensor:
         (h, w), (fh, fw) = self.input_hw, self.factors
-        color = color.float().reshape(h * fh * w, fw * 3) @ self.segment_sum  # (H * w, 3)
-        color = color.reshape(h, fh, w, 3).sum(dim=1)  # (h, w, 3) block sums
-        color = (color.permute(2, 0, 1) * (1.0 / (255.0 * fh * fw)))[None]  # (1, 3, h, w)
-        depth = depth[:, ::fh, ::fw].float()[:, None]  # (1, 1, h, w)
-        depth = (depth * (depth_scale_m / self.max_depth_m)).clamp(0.0, 1.0)
+        color = color.reshape(h, fh, w * fw * 3).float().sum(dim=1)  # (h, W * 3): sums of fh rows
+        color = (color.reshape(h * w, fw * 3) @ self.block_mean).reshape(1, h, w, 3).permute(0, 3, 1, 2)
+        depth = depth[:, ::fh, ::fw].float()  # (1, h, w)
+        depth = (depth * (depth_scale_m / self.max_depth_m)).clamp(0.0, 1.0)[:, None]
         return self.model(color, depth)
 
 
@@ -267,6 +268,7 @@ class OnnxPolicy:
         options.inter_op_num_threads = 1
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         options.log_severity_level = 3
+        options.add_session_config_entry("session.force_spinning_stop", "1")
         try:
             self.session = ort.InferenceSession(str(path), options, providers=providers or ["CPUExecutionProvider"])
         except Exception as err:  # onnxruntime raises its own exception types for unreadable models

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import queue
 import shutil
 import time
 from collections import Counter
@@ -148,9 +149,78 @@ def record_episode(dataset_root: str | Path, seed: int, settings: RecordSettings
             "seconds": time.perf_counter() - started}
 
 
-def _record_task(task) -> dict:
-    root, seed, settings = task
-    return record_episode(root, seed, settings)
+def _claim(next_index, count: int) -> int | None:
+    """The index of the next seed nobody has taken yet, or None when all are taken."""
+    with next_index.get_lock():
+        index = next_index.value
+        if index >= count:
+            return None
+        next_index.value = index + 1
+        return index
+
+
+def _worker(root, seeds: list[int], settings: RecordSettings, next_index, results) -> None:
+    """A recording process: takes seeds until none are left; reports each episode (or its error) on `results`."""
+    try:
+        while (index := _claim(next_index, len(seeds))) is not None:
+            results.put(("episode", record_episode(root, seeds[index], settings)))
+    except BaseException as err:  # the parent re-raises it
+        results.put(("error", err))
+    finally:
+        results.put(("done", None))
+
+
+def _record_in_parallel(root: Path, seeds: list[int], settings: RecordSettings, workers: int, on_episode) -> None:
+    """Record `seeds` in `workers` processes: this one and `workers - 1` children, all taking seeds from one
+    shared counter. This process starts recording at once, so the children's start-up (Python, MuJoCo,
+    an OpenGL context) overlaps with work instead of delaying it."""
+    context = multiprocessing.get_context("spawn")
+    next_index, results = context.Value("i", 0), context.Queue()
+    previous = os.environ.get("LP_NUM_THREADS")
+    os.environ["LP_NUM_THREADS"] = "1"  # the workers share the cores; one Mesa thread each
+    try:
+        children = [context.Process(target=_worker, args=(root, seeds, settings, next_index, results), daemon=True)
+                    for _ in range(workers - 1)]
+        for child in children:
+            child.start()
+    finally:
+        if previous is None:
+            os.environ.pop("LP_NUM_THREADS")
+        else:
+            os.environ["LP_NUM_THREADS"] = previous
+    running = len(children)
+
+    def collect(block: bool) -> None:
+        nonlocal running
+        while running:
+            try:
+                kind, value = results.get(timeout=1.0) if block else results.get_nowait()
+            except queue.Empty:
+                if not block:
+                    return
+                if not any(child.is_alive() for child in children):
+                    codes = [child.exitcode for child in children]
+                    raise RuntimeError(f"a recording process died without reporting (exit codes {codes})") from None
+                continue
+            if kind == "episode":
+                on_episode(value)
+            elif kind == "error":
+                raise value
+            else:
+                running -= 1
+
+    try:
+        while (index := _claim(next_index, len(seeds))) is not None:
+            on_episode(record_episode(root, seeds[index], settings))
+            collect(block=False)
+        collect(block=True)
+        for child in children:
+            child.join()
+    finally:
+        for child in children:
+            if child.is_alive():
+                child.terminate()
+                child.join()
 
 
 @dataclass
@@ -184,7 +254,8 @@ def record_dataset(out_dir: str | Path, family: str = "known", episodes: int = 1
     """Record `episodes` demonstrations in worlds `seed_start`, `seed_start + 1`, ... of `family`.
 
     `world` is a WorldParams or a dict of overrides of the family's defaults. With `workers` > 1
-    episodes are recorded in that many processes (each renders with one Mesa thread).
+    episodes are recorded in that many processes, this one included (each child renders with one
+    Mesa thread).
     """
     check_family(family)
     check_recording_seeds(seed_start, episodes)
@@ -205,20 +276,11 @@ def record_dataset(out_dir: str | Path, family: str = "known", episodes: int = 1
                 done.append(record_episode(root, seed, settings))
                 _advance(bar, done)
         else:
-            context = multiprocessing.get_context("spawn")
-            previous = os.environ.get("LP_NUM_THREADS")
-            os.environ["LP_NUM_THREADS"] = "1"  # the workers share the cores; one Mesa thread each
-            try:
-                pool = context.Pool(min(workers, episodes))
-            finally:
-                if previous is None:
-                    os.environ.pop("LP_NUM_THREADS")
-                else:
-                    os.environ["LP_NUM_THREADS"] = previous
-            with pool:
-                for result in pool.imap_unordered(_record_task, [(root, s, settings) for s in seeds]):
-                    done.append(result)
-                    _advance(bar, done)
+            def on_episode(result: dict) -> None:
+                done.append(result)
+                _advance(bar, done)
+
+            _record_in_parallel(root, seeds, settings, min(workers, episodes), on_episode)
     finally:
         bar.close()
     done.sort(key=lambda e: e["seed"])
