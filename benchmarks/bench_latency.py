@@ -15,7 +15,8 @@ Times printed are medians over rounds. It prints:
   peak (float32 2048^3 matmul) and the bandwidth (bytes read + written per second copying 512 MiB)
   measured here, in the same interleaved rounds;
 - the loop's own overhead per frame: decoding two sensor_msgs/Image messages, preprocessing (the
-  deployed graph on raw frames minus the same graph on ready tensors), and building the command
+  deployed graph on raw frames minus the same graph on ready tensors, the two called alternately
+  and the difference taken call by call), and building the command
   (clamp, Eq. 9, a geometry_msgs/Twist serialized when ROS is installed, else the serial line);
 - the deployed path's max |onnx - torch| on the dataset's frames, for a net whose fully connected
   layers were fitted to the dataset's labels (see `make_run`).
@@ -49,16 +50,31 @@ def timed(fn, iters: int) -> float:
     return float(np.median(samples))
 
 
-def interleaved(variants: dict, rounds: int) -> dict[str, np.ndarray]:
-    """Per-round median seconds of each variant `name: (fn, calls per round)`, shape (rounds,); the
-    variants take turns within every round so that a burst of load elsewhere hits all of them alike."""
-    for fn, _ in variants.values():  # warm up: first calls allocate and pick kernels
-        for _ in range(3):
-            fn()
-    times = {name: [] for name in variants}
+def timed_pair(fn, baseline, iters: int) -> tuple[float, float, float]:
+    """Median seconds of `fn`, of `baseline` and of their difference, the two called alternately
+    `iters` times each so that the difference is measured under the same conditions call by call."""
+    samples = []
+    for _ in range(iters):
+        start = time.perf_counter()
+        fn()
+        middle = time.perf_counter()
+        baseline()
+        samples.append((middle - start, time.perf_counter() - middle))
+    first, second = np.array(samples).T
+    return float(np.median(first)), float(np.median(second)), float(np.median(first - second))
+
+
+def interleaved(measures: dict, rounds: int) -> dict[str, np.ndarray]:
+    """Per-round seconds of every figure that the `measures` (each a function timing one round and
+    returning {figure: seconds}) give, shape (rounds,); the measures take turns within every round
+    so that a burst of load elsewhere hits all of them alike."""
+    for measure in measures.values():  # warm up: first calls allocate and pick kernels
+        measure()
+    times: dict[str, list[float]] = {}
     for _ in range(rounds):
-        for name, (fn, iters) in variants.items():
-            times[name].append(timed(fn, iters))
+        for measure in measures.values():
+            for name, seconds in measure().items():
+                times.setdefault(name, []).append(seconds)
     return {name: np.array(samples) for name, samples in times.items()}
 
 
@@ -70,7 +86,8 @@ def machine_variants() -> tuple[dict, dict]:
     source = np.ones(512 * 2 ** 20 // 4, dtype=np.float32)
     target = np.empty_like(source)
     work = {"matmul_flop": 2 * n ** 3, "copy_bytes": 2 * source.nbytes}
-    return work, {"matmul_flop": (lambda: torch.mm(a, b), 3), "copy_bytes": (lambda: np.copyto(target, source), 2)}
+    return work, {"matmul_flop": lambda: {"matmul_flop": timed(lambda: torch.mm(a, b), 3)},
+                  "copy_bytes": lambda: {"copy_bytes": timed(lambda: np.copyto(target, source), 2)}}
 
 
 def model_flops(model, color, depth) -> int:
@@ -191,13 +208,17 @@ def main(argv=None) -> int:
 
         work, machine = machine_variants()
         n = args.iters
+        def deployed_and_model_only():
+            raw, model_only, preprocess_s = timed_pair(lambda: deployed_policy(color, depth, 0.001),
+                                                       lambda: tensor_session.run(None, tensor_feeds), n)
+            return {"deployed": raw, "deployed_model": model_only, "preprocess": preprocess_s}
+
         times = interleaved({
-            "eager": (eager, n),
-            "onnx_plain": (lambda: plain_session.run(None, tensor_feeds), n),
-            "deployed": (lambda: deployed_policy(color, depth, 0.001), n),
-            "deployed_model": (lambda: tensor_session.run(None, tensor_feeds), n),
-            "decode": (lambda: (color_to_rgb(color_msg), depth_to_millimetres(depth_msg)), n),
-            "publish": (lambda: publish(loop.command_for(0.3)), n),
+            "eager": lambda: {"eager": timed(eager, n)},
+            "onnx_plain": lambda: {"onnx_plain": timed(lambda: plain_session.run(None, tensor_feeds), n)},
+            "deployed": deployed_and_model_only,
+            "decode": lambda: {"decode": timed(lambda: (color_to_rgb(color_msg), depth_to_millimetres(depth_msg)), n)},
+            "publish": lambda: {"publish": timed(lambda: publish(loop.command_for(0.3)), n)},
             **machine,
         }, args.rounds)
         errors = [abs(deployed_policy(c, d, 0.001) - reference(c, d, 0.001)) for c, d in frames]
@@ -207,7 +228,7 @@ def main(argv=None) -> int:
     peak = work["matmul_flop"] / times.pop("matmul_flop")  # per round
     bandwidth = work["copy_bytes"] / times.pop("copy_bytes")
     bound = np.maximum(flops / peak, weight_bytes / bandwidth)
-    preprocess_s = np.maximum(0.0, times["deployed"] - times["deployed_model"])
+    preprocess_s = np.maximum(0.0, times.pop("preprocess"))  # raw frames minus ready tensors, call by call
     overhead_s = times["decode"] + preprocess_s + times["publish"]
     median = lambda per_round: float(np.median(per_round))
     figures = {

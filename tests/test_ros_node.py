@@ -147,6 +147,31 @@ def test_node_stops_and_exits_when_the_master_goes_away(node_run, tmp_path):
     assert "the ROS master at" in (tmp_path / "node.log").read_text()
 
 
+def test_node_takes_the_name_parameters_and_remappings_that_roslaunch_appends(ros, node_run, tmp_path):
+    master = xmlrpc.client.ServerProxy(ros["ROS_MASTER_URI"])
+    master.setParam("/test", "/base_brain/rate", 4.0)  # a private parameter under the new name
+    node = start_node(ros, tmp_path / "node.log", node_run, "__name:=base_brain", "/cmd_vel:=/base/cmd_vel",
+                      f"__log:={tmp_path / 'rospy.log'}")
+
+    def publishers_of(topic):
+        _, _, state = master.getSystemState("/test")
+        return next((nodes for name, nodes in state[0] if name == topic), [])
+
+    try:
+        wait_for(lambda: "/base_brain" in publishers_of("/base/cmd_vel"), 60, "the renamed node on the remapped topic")
+        assert publishers_of("/cmd_vel") == []
+        wait_for(lambda: "4 Hz" in (tmp_path / "node.log").read_text(), 30, "the node's start line")
+    finally:
+        assert stop_process(node) == 0
+    assert "/base_brain:" in (tmp_path / "node.log").read_text()
+
+
+def test_ros_remapping_arguments_are_refused_by_commands_that_are_not_ros_nodes(tmp_path):
+    result = subprocess.run([*CLI, "data", "info", str(tmp_path), "__name:=x"], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2 and "only apply to 'fusionnav ros node'" in result.stderr
+
+
 def test_flags_win_over_ros_parameters_which_win_over_defaults():
     from fusionnav.robot.ros_node import NodeSettings
 

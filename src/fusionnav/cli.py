@@ -55,9 +55,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def split_ros_arguments(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(our arguments, ROS remapping arguments): roslaunch and rosrun add `__name:=NAME`, `__log:=PATH`
+    and remappings such as `/cmd_vel:=/base/cmd_vel` to a node's command line; they are rospy's."""
+    ros = [a for a in argv if ":=" in a and not a.startswith("-")]
+    return [a for a in argv if a not in ros], ros
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv, ros_arguments = split_ros_arguments(sys.argv[1:] if argv is None else list(argv))
     args = parser.parse_args(argv)
+    if ros_arguments and not getattr(args, "takes_ros_arguments", False):
+        parser.error(f"ROS remapping arguments ({' '.join(ros_arguments)}) only apply to 'fusionnav ros node' "
+                     "and 'fusionnav ros record'")
+    args.ros_arguments = ros_arguments
     try:
         result = args.func(args)
     except UserError as err:

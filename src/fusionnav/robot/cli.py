@@ -95,7 +95,8 @@ def add_ros_node_parser(commands, formatter_class) -> None:
                     "geometry_msgs/Twist on the command topic (and, if asked, [left, right] wheel velocities in "
                     "rad/s as std_msgs/Float32MultiArray). Options not given fall back to the node's private ROS "
                     "parameters of the same name (e.g. 'rosparam set /fusionnav_node/rate 5'). A zero Twist "
-                    "goes out when frames go stale, the output is not finite, and on every exit.",
+                    "goes out when frames go stale, the output is not finite, and on every exit. ROS remapping "
+                    "arguments (__name:=NAME, /cmd_vel:=/base/cmd_vel), as roslaunch and rosrun pass them, go to rospy.",
         formatter_class=formatter_class)
     node.add_argument("run", metavar="RUN", help="run directory (torch) or an exported .onnx file (ONNX Runtime)")
     topics = node.add_argument_group("topics")
@@ -112,7 +113,7 @@ def add_ros_node_parser(commands, formatter_class) -> None:
                         help="messages per topic the synchronizer holds (default 10, or ~queue_size)")
     topics.add_argument("--node-name", default="fusionnav_node", help="ROS node name")
     add_loop_arguments(node, ros_params=True)
-    node.set_defaults(func=run_ros_node)
+    node.set_defaults(func=run_ros_node, takes_ros_arguments=True)
 
 
 def loop_parts_from(args):
@@ -219,9 +220,11 @@ def run_ros_node(args) -> int:
     from fusionnav.robot.ros_node import run_node
 
     log_to_stderr()
-    flags = {k: v for k, v in vars(args).items() if k not in ("run", "node_name", "duration", "stats", "func")}
+    internal = ("run", "node_name", "duration", "stats", "func", "takes_ros_arguments", "ros_arguments")
+    flags = {k: v for k, v in vars(args).items() if k not in internal}
     with stop_on_sigterm() as stop:
-        stats = run_node(args.run, flags, node_name=args.node_name, duration_s=args.duration, stop=stop)
+        stats = run_node(args.run, flags, node_name=args.node_name, duration_s=args.duration, stop=stop,
+                         ros_arguments=getattr(args, "ros_arguments", []))
     if args.stats:
         print(stats.format())
     return 0

@@ -149,8 +149,10 @@ class RosTwistBase:
 
 
 def run_node(run: str, flags: dict, node_name: str = "fusionnav_node", duration_s: float | None = None,
-             stop: threading.Event | None = None):
-    """Run the control node until stopped; returns the loop's LoopStats. Raises UserError on failure."""
+             stop: threading.Event | None = None, ros_arguments: list[str] = ()):
+    """Run the control node until stopped; returns the loop's LoopStats. Raises UserError on failure.
+
+    `ros_arguments` are remappings as roslaunch passes them (`__name:=NAME`, `/cmd_vel:=/base/cmd_vel`)."""
     from fusionnav.policy import load_policy
     from fusionnav.robot.cli import loop_parts_from
     from fusionnav.robot.loop import ControlLoop
@@ -158,7 +160,7 @@ def run_node(run: str, flags: dict, node_name: str = "fusionnav_node", duration_
 
     rospy = import_ros("rospy")
     require_master()
-    rospy.init_node(node_name, argv=[], disable_signals=True)
+    rospy.init_node(node_name, argv=["fusionnav", *ros_arguments], disable_signals=True)
     try:
         settings = NodeSettings.resolve(flags, rospy.get_param)
         config, drive = loop_parts_from(settings)

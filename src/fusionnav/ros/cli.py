@@ -94,7 +94,7 @@ def _add_record(commands, formatter_class) -> None:
                       help="images per topic the synchronizer holds while matching stamps")
     node.add_argument("--fsync-every", type=int, default=30, metavar="N",
                       help="force frames to the disk every N frames (0: only when an episode ends)")
-    record.set_defaults(func=_run_record)
+    record.set_defaults(func=_run_record, takes_ros_arguments=True)
 
 
 def _run_record(args: argparse.Namespace) -> int:
@@ -103,7 +103,7 @@ def _run_record(args: argparse.Namespace) -> int:
     config = RecorderConfig(out=args.out, topics=topics_from_args(args), max_command_age_s=args.max_command_age,
                             slop_s=args.slop, queue_size=args.queue_size, environment=args.environment,
                             family=args.family, start_idle=args.idle, node_name=args.node_name,
-                            fsync_every=args.fsync_every)
+                            fsync_every=args.fsync_every, ros_arguments=tuple(getattr(args, "ros_arguments", ())))
     summaries = run_recorder(config)
     written = [s for s in summaries if s.written]
     frames = sum(s.counts.written for s in written)

@@ -49,6 +49,7 @@ class RecorderConfig:
     node_name: str = "fusionnav_recorder"
     fsync_every: int = 30  # frames between fsyncs: bounds what a power cut can take
     silence_warning_s: float = 5.0  # warn when a topic sends nothing for this long while recording
+    ros_arguments: tuple[str, ...] = ()  # remappings as roslaunch passes them: __name:=NAME, /topic:=/other
 
 
 @dataclass
@@ -226,7 +227,7 @@ def run_recorder(config: RecorderConfig, say=tqdm.write) -> list[EpisodeSummary]
     std_msgs, std_srvs = import_ros("std_msgs.msg"), import_ros("std_srvs.srv")
     require_master()
     recorder = EpisodeRecorder(config, say)  # refuses a --out that is not a dataset
-    rospy.init_node(config.node_name, argv=[], disable_signals=True)
+    rospy.init_node(config.node_name, argv=["fusionnav", *config.ros_arguments], disable_signals=True)
     topics = config.topics
     types = resolve_topic_types(topics)
 
