@@ -9,14 +9,15 @@ and each figure is a ratio formed *within* a round and then taken as the median 
 Times printed are medians over rounds. It prints:
 
 - eager PyTorch, plain ONNX Runtime (float32 graph on preprocessed tensors) and the deployed path
-  (what `fusionnav export RUN --onnx` writes for 640x360 frames: preprocessing in the graph, 8-bit
-  weights in the large fully connected layers) on raw frames;
+  (what `fusionnav export RUN --onnx` writes for 640x360 frames: fused preprocessing, 8-bit
+  weights in the large fully connected layers, int8 convolutions where the parity allows) on raw
+  frames;
 - the roofline bound: max(FLOPs / matrix-multiply peak, weight bytes / copy bandwidth), with the
   peak (float32 2048^3 matmul) and the bandwidth (bytes read + written per second copying 512 MiB)
   measured here, in the same interleaved rounds;
 - the loop's own overhead per frame: decoding two sensor_msgs/Image messages, preprocessing (the
-  deployed graph on raw frames minus the same graph on ready tensors, the two called alternately
-  and the difference taken call by call), and building the command
+  NumPy `frame_step` plus a graph holding only the deployed graph's preprocessing nodes, so an
+  upper bound: that graph pays its own call), and building the command
   (clamp, Eq. 9, a geometry_msgs/Twist serialized when ROS is installed, else the serial line);
 - the deployed path's max |onnx - torch| on the dataset's frames, for a net whose fully connected
   layers were fitted to the dataset's labels (see `make_run`).
@@ -143,6 +144,23 @@ def make_run(root: Path):
     return run, frames
 
 
+def preprocessing_only_session(reference, path: Path, frame_hw: tuple[int, int]):
+    """An ONNX Runtime session (the deployed policy's options) on the deployed graph's preprocessing nodes alone."""
+    from fusionnav.robot.onnx_policy import OnnxPolicy, RawFrameNet, _quiet_exporter, _save
+
+    class Inputs(torch.nn.Module):
+        def forward(self, color, depth):
+            return color, depth
+
+    module = RawFrameNet(Inputs(), reference.input_config, frame_hw).eval()
+    with _quiet_exporter():
+        program = torch.onnx.export(module, module.example_inputs(), input_names=["color_row_sums", "depth", "depth_scale_m"],
+                                    dynamo=True, verbose=False)
+    _save(program.model_proto, {"model": "preprocessing", "modality": "fused", "input": reference.input_config.to_json(),
+                                "raw_frames": True, "frame_hw": list(frame_hw)}, path)
+    return OnnxPolicy(path).session
+
+
 def ros_twist_publisher():
     """A function that builds and serializes a geometry_msgs/Twist, or None without ROS."""
     try:
@@ -171,7 +189,7 @@ def main(argv=None) -> int:
     from fusionnav.data.transforms import preprocess
     from fusionnav.policy import Policy
     from fusionnav.robot.loop import ControlLoop
-    from fusionnav.robot.onnx_policy import OnnxPolicy, export_onnx
+    from fusionnav.robot.onnx_policy import OnnxPolicy, export_onnx, frame_step
     from fusionnav.ros.images import color_image_fields, color_to_rgb, depth_image_fields, depth_to_millimetres
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -180,9 +198,9 @@ def main(argv=None) -> int:
         reference = Policy.from_run(run)
         model = reference.model
         color_t, depth_t = (t[None] for t in preprocess(*frames[0], 0.001, reference.input_config))
-        plain = export_onnx(run, root / "plain.onnx", frames=8, quantize=False, preprocess_in_graph=False)
-        deployed = export_onnx(run, root / "deployed.onnx", frames=8)
-        deployed_tensors = export_onnx(run, root / "deployed_tensors.onnx", frames=8, preprocess_in_graph=False)
+        plain = export_onnx(run, root / "plain.onnx", quantize=False, preprocess_in_graph=False)
+        deployed = export_onnx(run, root / "deployed.onnx")
+        deployed_tensors = export_onnx(run, root / "deployed_tensors.onnx", preprocess_in_graph=False)
         if not deployed.quantized or not deployed.raw_frames or not deployed_tensors.quantized:
             print(f"note: the deployed export is not the expected one: {deployed.format()}", file=sys.stderr)
         plain_session = OnnxPolicy(plain.path).session
@@ -208,15 +226,19 @@ def main(argv=None) -> int:
 
         work, machine = machine_variants()
         n = args.iters
-        def deployed_and_model_only():
-            raw, model_only, preprocess_s = timed_pair(lambda: deployed_policy(color, depth, 0.001),
-                                                       lambda: tensor_session.run(None, tensor_feeds), n)
-            return {"deployed": raw, "deployed_model": model_only, "preprocess": preprocess_s}
+        preprocess_session = preprocessing_only_session(reference, root / "preprocess.onnx", color.shape[:2])
+        raw_feeds = deployed_policy.feeds(color, depth, 0.001)
+
+        def preprocessing():
+            return {"frame_step": timed(lambda: frame_step(color, depth, deployed_policy.factors), n),
+                    "graph_preprocess": timed(lambda: preprocess_session.run(None, raw_feeds), n)}
 
         times = interleaved({
             "eager": lambda: {"eager": timed(eager, n)},
             "onnx_plain": lambda: {"onnx_plain": timed(lambda: plain_session.run(None, tensor_feeds), n)},
-            "deployed": deployed_and_model_only,
+            "deployed": lambda: {"deployed": timed(lambda: deployed_policy(color, depth, 0.001), n)},
+            "deployed_model": lambda: {"deployed_model": timed(lambda: tensor_session.run(None, tensor_feeds), n)},
+            "preprocess": preprocessing,
             "decode": lambda: {"decode": timed(lambda: (color_to_rgb(color_msg), depth_to_millimetres(depth_msg)), n)},
             "publish": lambda: {"publish": timed(lambda: publish(loop.command_for(0.3)), n)},
             **machine,
@@ -228,7 +250,7 @@ def main(argv=None) -> int:
     peak = work["matmul_flop"] / times.pop("matmul_flop")  # per round
     bandwidth = work["copy_bytes"] / times.pop("copy_bytes")
     bound = np.maximum(flops / peak, weight_bytes / bandwidth)
-    preprocess_s = np.maximum(0.0, times.pop("preprocess"))  # raw frames minus ready tensors, call by call
+    preprocess_s = times["frame_step"] + times["graph_preprocess"]
     overhead_s = times["decode"] + preprocess_s + times["publish"]
     median = lambda per_round: float(np.median(per_round))
     figures = {
@@ -263,7 +285,8 @@ def main(argv=None) -> int:
     print(f"deployed, model only     {ms['deployed_model']:7.2f} ms   (same graph on ready tensors)")
     print(f"parity: max |deployed - torch| {figures['max_error_radps']:.2e} rad/s on {len(errors)} dataset frames "
           f"(target <= {TARGETS['max_error_radps']:g}: {mark[passed['max_error_radps']]})")
-    print(f"loop overhead per frame: decode {ms['decode']:.3f} ms + preprocess {preprocess_s * 1e3:.3f} ms + "
+    print(f"loop overhead per frame: decode {ms['decode']:.3f} ms + preprocess {preprocess_s * 1e3:.3f} ms "
+          f"(NumPy {ms['frame_step']:.3f} + graph {ms['graph_preprocess']:.3f}) + "
           f"command/{publish_what} {ms['publish']:.3f} ms = {overhead_s * 1e3:.3f} ms, "
           f"{figures['overhead_share']:.1%} of model time (target <= {TARGETS['overhead_share']:.0%}: "
           f"{mark[passed['overhead_share']]})")

@@ -12,7 +12,7 @@ from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.data.transforms import InputConfig, preprocess
 from fusionnav.errors import UserError
 from fusionnav.policy import Policy, load_policy
-from fusionnav.robot.onnx_policy import OnnxPolicy, RawFrameNet, export_onnx
+from fusionnav.robot.onnx_policy import OnnxPolicy, RawFrameNet, export_onnx, frame_step
 from fusionnav.train.trainer import train_model
 
 
@@ -38,14 +38,14 @@ def run_downscaling(onnx_data, tmp_path_factory):  # 45x80 frames -> 15x20 input
 
 
 @pytest.fixture(scope="module")
-def exported(run_at_frame_size):
-    assert main(["export", str(run_at_frame_size), "--onnx"]) == 0
+def exported(run_at_frame_size):  # float32 throughout: the graph must equal torch's preprocessing and net
+    assert main(["export", str(run_at_frame_size), "--onnx", "--no-quantize"]) == 0
     return run_at_frame_size / "model.onnx"
 
 
 @pytest.fixture(scope="module")
 def exported_downscaling(run_downscaling, tmp_path_factory):
-    return export_onnx(run_downscaling, tmp_path_factory.mktemp("onnx") / "gated.onnx")
+    return export_onnx(run_downscaling, tmp_path_factory.mktemp("onnx") / "gated.onnx", quantize=False)
 
 
 def frames_of(data):
@@ -69,21 +69,23 @@ def test_in_graph_preprocessing_equals_the_shared_preprocess(frame_hw, input_hw)
     depth = rng.integers(0, 9000, frame_hw, dtype=np.uint16)
     config = InputConfig(input_hw=input_hw)
     net = RawFrameNet(lambda c, d: (c, d), config, frame_hw)
-    color_t, depth_t = net(torch.from_numpy(color)[None], torch.from_numpy(depth)[None], torch.tensor([0.001]))
+    row_sums, picked = frame_step(color, depth, net.factors)
+    color_t, depth_t = net(torch.from_numpy(row_sums), torch.from_numpy(picked), torch.tensor([0.001]))
     expected_color, expected_depth = preprocess(color, depth, 0.001, config)
     assert torch.allclose(color_t[0], expected_color, atol=1e-6) and torch.allclose(depth_t[0], expected_depth, atol=1e-6)
 
 
 def test_export_writes_an_onnx_file_matching_torch_on_dataset_frames(run_at_frame_size, exported, onnx_data):
     assert max_error(run_at_frame_size, exported, onnx_data) < 1e-5
-    assert [i.type.tensor_type.elem_type for i in graph_of(exported).input] == [
-        onnx.TensorProto.UINT8, onnx.TensorProto.UINT16, onnx.TensorProto.FLOAT]
+    assert [(i.name, i.type.tensor_type.elem_type) for i in graph_of(exported).input] == [
+        ("color_row_sums", onnx.TensorProto.UINT16), ("depth", onnx.TensorProto.UINT16),
+        ("depth_scale_m", onnx.TensorProto.FLOAT)]
 
 
 def test_export_reports_the_parity_it_measured(run_downscaling, tmp_path, capsys):
     assert main(["export", str(run_downscaling), "--onnx", "--out", str(tmp_path / "m.onnx"), "--frames", "5"]) == 0
     out = capsys.readouterr().out
-    assert "parity on 5 dataset frames: max abs error" in out and "preprocessing in the graph" in out
+    assert "parity on 5 dataset frames: max abs error" in out and "preprocessing fused" in out
 
 
 def test_export_puts_downscaling_into_the_graph_when_the_frame_size_is_a_multiple(run_downscaling, exported_downscaling,
@@ -91,15 +93,14 @@ def test_export_puts_downscaling_into_the_graph_when_the_frame_size_is_a_multipl
     report = exported_downscaling
     assert report.raw_frames and report.frame_hw == (45, 80)
     color_input = graph_of(report.path).input[0].type.tensor_type
-    assert color_input.elem_type == onnx.TensorProto.UINT8
-    assert [d.dim_value for d in color_input.shape.dim] == [1, 45, 80, 3]  # the net itself takes 15x20
+    assert [d.dim_value for d in color_input.shape.dim] == [1, 15, 80 * 3]  # sums of 3 rows; the net takes 15x20
     assert max_error(run_downscaling, report.path, onnx_data) < 1e-5
 
 
 def test_export_preprocesses_in_python_when_the_frame_size_is_not_a_multiple(onnx_data, tmp_path_factory, tmp_path):
     run = trained(onnx_data, tmp_path_factory, input_hw=(20, 32),
                   model_overrides={"trunk_channels": [8, 16], "embed_dim": 32, "head_dims": [16]})
-    report = export_onnx(run, tmp_path / "m.onnx")
+    report = export_onnx(run, tmp_path / "m.onnx", quantize=False)
     assert not report.raw_frames
     assert max_error(run, report.path, onnx_data) < 1e-5
 
@@ -108,12 +109,37 @@ def test_large_fully_connected_layers_get_8bit_weights_within_the_tolerance(onnx
     run = trained(onnx_data, tmp_path_factory, model_overrides={"trunk_channels": [8, 16, 16, 16],
                                                                  "embed_dim": 8192, "head_dims": [16]})
     report = export_onnx(run, tmp_path / "q.onnx")
-    assert report.quantized and report.max_abs_error_radps <= 1e-3
+    assert report.quantized and report.max_abs_error_radps <= 1e-3 and report.int8_candidates == 4
     assert sum(n.op_type == "MatMulNBits" for n in graph_of(report.path).node) == 2  # the two embeddings
     assert max_error(run, report.path, onnx_data) <= 1e-3
     strict = export_onnx(run, tmp_path / "strict.onnx", tolerance_radps=1e-6)
-    assert not strict.quantized and strict.quantized_max_abs_error_radps > 1e-6
-    assert "MatMulNBits" not in {n.op_type for n in graph_of(strict.path).node}
+    assert not strict.quantized and strict.quantized_max_abs_error_radps > 1e-6 and not strict.int8_convolutions
+    assert {"MatMulNBits", "QuantizeLinear"}.isdisjoint({n.op_type for n in graph_of(strict.path).node})
+
+
+def test_int8_convolutions_are_kept_within_the_tolerance_and_run_as_qlinearconv(run_at_frame_size, onnx_data, tmp_path):
+    import onnxruntime as ort
+
+    report = export_onnx(run_at_frame_size, tmp_path / "int8.onnx")
+    assert report.int8_candidates == 4  # the convolutions on >= 16 channels: two per trunk
+    assert report.int8_convolutions and report.max_abs_error_radps <= 1e-3
+    assert max_error(run_at_frame_size, report.path, onnx_data) <= 1e-3
+    assert f"{len(report.int8_convolutions)} of 4 convolutions in int8" in report.format()
+    options = ort.SessionOptions()
+    options.optimized_model_filepath = str(tmp_path / "optimized.onnx")
+    ort.InferenceSession(str(report.path), options, providers=["CPUExecutionProvider"])
+    ops = [n.op_type for n in graph_of(tmp_path / "optimized.onnx").node]
+    assert ops.count("QLinearConv") == len(report.int8_convolutions)
+    strict = export_onnx(run_at_frame_size, tmp_path / "strict.onnx", tolerance_radps=1e-7)
+    assert not strict.int8_convolutions and "QuantizeLinear" not in {n.op_type for n in graph_of(strict.path).node}
+
+
+def test_int8_convolutions_are_chosen_least_harmful_first_within_the_budget():
+    from fusionnav.robot.quantize import choose_int8_convolutions
+
+    alone = {"a": 4e-4, "b": 1e-4, "c": 9e-4, "d": 2e-4}
+    chosen, measured = choose_int8_convolutions(list(alone), lambda names: sum(alone[n] for n in names), 7.5e-4)
+    assert measured == alone and chosen == ["b", "d", "a"]  # c alone is over the budget; b + d + a = 7e-4
 
 
 @pytest.mark.parametrize("modality", ["color", "depth"])

@@ -1,18 +1,21 @@
 """ONNX export of a trained run, checked against torch on real frames, and a policy on ONNX Runtime.
 
-Two choices make the exported graph fast at batch 1 on a CPU, and both are verified by the
+Three choices make the exported graph fast at batch 1 on a CPU, and each is verified by the
 parity check rather than trusted:
 
-- **Preprocessing inside the graph.** When the camera's frame size is a whole multiple of the
-  net's input size (640x360 -> 160x90), the graph takes the raw frames (color (1, H, W, 3) uint8,
-  depth (1, H, W) uint16, the depth scale) and does what `fusionnav.data.transforms.preprocess`
-  does itself (for whole multiples the area resize is a block mean and the nearest resize a
-  strided pick). Other sizes get a graph on preprocessed tensors and `preprocess` runs in
-  Python before it.
-- **8-bit weights for the large fully connected layers** (ONNX Runtime's MatMulNBits, one scale
-  per 32 weights, int8 products). At batch 1 those layers only stream their weights, so a
-  quarter of the bytes is most of their time. Kept only when every parity frame's output stays
-  within the tolerance of torch's; otherwise the float32 graph is written.
+- **Fused preprocessing.** When the camera's frame size is a whole multiple of the net's input
+  size (640x360 -> 160x90), what `fusionnav.data.transforms.preprocess` does (for whole multiples
+  the area resize is a block mean and the nearest resize a strided pick) is split between two
+  integer steps in NumPy (`frame_step`: sums of every fh rows of color, every fh-th/fw-th depth
+  pixel) and the start of the graph (block means, depth scaling), so that each raw pixel is
+  touched once, by a vectorized integer add. The graph's inputs: `color_row_sums` (1, h, W * 3)
+  uint16, `depth` (1, h, w) uint16 (the picked pixels), `depth_scale_m` (1,) float32. Other sizes
+  get a graph on preprocessed tensors and `preprocess` runs in Python before it.
+- **8-bit weights for the large fully connected layers** and **int8 convolutions where the net
+  tolerates them** (`fusionnav.robot.quantize`): each convolution's error is measured alone on
+  half of the parity frames and they are taken least harmful first while the error stays within
+  three quarters of the tolerance; the result must then pass on all the parity frames, or fewer
+  rewrites are kept.
 
 A masked modality is fed as an all-zero frame, which preprocessing maps to the all-zero input
 the nets were trained with, so one file serves fused, color-only and depth-only runs.
@@ -35,20 +38,34 @@ from torch import nn
 
 from fusionnav.data.transforms import InputConfig, check_modality, preprocess
 from fusionnav.errors import UserError
+from fusionnav.robot.quantize import (DISABLED_OPTIMIZERS, activation_maxima, choose_int8_convolutions, fold_batch_norm,
+                                      int8_convolution_candidates, with_8bit_fully_connected, with_int8_convolutions)
 
-QUANTIZE_MIN_WEIGHTS = 1 << 20  # fully connected layers at least this large get 8-bit weights
-QUANT_BLOCK = 32
 METADATA_KEY = "fusionnav"
+SELECTION_SHARE_OF_TOLERANCE = 0.75  # the int8 convolutions chosen must keep the error within this share
+
+
+def frame_step(color: np.ndarray, depth: np.ndarray, factors: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The NumPy half of the preprocessing of a `RawFrameNet` graph: the sums of every `fh` rows of the
+    uint8 color frame, (1, h, W * 3) uint16, and every fh-th row and fw-th column of depth, (1, h, w)
+    uint16. Integer adds in NumPy take a fifth of the time of ONNX Runtime's float cast of every pixel."""
+    fh, fw = factors
+    rows = color.reshape(color.shape[0] // fh, fh, -1)
+    sums = rows[:, 0].astype(np.uint16)
+    for k in range(1, fh):
+        sums += rows[:, k]
+    return sums[None], np.ascontiguousarray(depth[::fh, ::fw], dtype=np.uint16)[None]
 
 
 class RawFrameNet(nn.Module):
-    """Raw sensor frames in, angular velocity out: `preprocess`'s steps as cheap graph operations, then the net.
+    """Raw sensor frames in (after `frame_step`), angular velocity out: `preprocess`'s steps as cheap
+    graph operations, then the net.
 
     For frames `fh` x `fw` times the input size, `preprocess`'s area resize is the mean of each
     fh x fw block, and its nearest resize picks every fh-th row and fw-th column from the first.
-    The block sums are one sum over fh rows (the only pass over every raw pixel) and then one
-    small matrix product (fw pixels x 3 channels -> 3 sums) on a quarter of the data; depth
-    pixels are picked before they are converted. `export_onnx` checks the result against `preprocess` itself.
+    `frame_step` sums every fh rows and picks the depth pixels; the graph turns the row sums into block
+    means with one small matrix product (fw pixels x 3 channels -> 3 means) and scales the depth.
+    `export_onnx` checks the result against `preprocess` itself.
     """
 
     def __init__(self, model: nn.Module, input_config: InputConfig, frame_hw: tuple[int, int]):
@@ -65,12 +82,16 @@ class RawFrameNet(nn.Module):
         block_mean = torch.eye(3).repeat(fw, 1) / (255.0 * fh * fw)
         self.register_buffer("block_mean", block_mean, persistent=False)
 
-    def forward(self, color: torch.Tensor, depth: torch.Tensor, depth_scale_m: torch.Tensor) -> torch.Tensor:
-        (h, w), (fh, fw) = self.input_hw, self.factors
-        color = color.reshape(h, fh, w * fw * 3).float().sum(dim=1)  # (h, W * 3): sums of fh rows
-        color = (color.reshape(h * w, fw * 3) @ self.block_mean).reshape(1, h, w, 3).permute(0, 3, 1, 2)
-        depth = depth[:, ::fh, ::fw].float()  # (1, h, w)
-        depth = (depth * (depth_scale_m / self.max_depth_m)).clamp(0.0, 1.0)[:, None]
+    def example_inputs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        (h, w), fw = self.input_hw, self.factors[1]
+        return (torch.zeros((1, h, w * fw * 3), dtype=torch.uint16), torch.zeros((1, h, w), dtype=torch.uint16),
+                torch.tensor([0.001], dtype=torch.float32))
+
+    def forward(self, color_row_sums: torch.Tensor, depth: torch.Tensor, depth_scale_m: torch.Tensor) -> torch.Tensor:
+        (h, w), fw = self.input_hw, self.factors[1]
+        color = (color_row_sums.float().reshape(h * w, fw * 3) @ self.block_mean)  # (h * w, 3) block means
+        color = color.reshape(1, h, w, 3).permute(0, 3, 1, 2)
+        depth = (depth.float() * (depth_scale_m / self.max_depth_m)).clamp(0.0, 1.0)[:, None]  # (1, 1, h, w)
         return self.model(color, depth)
 
 
@@ -79,15 +100,20 @@ class ExportReport:
     path: Path
     frames_checked: int
     max_abs_error_radps: float
-    raw_frames: bool  # preprocessing is inside the graph
+    raw_frames: bool  # the graph takes raw frames after `frame_step` and does the rest of the preprocessing
     frame_hw: tuple[int, int]
     quantized: bool  # the large fully connected layers have 8-bit weights
     quantized_max_abs_error_radps: float | None  # the 8-bit graph's error, when one was tried
+    int8_convolutions: tuple[str, ...] = ()  # the convolutions that run in int8
+    int8_candidates: int = 0  # convolutions that could have
 
     def format(self) -> str:
-        where = (f"raw {self.frame_hw[0]}x{self.frame_hw[1]} frames in, preprocessing in the graph" if self.raw_frames
+        where = (f"raw {self.frame_hw[0]}x{self.frame_hw[1]} frames, preprocessing fused: NumPy row sums, then the graph"
+                 if self.raw_frames
                  else "preprocessed tensors in, preprocessing in Python")
         weights = "8-bit fully connected weights" if self.quantized else "float32 weights"
+        if self.int8_candidates:
+            weights += f", {len(self.int8_convolutions)} of {self.int8_candidates} convolutions in int8"
         text = (f"wrote {self.path} ({where}; {weights}); parity on {self.frames_checked} dataset frames: "
                 f"max abs error {self.max_abs_error_radps:.2e} rad/s vs torch")
         if self.quantized_max_abs_error_radps is not None and not self.quantized:
@@ -138,39 +164,70 @@ def export_onnx(run_dir: str | Path, out_path: str | Path | None = None, data_di
                 "raw_frames": raw_frames, "frame_hw": list(frame_hw)}
     expected = np.array([reference(c, d, s) for c, d, s in checked])
 
-    def error_of(model_proto, quantized: bool) -> float:
-        _save(model_proto, {**metadata, "quantized": quantized}, tmp)
+    every_frame, selection = range(len(checked)), range(0, len(checked), 2)
+
+    def error_of(model_proto, frames=every_frame, quantized: bool = False, convolutions=()) -> float:
+        """Max |output - torch's| over the parity frames numbered `frames`."""
+        _save(model_proto, {**metadata, "quantized": quantized, "int8_convolutions": len(convolutions)}, tmp)
         candidate = OnnxPolicy(tmp, modality=reference.modality)
-        return float(np.max(np.abs(np.array([candidate(c, d, s) for c, d, s in checked]) - expected)))
+        return float(max(abs(candidate(*checked[i]) - expected[i]) for i in frames))
 
     try:
-        fp32_error = error_of(graph, quantized=False)
+        fp32_error = error_of(graph)
         if not fp32_error <= tolerance_radps:
             raise UserError(f"the ONNX export differs from torch by {fp32_error:.2e} rad/s "
                             f"(tolerance {tolerance_radps:g}); nothing was written")
-        error, quantized, quantized_error = fp32_error, False, None
-        smaller = _with_8bit_fully_connected(graph) if quantize else None
+        best, error, quantized, quantized_error, convolutions = graph, fp32_error, False, None, ()
+        candidates = int8_convolution_candidates(graph) if quantize else {}
+        smaller = with_8bit_fully_connected(graph) if quantize else None
         if smaller is not None:
             quantized_error = error_of(smaller, quantized=True)
             if quantized_error <= tolerance_radps:
-                error, quantized = quantized_error, True
-            else:
-                _save(graph, {**metadata, "quantized": False}, tmp)
+                best, error, quantized = smaller, quantized_error, True
+        if candidates:
+            _save(graph, {**metadata, "quantized": False, "int8_convolutions": 0}, tmp)
+            feeder = OnnxPolicy(tmp, modality=reference.modality)  # feeds in the graph's own input format
+            maxima = activation_maxima(graph, sorted({t for pair in candidates.values() for t in pair}),
+                                       [feeder.feeds(*checked[i]) for i in selection], _session)
+
+            def rewritten(names):
+                graph_int8 = with_int8_convolutions(graph, {n: candidates[n] for n in names}, maxima)
+                return (with_8bit_fully_connected(graph_int8) if quantized else None) or graph_int8
+
+            chosen, _ = choose_int8_convolutions(
+                list(candidates), lambda names: error_of(rewritten(names), selection, quantized, names),
+                SELECTION_SHARE_OF_TOLERANCE * tolerance_radps)
+            while chosen:  # the choice was made on half the frames: it must hold on all of them
+                candidate_error = error_of(rewritten(chosen), every_frame, quantized, chosen)
+                if candidate_error <= tolerance_radps:
+                    best, error, convolutions = rewritten(chosen), candidate_error, tuple(chosen)
+                    break
+                chosen = chosen[:-1]
+        _save(best, {**metadata, "quantized": quantized, "int8_convolutions": len(convolutions)}, tmp)
         os.replace(tmp, out_path)
     finally:
         tmp.unlink(missing_ok=True)
-    return ExportReport(out_path, len(checked), error, raw_frames, tuple(frame_hw), quantized, quantized_error)
+    return ExportReport(out_path, len(checked), error, raw_frames, tuple(frame_hw), quantized, quantized_error,
+                        convolutions, len(candidates))
+
+
+def _session(model_proto):
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.log_severity_level = 3
+    return ort.InferenceSession(model_proto.SerializeToString(), options, providers=["CPUExecutionProvider"],
+                                disabled_optimizers=DISABLED_OPTIMIZERS)
 
 
 def _export_graph(reference, frame_hw: tuple[int, int], raw_frames: bool):
     h, w = reference.input_config.input_hw
     if raw_frames:
-        module = RawFrameNet(reference.model, reference.input_config, frame_hw).eval()
-        example = (torch.zeros((1, *frame_hw, 3), dtype=torch.uint8), torch.zeros((1, *frame_hw), dtype=torch.uint16),
-                   torch.tensor([0.001], dtype=torch.float32))
-        names = ["color", "depth", "depth_scale_m"]
+        module = RawFrameNet(fold_batch_norm(reference.model), reference.input_config, frame_hw).eval()
+        example = module.example_inputs()
+        names = ["color_row_sums", "depth", "depth_scale_m"]
     else:
-        module = reference.model.eval()
+        module = fold_batch_norm(reference.model)
         example = (torch.zeros((1, 3, h, w)), torch.zeros((1, 1, h, w)))
         names = ["color", "depth"]
     with _quiet_exporter():
@@ -191,55 +248,6 @@ def _quiet_exporter():
             yield
     finally:
         torch_log.setLevel(level)
-
-
-def _with_8bit_fully_connected(original):
-    """A copy whose large Gemm layers have 8-bit weights (MatMulNBits, symmetric, one scale per
-    QUANT_BLOCK weights), or None when the net has no layer that large."""
-    import onnx
-    from onnx import helper, numpy_helper
-
-    model_proto = onnx.ModelProto()
-    model_proto.CopyFrom(original)
-    graph = model_proto.graph
-    initializers = {i.name: i for i in graph.initializer}
-    nodes, changed = [], False
-    for node in graph.node:
-        attributes = {a.name: helper.get_attribute_value(a) for a in node.attribute}
-        weight = initializers.get(node.input[1]) if node.op_type == "Gemm" and len(node.input) > 1 else None
-        plain = attributes.get("alpha", 1.0) == 1.0 and attributes.get("beta", 1.0) == 1.0 and not attributes.get("transA", 0)
-        if weight is None or not plain or np.prod(weight.dims) < QUANTIZE_MIN_WEIGHTS:
-            nodes.append(node)
-            continue
-        kn = numpy_helper.to_array(weight)
-        kn = kn.T if attributes.get("transB", 0) else kn  # (K, N)
-        k, n = kn.shape
-        padded = -k % QUANT_BLOCK
-        blocks = np.pad(kn.T, ((0, 0), (0, padded))).reshape(n, -1, QUANT_BLOCK)  # (N, K/block, block)
-        scales = np.abs(blocks).max(axis=-1) / 127.0
-        safe = np.where(scales > 0, scales, 1.0)
-        quantized = (np.clip(np.round(blocks / safe[..., None]), -127, 127) + 128).astype(np.uint8)
-        base = node.name or node.output[0]
-        graph.initializer.extend([numpy_helper.from_array(quantized, f"{base}_q8"),
-                                  numpy_helper.from_array(scales.astype(np.float32).ravel(), f"{base}_q8_scales")])
-        inputs = [node.input[0], f"{base}_q8", f"{base}_q8_scales"]
-        product = f"{base}_product" if len(node.input) > 2 else node.output[0]
-        nodes.append(helper.make_node("MatMulNBits", inputs, [product], name=f"{base}_q8", domain="com.microsoft",
-                                      K=k, N=n, bits=8, block_size=QUANT_BLOCK, accuracy_level=4))
-        if len(node.input) > 2:
-            nodes.append(helper.make_node("Add", [product, node.input[2]], [node.output[0]], name=f"{base}_bias"))
-        changed = True
-    if not changed:
-        return None
-    del graph.node[:]
-    graph.node.extend(nodes)
-    used = {name for node in graph.node for name in node.input}
-    kept = [i for i in graph.initializer if i.name in used]
-    del graph.initializer[:]
-    graph.initializer.extend(kept)
-    if not any(o.domain == "com.microsoft" for o in model_proto.opset_import):
-        model_proto.opset_import.append(helper.make_opsetid("com.microsoft", 1))
-    return model_proto
 
 
 def _save(model_proto, metadata: dict, path: Path) -> None:
@@ -270,7 +278,8 @@ class OnnxPolicy:
         options.log_severity_level = 3
         options.add_session_config_entry("session.force_spinning_stop", "1")
         try:
-            self.session = ort.InferenceSession(str(path), options, providers=providers or ["CPUExecutionProvider"])
+            self.session = ort.InferenceSession(str(path), options, providers=providers or ["CPUExecutionProvider"],
+                                                disabled_optimizers=DISABLED_OPTIMIZERS)
         except Exception as err:  # onnxruntime raises its own exception types for unreadable models
             raise UserError(f"{path} is not a loadable ONNX model ({str(err).splitlines()[0]})") from None
         raw = self.session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
@@ -284,7 +293,8 @@ class OnnxPolicy:
         self.modality = check_modality(modality or self.metadata["modality"])
         self.raw_frames = bool(self.metadata["raw_frames"])
         self.frame_hw = tuple(self.metadata["frame_hw"])
-        self._scale = np.zeros(1, np.float32)
+        h, w = self.input_config.input_hw
+        self.factors = (self.frame_hw[0] // h, self.frame_hw[1] // w)
         self._blank: dict[tuple, np.ndarray] = {}
 
     @classmethod
@@ -297,22 +307,21 @@ class OnnxPolicy:
             self._blank[key] = np.zeros_like(array)
         return self._blank[key]
 
-    def __call__(self, color: np.ndarray, depth: np.ndarray, depth_scale_m: float = 0.001) -> float:
+    def feeds(self, color: np.ndarray, depth: np.ndarray, depth_scale_m: float = 0.001) -> dict[str, np.ndarray]:
+        """The graph's inputs for one pair of raw frames."""
         if not self.raw_frames:
             color_t, depth_t = preprocess(color, depth, depth_scale_m, self.input_config, self.modality)
-            feeds = {"color": color_t[None].numpy(), "depth": depth_t[None].numpy()}
-            return float(self.session.run(None, feeds)[0][0])
+            return {"color": color_t[None].numpy(), "depth": depth_t[None].numpy()}
         if color.shape != (*self.frame_hw, 3) or color.dtype != np.uint8 or depth.shape != self.frame_hw:
             raise UserError(f"{self.path} takes {self.frame_hw[0]}x{self.frame_hw[1]} frames (uint8 RGB color, uint16 "
                             f"depth); got color {color.shape} {color.dtype} and depth {depth.shape}; export again "
                             "with a dataset recorded at this camera size")
-        depth = depth.astype(np.uint16, copy=False)
         if self.modality == "depth":
             color = self._zeros_like(color)
         elif self.modality == "color":
             depth = self._zeros_like(depth)
-        self._scale[0] = depth_scale_m
-        feeds = {"color": np.ascontiguousarray(color)[None], "depth": np.ascontiguousarray(depth)[None],
-                 "depth_scale_m": self._scale}
-        return float(self.session.run(None, feeds)[0][0])
+        color_row_sums, depth_picked = frame_step(color, depth, self.factors)
+        return {"color_row_sums": color_row_sums, "depth": depth_picked, "depth_scale_m": np.array([depth_scale_m], np.float32)}
 
+    def __call__(self, color: np.ndarray, depth: np.ndarray, depth_scale_m: float = 0.001) -> float:
+        return float(self.session.run(None, self.feeds(color, depth, depth_scale_m))[0][0])
