@@ -16,8 +16,8 @@ import torch
 import torch.nn.functional as F
 
 from fusionnav.errors import UserError
+from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (re-exported: the data API)
 
-MODALITIES = ("fused", "color", "depth")
 # Frames may be read-only views (memory maps, ROS message buffers); preprocess never writes into
 # the tensors that share their memory (it converts to float first), so torch's warning is moot.
 warnings.filterwarnings("ignore", "The given NumPy array is not writable")
@@ -36,12 +36,6 @@ class InputConfig:
     @classmethod
     def from_json(cls, raw: dict) -> InputConfig:
         return cls(input_hw=tuple(raw["input_hw"]), max_depth_m=float(raw["max_depth_m"]))
-
-
-def check_modality(modality: str) -> str:
-    if modality not in MODALITIES:
-        raise UserError(f"unknown modality {modality!r}; choose one of {', '.join(MODALITIES)}")
-    return modality
 
 
 def preprocess(color: np.ndarray, depth: np.ndarray, depth_scale_m: float, config: InputConfig,

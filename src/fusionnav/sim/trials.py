@@ -30,12 +30,12 @@ import numpy as np
 from tqdm import tqdm
 
 from fusionnav.errors import UserError
+from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (MODALITIES re-exported by fusionnav.sim)
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.record import TRIAL_SEED_START
 from fusionnav.sim.robot import COLLISION, GOAL, RUNNING, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
 
-MODALITIES = ("fused", "color", "depth")
 CSV_FIELDS = ["seed", "outcome", "success", "collision", "time_s", "time_limit_s", "path_length_m",
               "route_length_m", "mean_abs_angular_velocity_radps", "nonfinite_commands", "clipped_commands"]
 
@@ -127,12 +127,6 @@ class TrialSummary:
                 "ci95": [low, high], "collisions": self.count(COLLISION), "timeouts": self.count(TIMEOUT),
                 "seed_start": self.seed_start, "seconds": round(self.seconds, 2), "settings": self.settings,
                 "results": results}
-
-
-def check_modality(modality: str) -> str:
-    if modality not in MODALITIES:
-        raise UserError(f"unknown modality {modality!r}; choose fused, color or depth")
-    return modality
 
 
 def check_trial_seeds(seed_start: int, trials: int) -> None:
