@@ -18,7 +18,7 @@ from fusionnav.errors import UserError
 COMMAND_MODULES = [
     "fusionnav.sim.cli",  # sim record, sim show, navigate
     "fusionnav.train.cli",  # models, lr-search, train, ablate
-    "fusionnav.evaluate.cli",  # evaluate
+    "fusionnav.evaluate.cli",  # evaluate, saliency
     "fusionnav.data.cli",  # data info, data show, import-bag
     "fusionnav.ros.cli",  # ros record, ros node
     "fusionnav.robot.cli",  # drive, export

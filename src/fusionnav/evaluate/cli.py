@@ -22,6 +22,21 @@ def register(subparsers, formatter_class) -> None:
     parser.add_argument("--no-progress", action="store_true")
     parser.set_defaults(func=run)
 
+    saliency = subparsers.add_parser(
+        "saliency", formatter_class=formatter_class, help="where a net looks: per-modality saliency maps",
+        description="For frames spread over a run's test split, the |gradient x input| attribution of the "
+                    "predicted angular velocity to every color and depth pixel, drawn beside the images "
+                    "(OUT/saliency.png), and each frame's color share of the total attribution "
+                    "(OUT/saliency.json): near 100 %% the net steers by color, near 0 %% by depth.\n\n"
+                    "example:\n  fusionnav saliency runs/netemb --out figures/netemb-saliency")
+    saliency.add_argument("run", metavar="RUN", help="a run directory made by 'fusionnav train'")
+    saliency.add_argument("--out", required=True, help="directory for saliency.png and saliency.json")
+    saliency.add_argument("--data", default=None, help="the dataset (default: the one the run was trained on)")
+    saliency.add_argument("--frames", type=int, default=6, help="frames, evenly spread over the test split")
+    saliency.add_argument("--modality", choices=["fused", "color", "depth"], default=None,
+                          help="inputs (default: what the run was trained on)")
+    saliency.set_defaults(func=run_saliency)
+
 
 def run(args) -> int:
     from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
@@ -32,4 +47,18 @@ def run(args) -> int:
     if args.out:
         write_table(rows, Path(args.out), "table2", table)
     print(table)
+    return 0
+
+
+def run_saliency(args) -> int:
+    from fusionnav.evaluate.saliency import saliency_report
+
+    summary = saliency_report(args.run, args.out, args.data, args.frames, args.modality)
+    share = summary["mean_color_share"]
+    line = f"wrote {Path(args.out) / 'saliency.png'} and saliency.json ({len(summary['frames'])} frames)"
+    if share is not None:
+        line += f": color {share:.0%} / depth {1 - share:.0%} of the attribution"
+    if summary["mean_gate_color"] is not None:
+        line += f"; the gate weighs color {summary['mean_gate_color']:.2f}"
+    print(line)
     return 0
