@@ -49,7 +49,7 @@ def _settings(args):
 
 def register(subparsers, formatter_class) -> None:
     sim = subparsers.add_parser(
-        "sim", help="simulator: record demonstrations, look at a world",
+        "sim", help="simulator: record demonstrations, aggregate DAgger data, look at a world",
         description=_describe("The simulated robot, D415 camera and worlds (DESIGN.md section 6).", WORLD_HELP),
         formatter_class=formatter_class)
     sim_commands = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
@@ -74,6 +74,32 @@ def register(subparsers, formatter_class) -> None:
     _add_world_flags(record)
     record.add_argument("--no-progress", action="store_true", help="no progress bar")
     record.set_defaults(func=run_record)
+
+    dagger = sim_commands.add_parser(
+        "dagger", help="DAgger: the trained policy drives, the demonstrator labels every state it reaches",
+        description=_describe(
+            "One round of DAgger-style data aggregation: the policy of RUN drives seeded worlds (each step, with "
+            "probability --beta, the demonstrator's command is executed instead) and every frame is stored with "
+            "the demonstrator's noise-free decision in that state, so the data holds the states the policy's "
+            "own mistakes lead to. The episodes (dagger-FAMILY-sSEED) go into --out, in the core format: "
+            "retrain on the dataset that holds them and the demonstrations. An episode ends at the goal, a "
+            "collision or the time limit.", WORLD_HELP,
+            "example (one round):\n  fusionnav sim dagger runs/netemb --family known --episodes 20 --out data\n"
+            "  fusionnav train --model netemb --data data --out runs/netemb-dagger1"),
+        formatter_class=formatter_class)
+    dagger.add_argument("run", metavar="RUN", help="run directory of a trained net, or an exported .onnx")
+    dagger.add_argument("--episodes", type=int, required=True, help="how many episodes (one world each)")
+    dagger.add_argument("--out", required=True, help="dataset directory to create or add to")
+    dagger.add_argument("--seed-start", type=int, default=500_000,
+                        help="world seed of the first episode; use new seeds for every round")
+    dagger.add_argument("--beta", type=float, default=0.3,
+                        help="chance per step that the demonstrator's command is executed instead of the policy's")
+    dagger.add_argument("--time-limit-factor", type=float, default=1.5,
+                        help="time limit = this x the demonstrator route's duration + 10 s")
+    dagger.add_argument("--threads", type=int, default=1, help="CPU threads for the net's inference")
+    _add_world_flags(dagger)
+    dagger.add_argument("--no-progress", action="store_true", help="no progress bar")
+    dagger.set_defaults(func=run_dagger)
 
     show = sim_commands.add_parser(
         "show", help="draw a world: map with the route, and what the camera sees at the start",
@@ -154,6 +180,27 @@ def run_show(args) -> int:
     print(f"{args.family} world {args.seed}: {summary['length_m']} m long, {summary['width_m']} m wide, "
           f"{summary['turns']} turns, obstacles {summary['obstacles'] or 'none'}, {summary['walkers']} walkers; "
           f"wrote {out}")
+    return 0
+
+
+def run_dagger(args) -> int:
+    from fusionnav.policy import load_policy
+    from fusionnav.sim.dagger import aggregate, summarize
+
+    params, camera, sensor = _settings(args)
+    run = Path(args.run)
+    if not run.exists():
+        raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
+    if args.threads < 1:
+        raise UserError(f"--threads must be >= 1, got {args.threads}")
+    policy = load_policy(run)
+    import torch
+
+    torch.set_num_threads(args.threads)
+    episodes = aggregate(policy, args.out, args.family, args.episodes, args.seed_start, args.beta, params, camera,
+                         sensor, time_limit_factor=args.time_limit_factor, policy_name=str(run),
+                         progress=not args.no_progress)
+    print(f"{summarize(episodes)}; into {args.out}")
     return 0
 
 

@@ -1,0 +1,147 @@
+"""DAgger-style data aggregation (Ross et al. 2011) in simulation: the trained policy drives, the
+demonstrator labels.
+
+A net trained only on the demonstrator's own runs has never seen the states its own mistakes lead
+to, so small errors compound. Here the policy drives seeded worlds (with probability `beta` a step
+executes the demonstrator's command instead, the usual mixture that keeps early rounds near the
+route), and every frame is stored with the command the demonstrator would give *in that state*
+(its noise-free, undelayed decision). The episodes go into a dataset in the core format, next to the
+demonstrations; retraining on the union is one DAgger round:
+
+    fusionnav sim dagger runs/netemb --family known --episodes 20 --out data
+    fusionnav train --model netemb --data data --out runs/netemb-dagger1
+
+An episode ends at the goal line, at a collision (the frames up to it are the most useful ones)
+or at the time limit. Episodes are named `dagger-<family>-s<seed>`; seeds default to a range
+(500,000 up) that `sim record` does not reach by default and trials (1,000,000 up) never use.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from fusionnav import __version__
+from fusionnav.data.episodes import EpisodeMeta, EpisodeWriter, init_dataset
+from fusionnav.errors import UserError
+from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
+from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
+from fusionnav.sim.record import _is_complete, check_recording_seeds
+from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
+
+DAGGER_SEED_START = 500_000
+
+
+@dataclass
+class DaggerEpisode:
+    name: str
+    seed: int
+    frames: int
+    outcome: str  # goal, collision, timeout, or kept (already recorded)
+    policy_steps: int  # steps that executed the policy's command (the rest: the demonstrator's)
+    mean_disagreement_radps: float  # mean |policy - demonstrator| over the episode
+
+
+def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int = 10,
+              seed_start: int = DAGGER_SEED_START, beta: float = 0.3, world: WorldParams | dict | None = None,
+              camera: CameraParams | None = None, sensor: SensorParams | None = None,
+              robot: RobotParams | None = None, time_limit_factor: float = 1.5, policy_name: str = "",
+              progress: bool = True) -> list[DaggerEpisode]:
+    """Drive `policy` in worlds `seed_start`.. of `family` and write the demonstrator-labelled episodes into `out_dir`."""
+    from fusionnav.sim.scene import SceneRenderer
+
+    check_family(family)
+    check_recording_seeds(seed_start, episodes)
+    if not 0 <= beta <= 1:
+        raise UserError(f"--beta must be within 0-1, got {beta}")
+    params = world if isinstance(world, WorldParams) else world_params(family, world)
+    camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
+    params.validate(robot.radius_m)
+    expert_params = DemonstratorParams()  # noise-free: labels are the expert's decision in the state reached
+    settings = {"family": family, "world_params": params.to_json(), "camera": camera.to_json(),
+                "sensor": sensor.to_json(), "robot": robot.to_json(), "demonstrator": expert_params.to_json(),
+                "beta": beta, "policy": policy_name, "time_limit_factor": time_limit_factor}
+    root = init_dataset(out_dir)
+    done: list[DaggerEpisode] = []
+    bar = tqdm(range(seed_start, seed_start + episodes), unit="episode", desc=f"sim dagger {family}",
+               disable=not progress)
+    for seed in bar:
+        name = f"dagger-{family}-s{seed:06d}"
+        path = root / "episodes" / name
+        if path.exists():
+            try:
+                complete = _is_complete(path, settings)
+            except UserError:
+                raise UserError(f"{path} was aggregated with other settings (another policy, beta or world); "
+                                "a new DAgger round needs new worlds: pass another --seed-start") from None
+            if complete:
+                done.append(DaggerEpisode(name, seed, 0, "kept", 0, 0.0))
+                continue
+            shutil.rmtree(path)  # cut short: the same seed records it again identically
+        w = generate_world(family, seed, params, robot.radius_m)
+        sim = SimulatedRobot(w, robot, time_limit_s(w, robot, time_limit_factor))
+        expert = Demonstrator(w, expert_params, robot)
+        sensor_model = SensorModel(sensor, camera.width, camera.height,
+                                   np.random.default_rng([seed, FAMILIES.index(family), 1]))
+        mix = np.random.default_rng([seed, FAMILIES.index(family), 3])
+        meta = EpisodeMeta(
+            source="sim-dagger", environment=name, family=family,
+            color_shape=(camera.height, camera.width, 3), depth_shape=(camera.height, camera.width),
+            depth_scale_m=DEPTH_SCALE_M, intrinsics=camera.intrinsics(),
+            extra={"world_seed": seed, "family": family, "world": w.summary(), "control_hz": robot.control_hz,
+                   "settings": settings, "fusionnav_version": __version__})
+        policy_steps, disagreement = 0, []
+        with SceneRenderer(w, camera) as renderer, EpisodeWriter(root, name, meta) as writer:
+            while sim.status == RUNNING:
+                rgb, depth_m = renderer.render(sim.pose, sim.time_s)
+                color, depth = sensor_model.color(rgb), sensor_model.depth(depth_m)
+                label = expert.decide(sim.pose)
+                command = float(policy(color, depth, depth_scale_m=DEPTH_SCALE_M))
+                if not math.isfinite(command):
+                    command = 0.0
+                disagreement.append(abs(command - label))
+                writer.append(color, depth, label, robot.linear_velocity_mps, sim.time_s)
+                if mix.random() < beta:
+                    command = label
+                else:
+                    policy_steps += 1
+                sim.step(command)
+            frames = len(disagreement)
+        _finish(path, frames, sim.status)
+        done.append(DaggerEpisode(name, seed, frames, sim.status, policy_steps,
+                                  float(np.mean(disagreement)) if disagreement else 0.0))
+        bar.set_postfix(collisions=sum(e.outcome == "collision" for e in done), refresh=False)
+    bar.close()
+    return done
+
+
+def _finish(path: Path, frames: int, outcome: str) -> None:
+    """Record in meta.json how many frames the episode has (what `_is_complete` checks) and how it ended."""
+    meta_path = path / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["extra"].update({"frames": frames, "outcome": outcome})
+    tmp = meta_path.with_name("meta.json.tmp")
+    tmp.write_text(json.dumps(meta, indent=1) + "\n")
+    os.replace(tmp, meta_path)
+
+
+def summarize(episodes: list[DaggerEpisode]) -> str:
+    new = [e for e in episodes if e.outcome != "kept"]
+    if not new:
+        return f"nothing new: all {len(episodes)} episodes were there from before"
+    outcomes = {o: sum(e.outcome == o for e in new) for o in ("goal", "collision", "timeout")}
+    frames = sum(e.frames for e in new)
+    steps = sum(e.policy_steps for e in new)
+    disagreement = np.average([e.mean_disagreement_radps for e in new], weights=[e.frames for e in new]) if frames else 0.0
+    kept = len(episodes) - len(new)
+    return (f"{len(new)} new episodes, {frames} frames ({steps} steps driven by the policy); the policy reached the goal "
+            f"in {outcomes['goal']}, collided in {outcomes['collision']}, timed out in {outcomes['timeout']}; mean "
+            f"|policy - demonstrator| {disagreement:.3f} rad/s" + (f"; {kept} episodes kept from before" if kept else ""))

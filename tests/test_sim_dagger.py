@@ -1,0 +1,67 @@
+"""`fusionnav sim dagger`: the policy drives, the demonstrator labels the states it reaches."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import tiny_train_config
+from fusionnav.cli import main
+from fusionnav.data.episodes import Episode, list_episodes
+from fusionnav.errors import UserError
+from fusionnav.sim.camera import CameraParams
+from fusionnav.sim.dagger import aggregate
+from fusionnav.sim.demonstrator import DemonstratorParams
+
+SHORT = {"length_m": "4.5"}
+TINY_CAMERA = CameraParams(width=48, height=27)
+RATES = set(np.round(DemonstratorParams().turn_rates_radps, 6))
+
+
+def always_left(color, depth, depth_scale_m=0.001):  # a 0.5 m circle: into the left wall
+    return 0.2
+
+
+def test_a_bad_policy_crashes_and_every_state_it_reached_is_labelled_by_the_demonstrator(tmp_path):
+    [episode] = aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, beta=0.0, world=SHORT,
+                          camera=TINY_CAMERA, progress=False)
+    assert episode.outcome == "collision" and episode.frames > 0 and episode.policy_steps == episode.frames
+    recorded = Episode(tmp_path / "d" / "episodes" / "dagger-known-s500010")
+    labels = np.round(recorded.angular_velocity_radps, 6)
+    assert len(recorded) == episode.frames and set(labels) <= RATES
+    assert (labels < 0.2).any()  # the demonstrator disagrees: it would steer back to the route
+    meta = json.loads((tmp_path / "d" / "episodes" / "dagger-known-s500010" / "meta.json").read_text())
+    assert meta["source"] == "sim-dagger" and meta["extra"]["outcome"] == "collision"
+    assert meta["extra"]["world_seed"] == 500_010 and meta["extra"]["settings"]["beta"] == 0.0
+
+
+def test_with_beta_1_the_demonstrator_drives_its_own_labels_to_the_goal(tmp_path):
+    [episode] = aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, beta=1.0, world=SHORT,
+                          camera=TINY_CAMERA, progress=False)
+    assert episode.outcome == "goal" and episode.policy_steps == 0
+    labels = Episode(tmp_path / "d" / "episodes" / "dagger-known-s500010").angular_velocity_radps
+    assert episode.mean_disagreement_radps == pytest.approx(np.mean(np.abs(0.2 - labels)), abs=1e-6)
+
+
+def test_rerunning_keeps_finished_episodes_and_a_new_policy_needs_new_seeds(tmp_path):
+    kwargs = dict(world=SHORT, camera=TINY_CAMERA, progress=False)
+    aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, beta=0.0, **kwargs)
+    [again] = aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, beta=0.0, **kwargs)
+    assert again.outcome == "kept"
+    with pytest.raises(UserError, match="another --seed-start"):
+        aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, beta=0.5, **kwargs)
+    with pytest.raises(UserError, match="below 1,000,000"):
+        aggregate(always_left, tmp_path / "d", "known", 2, seed_start=999_999, **kwargs)
+
+
+def test_sim_dagger_adds_trainable_episodes_with_a_trained_net(toy_data, tmp_path, capsys):
+    from fusionnav.train.trainer import train_model
+
+    run = train_model(tiny_train_config(toy_data, tmp_path / "run", max_epochs=1))
+    data = tmp_path / "aggregated"
+    assert main(["sim", "dagger", str(run), "--family", "known", "--episodes", "1", "--out", str(data),
+                 "--width", "48", "--height", "27", "--world-param", "length_m=4.5", "--no-progress"]) == 0
+    assert "1 new episodes" in capsys.readouterr().out
+    [episode] = list_episodes(data)
+    assert episode.name == "dagger-known-s500000" and len(episode) > 0
+    assert main(["sim", "dagger", str(tmp_path / "missing"), "--episodes", "1", "--out", str(data)]) == 2
