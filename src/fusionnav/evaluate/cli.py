@@ -51,14 +51,9 @@ def run(args) -> int:
 
 
 def run_saliency(args) -> int:
-    from fusionnav.evaluate.saliency import saliency_report
+    from fusionnav.evaluate.saliency import describe, saliency_report
 
     summary = saliency_report(args.run, args.out, args.data, args.frames, args.modality)
-    share = summary["mean_color_share"]
-    line = f"wrote {Path(args.out) / 'saliency.png'} and saliency.json ({len(summary['frames'])} frames)"
-    if share is not None:
-        line += f": color {share:.0%} / depth {1 - share:.0%} of the attribution"
-    if summary["mean_gate_color"] is not None:
-        line += f"; the gate weighs color {summary['mean_gate_color']:.2f}"
-    print(line)
+    print(f"wrote {Path(args.out) / 'saliency.png'} and saliency.json ({len(summary['frames'])} frames): "
+          f"{describe(summary)}")
     return 0

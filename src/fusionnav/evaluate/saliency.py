@@ -90,6 +90,14 @@ def saliency_report(run_dir: str | Path, out_dir: str | Path, data_dir: str | Pa
     return summary
 
 
+def describe(summary: dict) -> str:
+    """'color 83 % / depth 17 % of the attribution[; the gate weighs color 0.49]'."""
+    share, gate = summary["mean_color_share"], summary["mean_gate_color"]
+    text = "no attribution (the output does not depend on the inputs)" if share is None else (
+        f"color {share:.0%} / depth {1 - share:.0%} of the attribution")
+    return text if gate is None else f"{text}; the gate weighs color {gate:.2f}"
+
+
 def _plot(rows, per_frame: list[FrameSaliency], summary: dict, path: Path, depth_max_units: float) -> None:
     """One row per frame: color, its attribution, depth (black = invalid), its attribution."""
     import matplotlib
@@ -111,13 +119,8 @@ def _plot(rows, per_frame: list[FrameSaliency], summary: dict, path: Path, depth
         axes[row][0].text(2, 2, f"label {frame.label_radps:+.2f}, "
                           f"predicted {frame.predicted_radps:+.2f} rad/s", color="white", fontsize=7, va="top",
                           bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "lw": 0})
-    share = summary["mean_color_share"]
-    title = f"{summary['model']} ({summary['modality']} input): |gradient x input| per pixel"
-    if share is not None:
-        title += f"; color share {share:.0%}, depth {1 - share:.0%}"
-    if summary["mean_gate_color"] is not None:
-        title += f"; gate weight of color {summary['mean_gate_color']:.2f}"
-    figure.suptitle(title, fontsize=10)
+    figure.suptitle(f"{summary['model']} ({summary['modality']} input), |gradient x input| per pixel: "
+                    f"{describe(summary)}", fontsize=10)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
