@@ -31,8 +31,17 @@ def test_every_stage_finished_and_the_report_links_existing_figures(study):
     report = (study / "report.md").read_text()
     links = re.findall(r"\]\(([^)]+\.png)\)", report)
     assert "figures/loss_curves.png" in links and "figures/success_rates.png" in links
+    assert {f"figures/saliency-{net}/saliency.png" for net in ("netemb", "netconemb", "netgated")} <= set(links)
     assert all((study / link).is_file() for link in links)
     assert "simulation" in report and "paper" in report
+
+
+def test_the_saliency_lines_agree_with_the_saliency_files(study):
+    report = (study / "report.md").read_text()
+    for net, name in (("netemb", "NetEmb"), ("netgated", "NetGated")):
+        summary = json.loads((study / "figures" / f"saliency-{net}" / "saliency.json").read_text())
+        assert f"- {name}: color {summary['mean_color_share']:.0%}" in report
+    assert "the gate weighs color" in report.split("- NetGated:", 1)[1].splitlines()[0]
 
 
 def test_table_2_in_the_report_agrees_with_each_runs_metrics(study):

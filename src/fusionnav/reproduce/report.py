@@ -118,6 +118,21 @@ def success_markdown(cells: list[dict], with_paper: bool) -> str:
     return "\n".join(lines) + "\n"
 
 
+def saliency_markdown(out_dir: Path, figures: Path, frames: int = 4) -> list[str]:
+    """Report lines: each fused net's saliency figure and its color share (`fusionnav saliency`)."""
+    from fusionnav.evaluate.saliency import describe, saliency_report
+
+    lines = ["## Beyond the paper: where each net looks", "",
+             "|gradient × input| of the predicted angular velocity per pixel, on test frames "
+             "(`fusionnav saliency`). The color share of the total attribution depends on input scaling "
+             "(near depth is small), so compare nets with one another.", ""]
+    for net in NETS:
+        summary = saliency_report(out_dir / "runs" / net, figures / f"saliency-{net}", frames=frames)
+        lines += [f"- {DISPLAY_NAMES[net]}: {describe(summary)} — "
+                  f"[figure](figures/saliency-{net}/saliency.png)"]
+    return [*lines, ""]
+
+
 def write_report(study) -> Path:
     out_dir, profile = study.out_dir, study.profile
     figures = out_dir / "figures"
@@ -196,6 +211,7 @@ def write_report(study) -> Path:
         *[f"| {DISPLAY_NAMES[n]} | {v['parameters']:,} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['frames']} | "
           f"{v['torch_threads']} |" for n, v in latency.items()],
         "", "The paper's robot published a command about every 0.2 s (5 Hz) from a Jetson Nano.", "",
+        *saliency_markdown(out_dir, figures),
         "## Stage times", "",
         "| stage | seconds |", "|---|---|",
         *[f"| {p.stem} | {json.loads(p.read_text())['seconds']} |" for p in sorted((out_dir / "stages").glob("*.json"),
