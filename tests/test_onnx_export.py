@@ -152,6 +152,14 @@ def test_load_policy_runs_onnx_files_on_onnx_runtime(exported):
     assert isinstance(policy, OnnxPolicy) and policy.name == "netemb" and policy.modality == "fused"
 
 
+def test_onnx_policy_runs_on_the_providers_asked_for_and_refuses_missing_ones(exported, run_at_frame_size):
+    assert load_policy(exported, onnx_providers=["CPUExecutionProvider"]).providers == ["CPUExecutionProvider"]
+    with pytest.raises(UserError, match="TensorrtExecutionProvider is not available .*available: .*CPUExecutionProvider"):
+        load_policy(exported, onnx_providers=["TensorrtExecutionProvider", "CPUExecutionProvider"])
+    with pytest.raises(UserError, match="is a run directory"):
+        load_policy(run_at_frame_size, onnx_providers=["CPUExecutionProvider"])
+
+
 def test_onnx_policy_rejects_frames_of_another_size(exported):
     policy = OnnxPolicy(exported)
     with pytest.raises(UserError, match="takes 45x80 frames"):

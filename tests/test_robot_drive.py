@@ -90,6 +90,16 @@ def test_drive_with_a_missing_model_never_touches_the_base(tmp_path, emulator, c
     assert emulator.received == []
 
 
+def test_drive_with_an_unavailable_onnx_provider_never_touches_the_base(robot_run, robot_data, tmp_path, emulator, capsys):
+    from fusionnav.robot.onnx_policy import export_onnx
+
+    onnx_file = export_onnx(robot_run, tmp_path / "model.onnx", data_dir=robot_data, quantize=False).path
+    rc = main(["drive", str(onnx_file), "--replay", str(robot_data), "--port", emulator.port,
+               "--onnx-providers", "CUDAExecutionProvider"])
+    assert rc == 2 and "CUDAExecutionProvider is not available" in capsys.readouterr().err
+    assert emulator.received == []
+
+
 def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "pyrealsense2", None)
     assert main(["drive", str(robot_run), "--port", emulator.port]) == 2

@@ -49,11 +49,17 @@ class Policy:
         return float(self.predict_tensors(color_t[None], depth_t[None])[0])
 
 
-def load_policy(path: str | Path, modality: str | None = None):
-    """A policy from a run directory (torch) or an exported `.onnx` file (ONNX Runtime)."""
+def load_policy(path: str | Path, modality: str | None = None, onnx_providers: list[str] | None = None):
+    """A policy from a run directory (torch) or an exported `.onnx` file (ONNX Runtime, on
+    `onnx_providers` in order of preference, default the CPU)."""
     path = Path(path)
     if path.suffix == ".onnx":
         from fusionnav.robot.onnx_policy import OnnxPolicy
 
-        return OnnxPolicy.from_file(path, modality=modality)
+        return OnnxPolicy(path, modality=modality, providers=onnx_providers)
+    if onnx_providers:
+        from fusionnav.errors import UserError
+
+        raise UserError(f"ONNX Runtime providers were given but {path} is a run directory (torch); "
+                        "pass the .onnx file that 'fusionnav export RUN --onnx' wrote")
     return Policy.from_run(path, modality)

@@ -80,6 +80,9 @@ def add_loop_arguments(parser, ros_params: bool = False) -> None:
     option("--frame-timeout", "frames older than this stop the base, s", type=float)
     option("--wheel-radius", "wheel radius R, m", type=float)
     option("--half-track", "half the wheel track L, m", type=float)
+    option("--onnx-providers", "with an .onnx file: ONNX Runtime execution providers, comma-separated, in order of "
+           "preference, e.g. TensorrtExecutionProvider,CUDAExecutionProvider,CPUExecutionProvider on a Jetson "
+           "(default: CPUExecutionProvider)", metavar="P1,P2")
     option("--duration", "stop after this many seconds; none: run until stopped", type=float)
     option("--stats", "print frame->command latency p50/p99 and missed deadlines at the end", action="store_true")
 
@@ -114,6 +117,12 @@ def add_ros_node_parser(commands, formatter_class) -> None:
     topics.add_argument("--node-name", default="fusionnav_node", help="ROS node name")
     add_loop_arguments(node, ros_params=True)
     node.set_defaults(func=run_ros_node, takes_ros_arguments=True)
+
+
+def onnx_providers(text: str | None) -> list[str] | None:
+    """The --onnx-providers list, or None for the default."""
+    names = [name.strip() for name in (text or "").split(",") if name.strip()]
+    return names or None
 
 
 def loop_parts_from(args):
@@ -183,7 +192,7 @@ def run_drive(args) -> int:
 
     log_to_stderr()
     config, drive = loop_parts_from(args)
-    policy = load_policy(args.run, args.modality)
+    policy = load_policy(args.run, args.modality, onnx_providers(args.onnx_providers))
     with contextlib.ExitStack() as stack:
         source = stack.enter_context(contextlib.closing(_open_source(args)))
         port = args.port

@@ -271,6 +271,10 @@ class OnnxPolicy:
         path = Path(path)
         if not path.is_file():
             raise UserError(f"ONNX policy {path} does not exist; export one with 'fusionnav export RUN --onnx'")
+        missing = [p for p in providers or [] if p not in ort.get_available_providers()]
+        if missing:  # ONNX Runtime would only warn and fall back to the CPU, which may miss every deadline
+            raise UserError(f"ONNX Runtime provider {', '.join(missing)} is not available in this onnxruntime "
+                            f"build (available: {', '.join(ort.get_available_providers())})")
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
@@ -282,6 +286,7 @@ class OnnxPolicy:
                                                 disabled_optimizers=DISABLED_OPTIMIZERS)
         except Exception as err:  # onnxruntime raises its own exception types for unreadable models
             raise UserError(f"{path} is not a loadable ONNX model ({str(err).splitlines()[0]})") from None
+        self.providers = self.session.get_providers()
         raw = self.session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
         if raw is None:
             raise UserError(f"{path} was not exported by fusionnav (no '{METADATA_KEY}' metadata); "
@@ -296,10 +301,6 @@ class OnnxPolicy:
         h, w = self.input_config.input_hw
         self.factors = (self.frame_hw[0] // h, self.frame_hw[1] // w)
         self._blank: dict[tuple, np.ndarray] = {}
-
-    @classmethod
-    def from_file(cls, path: str | Path, modality: str | None = None) -> OnnxPolicy:
-        return cls(path, modality=modality)
 
     def _zeros_like(self, array: np.ndarray) -> np.ndarray:
         key = (array.shape, array.dtype.str)

@@ -38,6 +38,7 @@ class NodeSettings:
     wheel_radius: float = 0.035  # m
     half_track: float = 0.115  # m
     modality: str = ""  # '' = the run's own
+    onnx_providers: str = ""  # comma-separated ONNX Runtime providers; '' = the CPU
     color_topic: str = DEFAULT_COLOR_TOPIC
     depth_topic: str = DEFAULT_DEPTH_TOPIC
     cmd_vel_topic: str = DEFAULT_COMMAND_TOPIC
@@ -154,7 +155,7 @@ def run_node(run: str, flags: dict, node_name: str = "fusionnav_node", duration_
 
     `ros_arguments` are remappings as roslaunch passes them (`__name:=NAME`, `/cmd_vel:=/base/cmd_vel`)."""
     from fusionnav.policy import load_policy
-    from fusionnav.robot.cli import loop_parts_from
+    from fusionnav.robot.cli import loop_parts_from, onnx_providers
     from fusionnav.robot.loop import ControlLoop
     from fusionnav.ros.env import import_ros, require_master
 
@@ -164,7 +165,7 @@ def run_node(run: str, flags: dict, node_name: str = "fusionnav_node", duration_
     try:
         settings = NodeSettings.resolve(flags, rospy.get_param)
         config, drive = loop_parts_from(settings)
-        policy = load_policy(run, settings.modality or None)
+        policy = load_policy(run, settings.modality or None, onnx_providers(settings.onnx_providers))
         base = RosTwistBase(rospy, settings)
         try:
             source = RosFrameSource(rospy, settings)
