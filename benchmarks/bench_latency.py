@@ -8,7 +8,8 @@ so every variant is timed in each of many short rounds, the variants taking turn
 and each figure is a ratio formed *within* a round and then taken as the median over rounds.
 Times printed are medians over rounds. It prints:
 
-- eager PyTorch, plain ONNX Runtime (float32 graph on preprocessed tensors) and the deployed path
+- eager PyTorch (the net on preprocessed tensors, and the torch policy on raw frames, which adds
+  `preprocess`), plain ONNX Runtime (float32 graph on preprocessed tensors) and the deployed path
   (what `fusionnav export RUN --onnx` writes for 640x360 frames: fused preprocessing, 8-bit
   weights in the large fully connected layers, int8 convolutions where the parity allows) on raw
   frames;
@@ -19,6 +20,9 @@ Times printed are medians over rounds. It prints:
   NumPy `frame_step` plus a graph holding only the deployed graph's preprocessing nodes, so an
   upper bound: that graph pays its own call), and building the command
   (clamp, Eq. 9, a geometry_msgs/Twist serialized when ROS is installed, else the serial line);
+- the speed-up over eager PyTorch, like for like twice: the deployed policy against the torch
+  policy, both from raw frames to a command, and the deployed graph on preprocessed tensors against
+  the eager net on the same tensors; the 3x target applies to each;
 - the deployed path's max |onnx - torch| on the dataset's frames, for a net whose fully connected
   layers were fitted to the dataset's labels (see `make_run`).
 """
@@ -38,7 +42,8 @@ import numpy as np
 import torch
 
 FRAME_HW = (360, 640)  # a D415 mode; 4x the net's 90x160 input in both directions
-TARGETS = {"bound_ratio": 1.3, "speedup_vs_eager": 3.0, "max_error_radps": 1e-3, "overhead_share": 0.15}
+TARGETS = {"bound_ratio": 1.3, "speedup_vs_eager": 3.0, "speedup_vs_eager_net": 3.0, "max_error_radps": 1e-3,
+           "overhead_share": 0.15}
 
 
 def timed(fn, iters: int) -> float:
@@ -235,6 +240,7 @@ def main(argv=None) -> int:
 
         times = interleaved({
             "eager": lambda: {"eager": timed(eager, n)},
+            "eager_policy": lambda: {"eager_policy": timed(lambda: reference(color, depth, 0.001), n)},
             "onnx_plain": lambda: {"onnx_plain": timed(lambda: plain_session.run(None, tensor_feeds), n)},
             "deployed": lambda: {"deployed": timed(lambda: deployed_policy(color, depth, 0.001), n)},
             "deployed_model": lambda: {"deployed_model": timed(lambda: tensor_session.run(None, tensor_feeds), n)},
@@ -255,7 +261,8 @@ def main(argv=None) -> int:
     median = lambda per_round: float(np.median(per_round))
     figures = {
         "bound_ratio": median(times["deployed"] / bound),
-        "speedup_vs_eager": median(times["eager"] / times["deployed"]),
+        "speedup_vs_eager": median(times["eager_policy"] / times["deployed"]),
+        "speedup_vs_eager_net": median(times["eager"] / times["deployed_model"]),
         "max_error_radps": max(errors),
         "overhead_share": median(overhead_s / times["deployed_model"]),
     }
@@ -266,6 +273,7 @@ def main(argv=None) -> int:
     passed = {
         "bound_ratio": figures["bound_ratio"] <= TARGETS["bound_ratio"],
         "speedup_vs_eager": figures["speedup_vs_eager"] >= TARGETS["speedup_vs_eager"],
+        "speedup_vs_eager_net": figures["speedup_vs_eager_net"] >= TARGETS["speedup_vs_eager_net"],
         "max_error_radps": figures["max_error_radps"] <= TARGETS["max_error_radps"],
         "overhead_share": figures["overhead_share"] <= TARGETS["overhead_share"],
     }
@@ -276,13 +284,17 @@ def main(argv=None) -> int:
     print(f"machine: matmul peak {peak / 1e9:.0f} GFLOP/s, copy bandwidth {bandwidth / 1e9:.1f} GB/s (read + write)")
     print(f"net: {flops / 1e9:.3f} GFLOP, {weight_bytes / 1e6:.1f} MB float32 weights -> roofline bound "
           f"{bound * 1e3:.2f} ms ({'compute' if flops / peak >= weight_bytes / bandwidth else 'memory'} bound)")
-    print(f"eager PyTorch            {ms['eager']:7.2f} ms   {ratio_to_bound['eager']:5.2f}x bound")
+    print(f"eager PyTorch, net       {ms['eager']:7.2f} ms   {ratio_to_bound['eager']:5.2f}x bound (preprocessed tensors)")
+    print(f"eager PyTorch, policy    {ms['eager_policy']:7.2f} ms   {ratio_to_bound['eager_policy']:5.2f}x bound "
+          f"(raw frames: preprocess + net)")
     print(f"ONNX Runtime, plain      {ms['onnx_plain']:7.2f} ms   {ratio_to_bound['onnx_plain']:5.2f}x bound")
     print(f"deployed, raw frames     {ms['deployed']:7.2f} ms   {figures['bound_ratio']:5.2f}x bound "
           f"(target <= {TARGETS['bound_ratio']}: {mark[passed['bound_ratio']]}); "
-          f"{figures['speedup_vs_eager']:.2f}x faster than eager (target >= {TARGETS['speedup_vs_eager']:g}: "
+          f"{figures['speedup_vs_eager']:.2f}x faster than the eager policy (target >= {TARGETS['speedup_vs_eager']:g}: "
           f"{mark[passed['speedup_vs_eager']]})")
-    print(f"deployed, model only     {ms['deployed_model']:7.2f} ms   (same graph on ready tensors)")
+    print(f"deployed, model only     {ms['deployed_model']:7.2f} ms   (same graph on ready tensors); "
+          f"{figures['speedup_vs_eager_net']:.2f}x faster than the eager net (target >= "
+          f"{TARGETS['speedup_vs_eager_net']:g}: {mark[passed['speedup_vs_eager_net']]})")
     print(f"parity: max |deployed - torch| {figures['max_error_radps']:.2e} rad/s on {len(errors)} dataset frames "
           f"(target <= {TARGETS['max_error_radps']:g}: {mark[passed['max_error_radps']]})")
     print(f"loop overhead per frame: decode {ms['decode']:.3f} ms + preprocess {preprocess_s * 1e3:.3f} ms "
