@@ -28,6 +28,7 @@ from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, table3_markdown, write_table
 from fusionnav.reproduce.profiles import NETS, Profile
 from fusionnav.train.checkpoint import write_json_atomic
+from fusionnav.train.parallel import run_side_by_side
 from fusionnav.train.trainer import TrainConfig, train_model
 
 
@@ -54,9 +55,21 @@ class Study:
                       lr_grid=tuple(p.train.lr_grid), lr_search_epochs=p.train.lr_search_epochs,
                       plateau_patience=p.train.plateau_patience, mirror_augment=p.train.mirror_augment,
                       early_stopping_patience=p.train.early_stopping_patience,
-                      num_workers=p.train.workers, threads=p.train.threads, progress=self.progress)
+                      num_workers=p.train.workers, threads=p.train.threads,
+                      progress=self.progress and p.train.parallel <= 1)  # side-by-side runs would mix their bars
         values.update(overrides)
         return TrainConfig(**values)
+
+    def train_runs(self, configs: list[TrainConfig], what: str) -> None:
+        """Train independent runs, `train.parallel` at a time; finished runs are skipped."""
+        parallel = self.profile.train.parallel
+        bar = tqdm(total=len(configs), unit="run", desc=what, disable=not self.progress or parallel <= 1)
+        for config, run in run_side_by_side(train_model, configs, parallel):
+            summary = json.loads((run / "config.json").read_text())
+            bar.write(f"{run.name}: best val loss {summary['best_val_loss']:.6g} at epoch {summary['best_epoch']} "
+                      f"of {summary['epochs_run']}")
+            bar.update()
+        bar.close()
 
     def best_lr(self, net: str) -> float:
         return json.loads((self.out_dir / "lr_search" / net / "lr_search.json").read_text())["best_lr"]
@@ -94,7 +107,7 @@ def stage_lr_search(study: Study) -> dict:
     rows = {}
     for net in NETS:
         out = study.out_dir / "lr_search" / net
-        result = run_lr_search(study.train_config(net, out), out)
+        result = run_lr_search(study.train_config(net, out), out, processes=study.profile.train.parallel)
         state = json.loads((out / "lr_search.json").read_text())
         write_json_atomic(out / "lr_search.json", {**state, "best_lr": result.best_lr})
         rows[net] = {"train_loss_by_lr": {f"{lr:g}": v for lr, v in result.train_loss_by_lr.items()},
@@ -105,11 +118,8 @@ def stage_lr_search(study: Study) -> dict:
 
 
 def stage_train(study: Study) -> dict:
-    results = {}
-    for net in NETS:
-        run = train_model(study.train_config(net, study.run_dir(net), lr=study.best_lr(net)))
-        results[net] = _run_summary(run)
-    return results
+    study.train_runs([study.train_config(net, study.run_dir(net), lr=study.best_lr(net)) for net in NETS], "training")
+    return {net: _run_summary(study.run_dir(net)) for net in NETS}
 
 
 def stage_evaluate(study: Study) -> dict:
@@ -119,22 +129,21 @@ def stage_evaluate(study: Study) -> dict:
 
 
 def stage_ablate(study: Study) -> dict:
-    rows = []
-    for net in NETS:
-        for modality in ("color", "depth"):
-            run = study.run_dir(net, modality)
-            train_model(study.train_config(net, run, lr=study.best_lr(net), modality=modality))
-            rows.append(evaluate_run(run, study.data_dir, progress=study.progress))
+    cells = [(net, modality) for net in NETS for modality in ("color", "depth")]
+    study.train_runs([study.train_config(net, study.run_dir(net, modality), lr=study.best_lr(net), modality=modality)
+                      for net, modality in cells], "single-modality training")
+    rows = [evaluate_run(study.run_dir(net, modality), study.data_dir, progress=study.progress) for net, modality in cells]
     write_table(rows, study.out_dir / "tables", "table3", table3_markdown(rows, with_paper=True))
     return {"rows": rows}
 
 
 def stage_train_dropout(study: Study) -> dict:
+    study.train_runs([study.train_config(net, study.run_dir(net, "dropout"), lr=study.best_lr(net),
+                                         modality_dropout=study.profile.train.modality_dropout) for net in NETS],
+                     "modality-dropout training")
     results = {}
     for net in NETS:
         run = study.run_dir(net, "dropout")
-        train_model(study.train_config(net, run, lr=study.best_lr(net),
-                                       modality_dropout=study.profile.train.modality_dropout))
         results[net] = {**_run_summary(run), "offline": {
             modality: evaluate_run(run, study.data_dir, modality=modality, progress=study.progress)
             for modality in ("fused", "color", "depth")}}

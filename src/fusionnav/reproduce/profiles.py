@@ -40,7 +40,8 @@ class TrainSettings:
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
     workers: int = 1  # loader processes
-    threads: int = 1  # torch threads per training step (1 + 1 loader process fills 2 cores)
+    threads: int = 1  # torch threads per training step
+    parallel: int = 2  # training runs side by side, each in its own process (results are the same)
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ PROFILES: dict[str, Profile] = {
                     "(~3,500 frames at 424x240, ≈1.8 GB like the paper's 1.745 GB), 20 trials per cell; for a GPU",
         record=RecordSettings(episodes=120, camera_hw=(240, 424)),
         nets=NetSettings(),
-        train=TrainSettings(),
+        train=TrainSettings(parallel=1),  # one GPU: one run at a time
         trials=TrialSettings(per_cell=20),
     ),
     "quick": Profile(

@@ -19,6 +19,7 @@ from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, make_config
 from fusionnav.train.checkpoint import write_json_atomic
+from fusionnav.train.parallel import run_side_by_side
 from fusionnav.train.trainer import ImitationModule, TrainConfig, make_loader, make_trainer, torch_threads
 
 
@@ -28,8 +29,10 @@ class LRSearchResult:
     best_lr: float
 
 
-def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None = None) -> LRSearchResult:
-    """Train `config.model` at each rate of `config.lr_grid`; write lr_search.{json,csv,md} to out_dir."""
+def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None = None,
+                  processes: int = 1) -> LRSearchResult:
+    """Train `config.model` at each rate of `config.lr_grid`, `processes` rates at a time (each in
+    its own process when more than 1; the losses are the same); write lr_search.{json,csv,md}."""
     out_dir = Path(out_dir)
     if not config.lr_grid or any(lr <= 0 for lr in config.lr_grid):
         raise UserError("the learning-rate grid must hold positive rates")
@@ -43,27 +46,38 @@ def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None =
         if previous["model"] != config.model:
             raise UserError(f"{out_dir} holds a grid search for {previous['model']}; use another --out")
         done = previous["train_loss_by_lr"]
-    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m)
-    train_set = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
-                             config.mirror_augment)
-    for i, lr in enumerate(config.lr_grid):
-        if repr(lr) in done:
-            continue
-        print(f"[{config.model}] grid search {i + 1}/{len(config.lr_grid)}: lr {lr:g}, {config.lr_search_epochs} epochs")
-        L.seed_everything(config.seed, verbose=False)
-        net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides))
-        module = ImitationModule(net, lr, config.weight_decay, plateau_patience=-1)
-        trainer = make_trainer(config, config.lr_search_epochs, [], out_dir)
-        with torch_threads(config.threads):
-            trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed))
-        loss = float(trainer.callback_metrics["train_loss"])
-        done[repr(lr)] = loss if math.isfinite(loss) else float("inf")
+    pending = [lr for lr in config.lr_grid if repr(lr) not in done]
+    if processes > 1 and len(pending) > 1:
+        print(f"[{config.model}] grid search: {len(pending)} rates, {processes} at a time, "
+              f"{config.lr_search_epochs} epochs each")
+    for (_, lr, _, _), loss in run_side_by_side(grid_loss, [(config, lr, split, out_dir) for lr in pending], processes):
+        done[repr(lr)] = loss
         write_json_atomic(state_path, {"model": config.model, "epochs": config.lr_search_epochs,
                                        "train_loss_by_lr": done})
     losses = {float(k): v for k, v in done.items() if float(k) in config.lr_grid}
     best_lr = min(losses, key=losses.get)
     write_lr_table(config.model, losses, best_lr, out_dir)
     return LRSearchResult(losses, best_lr)
+
+
+def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
+    """The final-epoch training loss of a fresh net (the config's seed) trained at the constant rate
+    `lr` for `config.lr_search_epochs` epochs; inf when it diverged. Task: (config, lr, split, out_dir)."""
+    config, lr, split, out_dir = task
+    index = config.lr_grid.index(lr) + 1 if lr in config.lr_grid else "?"
+    print(f"[{config.model}] grid search {index}/{len(config.lr_grid)}: lr {lr:g}, {config.lr_search_epochs} epochs",
+          flush=True)
+    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m)
+    train_set = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
+                             config.mirror_augment)
+    L.seed_everything(config.seed, verbose=False)
+    net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides))
+    module = ImitationModule(net, lr, config.weight_decay, plateau_patience=-1)
+    trainer = make_trainer(config, config.lr_search_epochs, [], out_dir)
+    with torch_threads(config.threads):
+        trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed))
+    loss = float(trainer.callback_metrics["train_loss"])
+    return loss if math.isfinite(loss) else float("inf")
 
 
 def write_lr_table(model: str, losses: dict[float, float], best_lr: float, out_dir: Path) -> None:
