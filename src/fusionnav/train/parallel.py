@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import multiprocessing
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import TypeVar
 
 Task = TypeVar("Task")
@@ -22,21 +23,23 @@ def _start_child() -> None:
     torch.set_num_threads(1)
 
 
-def _call(job: tuple) -> tuple:
-    fn, index, task = job
-    return index, fn(task)
-
-
 def run_side_by_side(fn: Callable[[Task], Result], tasks: Iterable[Task], processes: int) -> Iterator[tuple[Task, Result]]:
     """Yield (task, fn(task)) as each finishes, `processes` at a time (in this process when 1).
 
-    `fn` must be a module-level function and tasks picklable; an exception in a task is raised here."""
+    `fn` must be a module-level function and the tasks picklable. The processes are not daemonic,
+    so a run may start its own data loader workers. An exception in a task is raised here once the
+    tasks already running have finished; the ones not yet started are dropped."""
     tasks = list(tasks)
     if processes <= 1 or len(tasks) <= 1:
         for task in tasks:
             yield task, fn(task)
         return
     context = multiprocessing.get_context("spawn")
-    with context.Pool(min(processes, len(tasks)), initializer=_start_child) as pool:
-        for index, result in pool.imap_unordered(_call, [(fn, i, task) for i, task in enumerate(tasks)]):
-            yield tasks[index], result
+    with ProcessPoolExecutor(min(processes, len(tasks)), mp_context=context, initializer=_start_child) as pool:
+        futures = {pool.submit(fn, task): task for task in tasks}
+        try:
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
