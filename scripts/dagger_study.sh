@@ -19,7 +19,7 @@ WORLDS=(--world-param length_m=5,7 --world-param turns=0,1 --width 160 --height 
 TRAIN=(--model netemb --input-hw 45 80 --model-config '{"trunk_channels":[8,16,32,32],"embed_dim":128,"head_dims":[64,32]}'
        --lr 3e-4 --batch-size 64 --epochs 8 --plateau-patience 2 --early-stopping-patience 3 --mirror 0.5
        --workers 1 --threads 1 --no-progress)
-TRIAL=(--family known --trials "$TRIALS" --seed-start 1000000 --threads 1 --no-progress "${WORLDS[@]}")
+TRIAL=(--family known --trials "$TRIALS" --seed-start 1000000 --workers 2 --threads 1 --no-progress "${WORLDS[@]}")
 
 record() {  # record DATA FIRST_SEED COUNT
   "$FUSIONNAV" sim record --family known --episodes "$3" --seed-start "$2" --workers 2 --noise-probability 0.04 \
@@ -47,11 +47,7 @@ done
 
 nets=(net-demos-0)
 for ((k = 1; k <= ROUNDS; k++)); do nets+=("net-demos-$k" "net-dagger-$k"); done
-for ((i = 0; i < ${#nets[@]}; i += 2)); do
-  trials "${nets[i]}" &
-  if ((i + 1 < ${#nets[@]})); then trials "${nets[i + 1]}"; fi
-  wait
-done
+for net in "${nets[@]}"; do trials "$net"; done
 
 python3 - "$ROUNDS" <<'EOF'
 import csv, sys

@@ -27,6 +27,11 @@ def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
     assert "2/2 succeeded" in printed and "95% CI" in printed
     assert json.loads((out / "trials.json").read_text())["successes"] == 2
     assert {p.name for p in out.iterdir()} == {"trials.json", "trials.csv", "paths.png"}
+    out_two = tmp_path / "nav-two-workers"
+    assert main(["navigate", "--demonstrator", "--trials", "2", "--workers", "2", "--out", str(out_two), "--no-progress",
+                 *SMALL]) == 0
+    assert "2/2 succeeded" in capsys.readouterr().out
+    assert (out_two / "trials.csv").read_text() == (out / "trials.csv").read_text()
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -38,6 +43,7 @@ def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
     (["navigate", "--trials", "1", "--out", "{tmp}/n"], "either a RUN directory or --demonstrator"),
     (["navigate", "--demonstrator", "--trials", "1", "--out", "{tmp}/n", "--seed-start", "3"], "1,000,000"),
     (["navigate", "--demonstrator", "--out", "{tmp}/n", "--modality", "sonar"], "unknown modality 'sonar'"),
+    (["navigate", "--demonstrator", "--out", "{tmp}/n", "--workers", "0"], "--workers must be >= 1"),
 ])
 def test_bad_input_gets_one_clear_line_and_exit_code_2(argv, message, tmp_path, capsys):
     assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2

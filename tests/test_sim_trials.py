@@ -1,6 +1,7 @@
 """Closed-loop trials: the oracle succeeds, a policy that only turns fails, results and plots are written."""
 
 import csv
+import functools
 import json
 import math
 
@@ -10,7 +11,7 @@ import pytest
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import CameraParams, SensorParams
 from fusionnav.sim.demonstrator import DemonstratorPolicy
-from fusionnav.sim.trials import TRIAL_SEED_START, run_trials, wilson_interval
+from fusionnav.sim.trials import TRIAL_SEED_START, run_trials, run_trials_in_processes, wilson_interval
 
 SHORT = {"length_m": "5"}
 TINY_CAMERA = CameraParams(width=48, height=27)
@@ -127,3 +128,9 @@ def test_a_short_trained_net_drives_through_the_harness(tmp_path, one_torch_thre
         assert result.outcome in {"goal", "collision", "timeout"} and result.nonfinite_commands == 0
         assert len(result.path) > 5 and result.mean_abs_angular_velocity_radps < 1.0
         assert (tmp_path / modality / "paths.png").is_file()
+    one_process = run_trials(load_policy(run), "known", 3, world=world, camera=camera, progress=False)
+    two_processes = run_trials_in_processes(functools.partial(load_policy, run), 2, "known", 3, world=world,
+                                            camera=camera, out_dir=tmp_path / "two", progress=False)
+    assert [r.seed for r in two_processes.results] == [TRIAL_SEED_START + i for i in range(3)]
+    assert [(r.outcome, r.path) for r in two_processes.results] == [(r.outcome, r.path) for r in one_process.results]
+    assert two_processes.policy == "netemb" and (tmp_path / "two" / "paths.png").is_file()

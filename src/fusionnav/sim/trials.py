@@ -148,19 +148,11 @@ def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_ST
     with its path), `trials.csv` (one row per trial) and `paths.png` (the first `plot_trials`
     trials drawn over their maps).
     """
-    check_family(family)
-    check_trial_seeds(seed_start, trials)
-    check_modality(modality)
-    if not time_limit_factor > 0:
-        raise UserError(f"time_limit_factor must be > 0, got {time_limit_factor}")
+    params, camera, sensor, robot, settings = _trial_settings(family, trials, seed_start, modality, world, camera,
+                                                              sensor, robot, time_limit_factor)
     from fusionnav.sim.scene import SceneRenderer
 
-    params = world if isinstance(world, WorldParams) else world_params(family, world)
-    camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
-    params.validate(robot.radius_m)
     name = policy_name or getattr(policy, "name", None) or type(policy).__name__
-    settings = {"world_params": params.to_json(), "camera": camera.to_json(), "sensor": sensor.to_json(),
-                "robot": robot.to_json(), "time_limit_factor": time_limit_factor}
     reset, observe = getattr(policy, "sim_reset", None), getattr(policy, "sim_observe", None)
     started = time.perf_counter()
     results, plotted = [], []
@@ -197,11 +189,99 @@ def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_ST
             nonfinite_commands=nonfinite, clipped_commands=sim.clipped_commands, world=w.summary(),
             path=path.tolist()))
         if len(plotted) < plot_trials:
-            plotted.append((w, path, sim.status, f"seed {seed}: {sim.status} after {sim.time_s:.0f} s"))
+            plotted.append(_plotted(w, results[-1]))
         bar.set_postfix(success=f"{sum(r.success for r in results)}/{len(results)}", refresh=False)
     bar.close()
     summary = TrialSummary(family, modality, name, seed_start, results, settings, time.perf_counter() - started)
     if out_dir is not None:
+        write_trials(summary, out_dir, plotted)
+    return summary
+
+
+def _trial_settings(family, trials, seed_start, modality, world, camera, sensor, robot, time_limit_factor):
+    """Checked (world params, camera, sensor, robot, settings for trials.json); UserError on bad input."""
+    check_family(family)
+    check_trial_seeds(seed_start, trials)
+    check_modality(modality)
+    if not time_limit_factor > 0:
+        raise UserError(f"time_limit_factor must be > 0, got {time_limit_factor}")
+    params = world if isinstance(world, WorldParams) else world_params(family, world)
+    camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
+    params.validate(robot.radius_m)
+    settings = {"world_params": params.to_json(), "camera": camera.to_json(), "sensor": sensor.to_json(),
+                "robot": robot.to_json(), "time_limit_factor": time_limit_factor}
+    return params, camera, sensor, robot, settings
+
+
+def _plotted(w, result: TrialResult) -> tuple:
+    return w, np.asarray(result.path), result.outcome, f"seed {result.seed}: {result.outcome} after {result.time_s:.0f} s"
+
+
+_WORKER_POLICY = None  # the policy of a trial worker process, made once by `_start_trial_worker`
+
+
+def _start_trial_worker(make_policy, threads: int) -> None:
+    global _WORKER_POLICY
+    import torch
+
+    torch.set_num_threads(threads)
+    _WORKER_POLICY = make_policy()
+
+
+def _one_trial(task: tuple) -> tuple[str, TrialResult]:
+    """(the worker policy's name, the trial's result)."""
+    family, seed, modality, params, camera, sensor, robot, time_limit_factor = task
+    summary = run_trials(_WORKER_POLICY, family, 1, seed, modality, None, params, camera, sensor, robot,
+                         time_limit_factor, plot_trials=0, progress=False)
+    return summary.policy, summary.results[0]
+
+
+def run_trials_in_processes(make_policy, workers: int, family: str, trials: int, seed_start: int = TRIAL_SEED_START,
+                            modality: str = "fused", out_dir: str | Path | None = None,
+                            world: WorldParams | dict | None = None, camera: CameraParams | None = None,
+                            sensor: SensorParams | None = None, robot: RobotParams | None = None,
+                            time_limit_factor: float = 1.5, policy_name: str | None = None, plot_trials: int = 12,
+                            progress: bool = True, threads: int = 1) -> TrialSummary:
+    """`run_trials` with the trials spread over `workers` processes, each driving its own copy of
+    the policy that `make_policy()` (a picklable, module-level callable, e.g. a functools.partial
+    of `load_policy`) makes. Every trial depends only on its seed, so the results are those of
+    `run_trials`, trial for trial."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    params, camera, sensor, robot, settings = _trial_settings(family, trials, seed_start, modality, world, camera,
+                                                              sensor, robot, time_limit_factor)
+    started = time.perf_counter()
+    seeds = range(seed_start, seed_start + trials)
+    by_seed: dict[int, TrialResult] = {}
+    name = policy_name
+    bar = tqdm(total=trials, unit="trial", desc=f"navigate {family} {modality}", disable=not progress)
+    previous = os.environ.get("LP_NUM_THREADS")
+    os.environ["LP_NUM_THREADS"] = "1"  # one Mesa thread per renderer: the workers share the cores
+    try:
+        with ProcessPoolExecutor(min(workers, trials), mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_start_trial_worker, initargs=(make_policy, threads)) as pool:
+            futures = [pool.submit(_one_trial, (family, seed, modality, params, camera, sensor, robot, time_limit_factor))
+                       for seed in seeds]
+            try:
+                for future in as_completed(futures):
+                    worker_name, result = future.result()
+                    name, by_seed[result.seed] = name or worker_name, result
+                    bar.update()
+                    bar.set_postfix(success=f"{sum(r.success for r in by_seed.values())}/{len(by_seed)}", refresh=False)
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+    finally:
+        if previous is None:
+            os.environ.pop("LP_NUM_THREADS", None)
+        else:
+            os.environ["LP_NUM_THREADS"] = previous
+        bar.close()
+    results = [by_seed[seed] for seed in seeds]
+    summary = TrialSummary(family, modality, name, seed_start, results, settings, time.perf_counter() - started)
+    if out_dir is not None:
+        plotted = [_plotted(generate_world(family, r.seed, params, robot.radius_m), r) for r in results[:plot_trials]]
         write_trials(summary, out_dir, plotted)
     return summary
 
