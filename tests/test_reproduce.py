@@ -27,7 +27,7 @@ def _table(report: str, heading: str) -> list[list[str]]:
 def test_every_stage_finished_and_the_report_links_existing_figures(study):
     stages = sorted(p.stem for p in (study / "stages").glob("*.json"))
     assert stages == sorted(["record", "lr_search", "train", "evaluate", "ablate", "train_dropout",
-                             "navigate", "latency", "report"])
+                             "navigate", "dagger", "latency", "report"])
     report = (study / "report.md").read_text()
     links = re.findall(r"\]\(([^)]+\.png)\)", report)
     assert "figures/loss_curves.png" in links and "figures/success_rates.png" in links
@@ -75,6 +75,26 @@ def test_success_table_has_every_cell_with_counts_from_the_trial_files(study):
     assert sum("modality dropout" in r[0] for r in dropout_rows) == 18
 
 
+def test_the_dagger_table_agrees_with_its_trial_files_and_compares_on_the_same_worlds(study):
+    rows = _table((study / "report.md").read_text(), "## Beyond the paper: DAgger")
+    assert [r[0] for r in rows] == ["NetEmb, demonstrations only", "NetEmb, DAgger round 1"]
+    trials = [json.loads((study / "dagger" / "trials" / run / "trials.json").read_text())
+              for run in ("netemb", "netemb-round-1")]
+    for row, t in zip(rows, trials):
+        assert row[2] == f"{t['successes']}/{t['trials']}"
+    assert [r["seed"] for r in trials[0]["results"]] == [r["seed"] for r in trials[1]["results"]]
+    base, dagger = ({r["seed"]: r["success"] for r in t["results"]} for t in trials)
+    only_dagger = sum(dagger[s] and not base[s] for s in base)
+    only_base = sum(base[s] and not dagger[s] for s in base)
+    assert row[4] == f"{only_dagger} / {only_base}"
+    round_data = study / "dagger" / "data-round-1" / "episodes"
+    names = sorted(p.name for p in round_data.iterdir())
+    assert sum(n.startswith("dagger-known-s") for n in names) == 2
+    assert set(names) - {n for n in names if n.startswith("dagger-")} == {p.name for p in (study / "data" / "episodes").iterdir()}
+    demonstration = next(n for n in names if not n.startswith("dagger-"))
+    assert (round_data / demonstration / "color.u8").stat().st_nlink >= 2  # linked, not copied
+
+
 def test_table_1_marks_the_learning_rate_each_net_was_trained_with(study):
     for net in ("netemb", "netconemb", "netgated"):
         best = json.loads((study / "lr_search" / net / "lr_search.json").read_text())["best_lr"]
@@ -84,7 +104,7 @@ def test_table_1_marks_the_learning_rate_each_net_was_trained_with(study):
 def test_rerun_skips_finished_stages(study, capsys):
     before = (study / "report.md").stat().st_mtime_ns
     assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress"]) == 0
-    assert capsys.readouterr().out.count("done earlier, skipping") == 9
+    assert capsys.readouterr().out.count("done earlier, skipping") == 10
     assert (study / "report.md").stat().st_mtime_ns == before
 
 

@@ -7,6 +7,7 @@
     DIR/runs/<net>[-color|-depth|-dropout]/   trained runs
     DIR/tables/                    Table 1, 2, 3 as JSON and Markdown
     DIR/trials/<run>/<family>-<modality>/     closed-loop trials (results, path plots)
+    DIR/dagger/                    DAgger rounds: data-round-<k>/, <net>-round-<k>/, trials/<run>/
     DIR/latency.json               control latency per net
     DIR/report.md + DIR/figures/   the report
 """
@@ -208,6 +209,73 @@ def stage_navigate(study: Study) -> dict:
     return {"cells": rows}
 
 
+def stage_dagger(study: Study) -> dict:
+    """Beyond the paper: DAgger rounds for one net. Round k's data is round k-1's (demonstrations
+    at first; hard links, not copies) plus episodes driven by round k-1's net and labelled by the
+    demonstrator; each round's net is trained like the base net and every net drives the same
+    known-family worlds, compared with the base net world by world (McNemar's exact test)."""
+    import functools
+
+    from fusionnav.policy import load_policy
+    from fusionnav.sim.dagger import aggregate, summarize
+    from fusionnav.sim.trials import paired_comparison, run_trials_in_processes, successes_by_seed
+
+    d, p = study.profile.dagger, study.profile
+    if d.rounds < 1:
+        return {"net": d.net, "rows": []}
+    if d.net not in NETS:
+        raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {d.net!r}")
+    root = study.out_dir / "dagger"
+    runs, data, rounds = [("demonstrations only", study.run_dir(d.net))], study.data_dir, []
+    for k in range(1, d.rounds + 1):
+        round_data = root / f"data-round-{k}"
+        if not round_data.exists():
+            _link_dataset(data, round_data)
+        episodes = aggregate(load_policy(runs[-1][1]), round_data, "known", d.episodes_per_round,
+                             d.seed_start + (k - 1) * d.episodes_per_round, d.beta, p.worlds.get("known"),
+                             _camera(study), policy_name=f"{d.net} ({runs[-1][0]})", progress=study.progress)
+        rounds.append(summarize(episodes))
+        run = root / f"{d.net}-round-{k}"
+        study.train_runs([study.train_config(d.net, run, lr=study.best_lr(d.net), data_dir=str(round_data))],
+                         f"DAgger round {k} training")
+        runs.append((f"DAgger round {k}", run))
+        data = round_data
+    rows = []
+    for label, run in runs:
+        out = root / "trials" / run.name
+        if not (out / "trials.json").exists():
+            run_trials_in_processes(functools.partial(load_policy, run, modality="fused"), p.trials.workers, "known",
+                                    d.trials, p.trials.seed_start, "fused", out, p.worlds.get("known"), _camera(study),
+                                    policy_name=f"{d.net} ({label})", progress=study.progress)
+        trials = json.loads((out / "trials.json").read_text())
+        config = json.loads((run / "config.json").read_text())
+        rows.append({"label": label, "run": str(run.relative_to(study.out_dir)), "successes": trials["successes"],
+                     "trials": trials["trials"], "ci95": trials["ci95"], "collisions": trials["collisions"],
+                     "frames": sum(config["data"]["frames"].values()),
+                     "plot": str((out / "paths.png").relative_to(study.out_dir)), "by_seed": successes_by_seed(trials)})
+    base = rows[0].pop("by_seed")
+    for row in rows[1:]:
+        row["only_this"], row["only_base"], row["mcnemar_p"] = paired_comparison(row.pop("by_seed"), base)
+    return {"net": d.net, "rows": rows, "rounds": rounds}
+
+
+def _link_dataset(source: Path, target: Path) -> None:
+    """A dataset directory whose files are hard links to `source`'s (episodes are append-only and
+    never change once finished), or copies where the filesystem has no hard links."""
+    import shutil
+
+    def link(src, dst):
+        try:
+            os.link(src, dst)
+        except OSError:
+            shutil.copy2(src, dst)
+
+    tmp = target.with_name(target.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(source, tmp, copy_function=link)
+    os.replace(tmp, target)
+
+
 def stage_latency(study: Study) -> dict:
     """Per net: time from raw frames to angular velocity (preprocess + forward), batch 1, this CPU."""
     import torch
@@ -262,6 +330,7 @@ STAGES = (
     Stage("ablate", "single-modality ablation (Table 3)", 0.2, stage_ablate),
     Stage("train_dropout", "train the nets with modality dropout (beyond the paper)", 0.12, stage_train_dropout),
     Stage("navigate", "closed-loop trials: nets x modality x family", 0.33, stage_navigate),
+    Stage("dagger", "DAgger rounds vs the demonstrations-only net (beyond the paper)", 0.2, stage_dagger),
     Stage("latency", "control latency per net", 0.01, stage_latency),
     Stage("report", "write the report", 0.01, stage_report),
 )

@@ -54,6 +54,17 @@ class TrialSettings:
 
 
 @dataclass(frozen=True)
+class DaggerSettings:
+    """Beyond the paper: DAgger rounds for one net, compared in closed loop on the same worlds."""
+    net: str = "netemb"
+    rounds: int = 2  # 0 skips the stage
+    episodes_per_round: int = 10  # driven by the previous round's net, labelled by the demonstrator
+    beta: float = 0.3  # chance per step that the demonstrator's command is executed instead
+    seed_start: int = 500_000  # DAgger world seeds: below the trials', above the demonstrations'
+    trials: int = 40  # known-family fused trials for the base net and each round, from trials.seed_start
+
+
+@dataclass(frozen=True)
 class Profile:
     name: str
     description: str
@@ -61,6 +72,7 @@ class Profile:
     nets: NetSettings = NetSettings()
     train: TrainSettings = TrainSettings()
     trials: TrialSettings = TrialSettings()
+    dagger: DaggerSettings = DaggerSettings()
     worlds: dict = field(default_factory=dict)  # per family WorldParams overrides, used by recording and trials
     latency_frames: int = 50
 
@@ -82,6 +94,7 @@ PROFILES: dict[str, Profile] = {
         nets=NetSettings(),
         train=TrainSettings(parallel=1),  # one GPU: one run at a time
         trials=TrialSettings(per_cell=20),
+        dagger=DaggerSettings(episodes_per_round=30, trials=100),
     ),
     "quick": Profile(
         name="quick",
@@ -104,6 +117,7 @@ PROFILES: dict[str, Profile] = {
         train=TrainSettings(batch_size=32, max_epochs=2, lr_grid=(1e-4, 1e-3), lr_search_epochs=1,
                             plateau_patience=1, early_stopping_patience=2, workers=0),
         trials=TrialSettings(per_cell=1, workers=2),
+        dagger=DaggerSettings(rounds=1, episodes_per_round=2, trials=2),
         latency_frames=5,
     ),
 }
@@ -154,7 +168,7 @@ def resolve_profile(name: str, settings: list[str] | None = None) -> Profile:
             continue
         section = getattr(profile, section_name, None)
         if section is None or not hasattr(section, "__dataclass_fields__"):
-            raise UserError(f"unknown profile section {section_name!r}; use record, nets, train or trials")
+            raise UserError(f"unknown profile section {section_name!r}; use record, nets, train, trials or dagger")
         if field_name not in section.__dataclass_fields__:
             raise UserError(f"{section_name} has no setting {field_name!r}; it has "
                             f"{', '.join(section.__dataclass_fields__)}")

@@ -133,6 +133,34 @@ def saliency_markdown(out_dir: Path, figures: Path, frames: int = 4) -> list[str
     return [*lines, ""]
 
 
+def dagger_markdown(result: dict, settings) -> list[str]:
+    """The DAgger section: each round's net against the demonstrations-only net on the same worlds."""
+    rows = result.get("rows", [])
+    if not rows:
+        return []
+    name = DISPLAY_NAMES.get(result["net"], result["net"])
+    lines = [
+        "## Beyond the paper: DAgger", "",
+        f"{name} retrained after each of {settings.rounds} DAgger round{'s' if settings.rounds > 1 else ''}: "
+        f"{settings.episodes_per_round} episodes per "
+        f"round driven by the previous round's net (the demonstrator's command executed instead with probability "
+        f"{settings.beta:g}) and labelled by the demonstrator in the states the net reached. Every net drives the same "
+        f"{rows[0]['trials']} known-family worlds with fused input. *Only this / only base* counts the worlds one of "
+        "the two nets succeeded in and the other did not; McNemar's exact test asks whether that split could be "
+        "chance. Each row is a single training run, so these p-values leave out how much training runs vary.", "",
+        "| Network | train + val frames | success | 95% CI | only this / only base | McNemar p | paths |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        low, high = row["ci95"]
+        versus = (f"{row['only_this']} / {row['only_base']} | {row['mcnemar_p']:.3f}" if "mcnemar_p" in row
+                  else "(base) | –")
+        lines.append(f"| {name}, {row['label']} | {row['frames']:,} | {row['successes']}/{row['trials']} | "
+                     f"{100 * low:.0f}–{100 * high:.0f}% | {versus} | [paths]({row['plot']}) |")
+    lines += ["", *[f"- round {k}: {line}" for k, line in enumerate(result.get("rounds", []), 1)], ""]
+    return lines
+
+
 def write_report(study) -> Path:
     out_dir, profile = study.out_dir, study.profile
     figures = out_dir / "figures"
@@ -206,6 +234,8 @@ def write_report(study) -> Path:
                                                             for m in ("fused", "color", "depth")) + " |"
           for n, d in dropout.items()],
         "", success_markdown(dropout_cells, with_paper=False),
+        *(dagger_markdown(_stage(out_dir, "dagger"), profile.dagger) if (out_dir / "stages" / "dagger.json").exists()
+          else []),
         "## Control latency (raw frames → angular velocity, batch 1, this machine's CPU)", "",
         "| Network | parameters | p50 (ms) | p99 (ms) | frames | torch threads |", "|---|---|---|---|---|---|",
         *[f"| {DISPLAY_NAMES[n]} | {v['parameters']:,} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['frames']} | "

@@ -286,6 +286,24 @@ def run_trials_in_processes(make_policy, workers: int, family: str, trials: int,
     return summary
 
 
+def paired_comparison(a: dict[int, bool], b: dict[int, bool]) -> tuple[int, int, float]:
+    """Two policies' successes by world seed, on the same worlds: (worlds only `a` succeeded in,
+    only `b`, McNemar's exact two-sided p)."""
+    if sorted(a) != sorted(b):
+        raise ValueError("the two sets of trials are not on the same worlds")
+    only_a = sum(a[seed] and not b[seed] for seed in a)
+    only_b = sum(b[seed] and not a[seed] for seed in a)
+    n = only_a + only_b
+    if n == 0:
+        return 0, 0, 1.0
+    return only_a, only_b, min(1.0, 2 * sum(math.comb(n, k) for k in range(min(only_a, only_b) + 1)) / 2 ** n)
+
+
+def successes_by_seed(trials_json: dict) -> dict[int, bool]:
+    """{seed: reached the goal} from a trials.json."""
+    return {r["seed"]: r["outcome"] == GOAL for r in trials_json["results"]}
+
+
 def _write_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
