@@ -54,7 +54,7 @@ def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None =
         done[repr(lr)] = loss
         write_json_atomic(state_path, {"model": config.model, "epochs": config.lr_search_epochs,
                                        "train_loss_by_lr": done})
-    losses = {float(k): v for k, v in done.items() if float(k) in config.lr_grid}
+    losses = {lr: done[repr(lr)] for lr in config.lr_grid}  # grid order, however the runs finished
     best_lr = min(losses, key=losses.get)
     write_lr_table(config.model, losses, best_lr, out_dir)
     return LRSearchResult(losses, best_lr)
