@@ -154,6 +154,7 @@ def test_load_policy_runs_onnx_files_on_onnx_runtime(exported):
 
 def test_onnx_policy_runs_on_the_providers_asked_for_and_refuses_missing_ones(exported, run_at_frame_size):
     assert load_policy(exported, onnx_providers=["CPUExecutionProvider"]).providers == ["CPUExecutionProvider"]
+    assert load_policy(exported, onnx_threads=1).session.get_session_options().intra_op_num_threads == 1
     with pytest.raises(UserError, match="TensorrtExecutionProvider is not available .*available: .*CPUExecutionProvider"):
         load_policy(exported, onnx_providers=["TensorrtExecutionProvider", "CPUExecutionProvider"])
     with pytest.raises(UserError, match="is a run directory"):

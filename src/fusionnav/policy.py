@@ -49,14 +49,16 @@ class Policy:
         return float(self.predict_tensors(color_t[None], depth_t[None])[0])
 
 
-def load_policy(path: str | Path, modality: str | None = None, onnx_providers: list[str] | None = None):
-    """A policy from a run directory (torch) or an exported `.onnx` file (ONNX Runtime, on
-    `onnx_providers` in order of preference, default the CPU)."""
+def load_policy(path: str | Path, modality: str | None = None, onnx_providers: list[str] | None = None,
+                onnx_threads: int = 2):
+    """A policy from a run directory (torch; its threads are torch's global setting) or an exported
+    `.onnx` file (ONNX Runtime with `onnx_threads` threads, on `onnx_providers` in order of
+    preference, default the CPU)."""
     path = Path(path)
     if path.suffix == ".onnx":
         from fusionnav.robot.onnx_policy import OnnxPolicy
 
-        return OnnxPolicy(path, modality=modality, providers=onnx_providers)
+        return OnnxPolicy(path, modality=modality, threads=onnx_threads, providers=onnx_providers)
     if onnx_providers:
         from fusionnav.errors import UserError
 

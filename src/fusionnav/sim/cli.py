@@ -229,7 +229,7 @@ def run_navigate(args) -> int:
         run = Path(args.run)
         if not run.exists():
             raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
-        make_policy = functools.partial(load_policy, run, modality=args.modality)
+        make_policy = functools.partial(load_policy, run, modality=args.modality, onnx_threads=args.threads)
         out = Path(args.out) if args.out else (run if run.is_dir() else run.parent) / "navigate" / f"{args.family}-{args.modality}"
     policy = make_policy()  # also in the parent with --workers: a bad run fails here, in one line
     common = dict(family=args.family, trials=args.trials, seed_start=args.seed_start, modality=args.modality,
