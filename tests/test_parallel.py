@@ -9,7 +9,7 @@ from safetensors.numpy import load_file
 from conftest import tiny_train_config
 from fusionnav.errors import UserError
 from fusionnav.train.lr_search import run_lr_search
-from fusionnav.train.parallel import run_side_by_side
+from fusionnav.parallel import run_side_by_side
 from fusionnav.train.trainer import train_model
 
 

@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import time
 from dataclasses import dataclass
@@ -29,7 +28,7 @@ from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, table3_markdown, write_table
 from fusionnav.reproduce.profiles import NETS, Profile
 from fusionnav.train.checkpoint import write_json_atomic
-from fusionnav.train.parallel import run_side_by_side
+from fusionnav.parallel import child_environment, run_side_by_side
 from fusionnav.train.trainer import TrainConfig, train_model
 
 
@@ -180,22 +179,9 @@ def stage_navigate(study: Study) -> dict:
                                   p.seed_start, study.profile.worlds.get(family), camera, label, False))
     if tasks:
         bar = tqdm(total=len(tasks), unit="cell", desc="closed-loop trials", disable=not study.progress)
-        if p.workers > 1:
-            previous = os.environ.get("LP_NUM_THREADS")
-            os.environ["LP_NUM_THREADS"] = "1"
-            try:
-                with multiprocessing.get_context("spawn").Pool(p.workers) as pool:
-                    for result in pool.imap_unordered(_trial_cell, tasks):
-                        bar.write(result["line"])
-                        bar.update()
-            finally:
-                if previous is None:
-                    os.environ.pop("LP_NUM_THREADS", None)
-                else:
-                    os.environ["LP_NUM_THREADS"] = previous
-        else:
-            for task in tasks:
-                bar.write(_trial_cell(task)["line"])
+        with child_environment(LP_NUM_THREADS="1"):  # one Mesa thread per renderer: the workers share the cores
+            for _, result in run_side_by_side(_trial_cell, tasks, p.workers):
+                bar.write(result["line"])
                 bar.update()
         bar.close()
     rows = []
@@ -240,7 +226,7 @@ def stage_dagger(study: Study) -> dict:
                          f"DAgger round {k} training")
         runs.append((f"DAgger round {k}", run))
         data = round_data
-    rows = []
+    rows, by_seed = [], []
     for label, run in runs:
         out = root / "trials" / run.name
         if not (out / "trials.json").exists():
@@ -252,10 +238,10 @@ def stage_dagger(study: Study) -> dict:
         rows.append({"label": label, "run": str(run.relative_to(study.out_dir)), "successes": trials["successes"],
                      "trials": trials["trials"], "ci95": trials["ci95"], "collisions": trials["collisions"],
                      "frames": sum(config["data"]["frames"].values()),
-                     "plot": str((out / "paths.png").relative_to(study.out_dir)), "by_seed": successes_by_seed(trials)})
-    base = rows[0].pop("by_seed")
-    for row in rows[1:]:
-        row["only_this"], row["only_base"], row["mcnemar_p"] = paired_comparison(row.pop("by_seed"), base)
+                     "plot": str((out / "paths.png").relative_to(study.out_dir))})
+        by_seed.append(successes_by_seed(trials))
+    for row, successes in zip(rows[1:], by_seed[1:]):
+        row["only_this"], row["only_base"], row["mcnemar_p"] = paired_comparison(successes, by_seed[0])
     return {"net": d.net, "rows": rows, "rounds": rounds}
 
 

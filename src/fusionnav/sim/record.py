@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
 import queue
 import shutil
 import time
@@ -33,6 +32,7 @@ from tqdm import tqdm
 from fusionnav import __version__
 from fusionnav.data.episodes import DatasetError, Episode, EpisodeMeta, EpisodeWriter, init_dataset
 from fusionnav.errors import UserError
+from fusionnav.parallel import child_environment
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
@@ -176,18 +176,11 @@ def _record_in_parallel(root: Path, seeds: list[int], settings: RecordSettings, 
     an OpenGL context) overlaps with work instead of delaying it."""
     context = multiprocessing.get_context("spawn")
     next_index, results = context.Value("i", 0), context.Queue()
-    previous = os.environ.get("LP_NUM_THREADS")
-    os.environ["LP_NUM_THREADS"] = "1"  # the workers share the cores; one Mesa thread each
-    try:
+    with child_environment(LP_NUM_THREADS="1"):  # the workers share the cores; one Mesa thread each
         children = [context.Process(target=_worker, args=(root, seeds, settings, next_index, results), daemon=True)
                     for _ in range(workers - 1)]
         for child in children:
             child.start()
-    finally:
-        if previous is None:
-            os.environ.pop("LP_NUM_THREADS")
-        else:
-            os.environ["LP_NUM_THREADS"] = previous
     running = len(children)
 
     def collect(block: bool) -> None:

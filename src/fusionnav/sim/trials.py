@@ -217,7 +217,7 @@ def _plotted(w, result: TrialResult) -> tuple:
     return w, np.asarray(result.path), result.outcome, f"seed {result.seed}: {result.outcome} after {result.time_s:.0f} s"
 
 
-_WORKER_POLICY = None  # the policy of a trial worker process, made once by `_start_trial_worker`
+_WORKER_POLICY = None  # the policy of a process running trials, made once by `_start_trial_worker`
 
 
 def _start_trial_worker(make_policy, threads: int) -> None:
@@ -246,38 +246,23 @@ def run_trials_in_processes(make_policy, workers: int, family: str, trials: int,
     the policy that `make_policy()` (a picklable, module-level callable, e.g. a functools.partial
     of `load_policy`) makes. Every trial depends only on its seed, so the results are those of
     `run_trials`, trial for trial."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from fusionnav.parallel import child_environment, run_side_by_side
 
     params, camera, sensor, robot, settings = _trial_settings(family, trials, seed_start, modality, world, camera,
                                                               sensor, robot, time_limit_factor)
     started = time.perf_counter()
     seeds = range(seed_start, seed_start + trials)
+    tasks = [(family, seed, modality, params, camera, sensor, robot, time_limit_factor) for seed in seeds]
     by_seed: dict[int, TrialResult] = {}
     name = policy_name
     bar = tqdm(total=trials, unit="trial", desc=f"navigate {family} {modality}", disable=not progress)
-    previous = os.environ.get("LP_NUM_THREADS")
-    os.environ["LP_NUM_THREADS"] = "1"  # one Mesa thread per renderer: the workers share the cores
-    try:
-        with ProcessPoolExecutor(min(workers, trials), mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_start_trial_worker, initargs=(make_policy, threads)) as pool:
-            futures = [pool.submit(_one_trial, (family, seed, modality, params, camera, sensor, robot, time_limit_factor))
-                       for seed in seeds]
-            try:
-                for future in as_completed(futures):
-                    worker_name, result = future.result()
-                    name, by_seed[result.seed] = name or worker_name, result
-                    bar.update()
-                    bar.set_postfix(success=f"{sum(r.success for r in by_seed.values())}/{len(by_seed)}", refresh=False)
-            except BaseException:
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
-    finally:
-        if previous is None:
-            os.environ.pop("LP_NUM_THREADS", None)
-        else:
-            os.environ["LP_NUM_THREADS"] = previous
-        bar.close()
+    with child_environment(LP_NUM_THREADS="1"):  # one Mesa thread per renderer: the workers share the cores
+        for _, (worker_name, result) in run_side_by_side(_one_trial, tasks, workers, _start_trial_worker,
+                                                         (make_policy, threads)):
+            name, by_seed[result.seed] = name or worker_name, result
+            bar.update()
+            bar.set_postfix(success=f"{sum(r.success for r in by_seed.values())}/{len(by_seed)}", refresh=False)
+    bar.close()
     results = [by_seed[seed] for seed in seeds]
     summary = TrialSummary(family, modality, name, seed_start, results, settings, time.perf_counter() - started)
     if out_dir is not None:

@@ -19,7 +19,7 @@ from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, make_config
 from fusionnav.train.checkpoint import write_json_atomic
-from fusionnav.train.parallel import run_side_by_side
+from fusionnav.parallel import run_side_by_side
 from fusionnav.train.trainer import ImitationModule, TrainConfig, make_loader, make_trainer, torch_threads
 
 
@@ -64,9 +64,8 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     """The final-epoch training loss of a fresh net (the config's seed) trained at the constant rate
     `lr` for `config.lr_search_epochs` epochs; inf when it diverged. Task: (config, lr, split, out_dir)."""
     config, lr, split, out_dir = task
-    index = config.lr_grid.index(lr) + 1 if lr in config.lr_grid else "?"
-    print(f"[{config.model}] grid search {index}/{len(config.lr_grid)}: lr {lr:g}, {config.lr_search_epochs} epochs",
-          flush=True)
+    print(f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
+          f"{config.lr_search_epochs} epochs", flush=True)
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m)
     train_set = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
                              config.mirror_augment)
