@@ -22,7 +22,7 @@ from fusionnav.data.episodes import list_episodes
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.data.transforms import InputConfig
 from fusionnav.models import build_model
-from fusionnav.train.trainer import make_loader
+from fusionnav.train.loop import make_loader
 
 
 def loader_samples_per_s(dataset: FrameDataset, workers: int, batch_size: int) -> float:

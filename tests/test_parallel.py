@@ -14,9 +14,9 @@ from fusionnav.train.trainer import train_model
 
 
 def test_side_by_side_training_gives_the_same_runs_as_sequential(toy_data, tmp_path):
-    # a loader process per run, as the quick profile has: the runs' processes must be allowed children
+    # streamed, with a loader process per run as for data larger than RAM: the runs' processes must be allowed children
     configs = [tiny_train_config(toy_data, tmp_path / f"one-by-one-{seed}", max_epochs=2, seed=seed, mirror_augment=0.5,
-                                 num_workers=1) for seed in (0, 1)]
+                                 num_workers=1, in_memory="off") for seed in (0, 1)]
     for config in configs:
         train_model(config)
     side_by_side = [replace(c, out_dir=str(tmp_path / f"side-by-side-{c.seed}")) for c in configs]

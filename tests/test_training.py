@@ -8,13 +8,16 @@ import time
 
 import numpy as np
 import pytest
+import torch
+from safetensors.numpy import load_file
 
-from conftest import tiny_train_config
+from conftest import TINY_NET, tiny_train_config
 from fusionnav.cli import main
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run
 from fusionnav.train.curves import read_loss_curve_csv
+from fusionnav.train.loop import ImitationModule
 from fusionnav.train.lr_search import run_lr_search
 from fusionnav.train.trainer import train_model
 
@@ -68,11 +71,11 @@ def test_plateau_schedule_and_early_stopping_trigger_when_nothing_can_be_learned
     assert curve[-1]["lr"] < 3e-3
 
 
-def test_interrupted_training_resumes_without_losing_finished_epochs(toy_data, tmp_path):
+def test_interrupted_training_resumes_after_its_finished_epochs(toy_data, tmp_path, monkeypatch):
     run = tmp_path / "run"
     script = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {os.path.dirname(__file__)!r})
-        from conftest import tiny_train_config
+        from conftest import TINY_NET, tiny_train_config
         from fusionnav.train.trainer import train_model
         train_model(tiny_train_config({str(toy_data)!r}, {str(run)!r}, max_epochs=200, early_stopping_patience=200))
     """)
@@ -86,14 +89,17 @@ def test_interrupted_training_resumes_without_losing_finished_epochs(toy_data, t
     proc.wait()
     before = read_loss_curve_csv(curve_file)
     assert len(before) >= 3
+    finished = torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["epoch"] + 1
+    assert finished in (len(before) - 1, len(before))  # the kill may land between the curve and the checkpoint
     with pytest.raises(UserError, match="has not finished"):
         evaluate_run(run, toy_data, progress=False)
-    config = tiny_train_config(toy_data, run, max_epochs=len(before) + 2, early_stopping_patience=200)
-    train_model(config)
+    epochs_started = []
+    monkeypatch.setattr(ImitationModule, "on_train_epoch_start", lambda module: epochs_started.append(module.current_epoch))
+    train_model(tiny_train_config(toy_data, run, max_epochs=finished + 2, early_stopping_patience=200))
+    assert epochs_started == [finished, finished + 1]  # 0-based: the finished epochs are not run again
     after = read_loss_curve_csv(curve_file)
-    assert len(after) == len(before) + 2 or len(after) == len(before) + 1  # the kill may land after a save
-    assert [r["epoch"] for r in after] == list(range(1, len(after) + 1))
-    assert after[: len(before) - 1] == before[: len(before) - 1]
+    assert [r["epoch"] for r in after] == list(range(1, finished + 3))
+    assert after[:finished] == before[:finished]
 
 
 def test_rerunning_a_finished_run_skips_it(trained_run, toy_data, capsys):
@@ -144,3 +150,24 @@ def test_mirroring_flips_both_images_and_negates_the_turn(toy_data):
     m_color, m_depth, m_label = mirrored[3]
     assert float(m_label) == -float(label) != 0
     assert (m_color == color.flip(-1)).all() and (m_depth == depth.flip(-1)).all()
+
+
+def test_training_from_memory_twice_with_one_seed_gives_identical_weights(toy_data, tmp_path):
+    runs = [train_model(tiny_train_config(toy_data, tmp_path / name, max_epochs=2, seed=seed, in_memory="on",
+                                          mirror_augment=0.5, modality_dropout=0.3))
+            for name, seed in (("first", 0), ("again", 0), ("other-seed", 1))]
+    first, again, other = (load_file(run / "model.safetensors") for run in runs)
+    assert first.keys() == again.keys()
+    assert all(np.array_equal(first[k], again[k]) for k in first)
+    assert any(not np.array_equal(first[k], other[k]) for k in first)
+    assert json.loads((runs[0] / "config.json").read_text())["data"]["in_memory"] is True
+
+
+@pytest.mark.parametrize("choice", ["on", "off"])
+def test_train_cli_data_in_memory_flag_picks_the_path(toy_data, tmp_path, choice):
+    run = tmp_path / choice
+    assert main(["train", "--model", "netemb", "--data", str(toy_data), "--out", str(run), "--input-hw", "45", "80",
+                 "--model-config", json.dumps(TINY_NET), "--epochs", "1", "--workers", "0", "--threads", "1",
+                 "--no-progress", "--data-in-memory", choice]) == 0
+    config = json.loads((run / "config.json").read_text())
+    assert config["data"]["in_memory"] is (choice == "on") and config["training"]["in_memory"] == choice

@@ -7,6 +7,7 @@ each DataLoader worker opens its own maps.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,7 @@ class FrameDataset(Dataset):
         lengths = [len(e) for e in episodes]
         if sum(lengths) == 0:
             raise DatasetError(f"episodes {', '.join(self.episode_names)} hold no frames")
+        self._lengths = lengths
         self._episode_index = np.repeat(np.arange(len(episodes)), lengths)
         self._frame_index = np.concatenate([np.arange(n) for n in lengths])
         self.angular_velocity_radps = np.concatenate([e.angular_velocity_radps for e in episodes]).astype(np.float32)
@@ -81,13 +83,24 @@ class FrameDataset(Dataset):
     def __len__(self) -> int:
         return len(self._frame_index)
 
-    def raw_frame(self, index: int) -> tuple[np.ndarray, np.ndarray, float]:
-        """Frame `index` as the sensor delivered it: color (H,W,3) uint8, depth (H,W) uint16, depth scale."""
+    def _opened(self) -> list[Episode]:
         if self._episodes is None:
             self._episodes = self._open()
-        episode = self._episodes[self._episode_index[index]]
+        return self._episodes
+
+    def raw_frame(self, index: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """Frame `index` as the sensor delivered it: color (H,W,3) uint8, depth (H,W) uint16, depth scale."""
+        episode = self._opened()[self._episode_index[index]]
         frame = self._frame_index[index]
         return episode.color[frame], episode.depth[frame], episode.meta.depth_scale_m
+
+    def raw_frame_runs(self, max_frames: int) -> Iterator[tuple[np.ndarray, np.ndarray, float]]:
+        """Every frame in index order, as runs of at most `max_frames` from one episode: color
+        (B,H,W,3) uint8, depth (B,H,W) uint16, depth scale (metres per unit)."""
+        for episode, length in zip(self._opened(), self._lengths):
+            for start in range(0, length, max_frames):
+                stop = min(start + max_frames, length)
+                yield episode.color[start:stop], episode.depth[start:stop], episode.meta.depth_scale_m
 
     def __getitem__(self, index: int):
         color, depth, depth_scale_m = self.raw_frame(index)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fusionnav.train.config import MODEL_NAMES, PAPER_LR_GRID, TrainConfig
+from fusionnav.train.config import IN_MEMORY_CHOICES, MODEL_NAMES, PAPER_LR_GRID, TrainConfig
 
 DEFAULTS = TrainConfig()
 
@@ -59,7 +59,11 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
     parser.add_argument("--split-seed", type=int, default=DEFAULTS.split_seed, help="train/val/test split by episode")
     parser.add_argument("--val-fraction", type=float, default=DEFAULTS.val_fraction)
     parser.add_argument("--test-fraction", type=float, default=DEFAULTS.test_fraction)
-    parser.add_argument("--workers", type=int, default=DEFAULTS.num_workers, help="data loader processes")
+    parser.add_argument("--workers", type=int, default=DEFAULTS.num_workers,
+                        help="data loader processes when streaming the data from disk")
+    parser.add_argument("--data-in-memory", default=DEFAULTS.in_memory, choices=list(IN_MEMORY_CHOICES),
+                        help="preprocess every frame once and train from RAM (several times faster for small nets); "
+                             "auto: when the preprocessed frames take at most 4 GiB and a quarter of the free memory")
     parser.add_argument("--threads", type=int, default=DEFAULTS.threads,
                         help="torch threads for training (0: all cores); 1 is fastest for small nets on a shared CPU")
     parser.add_argument("--accelerator", default=DEFAULTS.accelerator, help="cpu, gpu, or auto")
@@ -76,7 +80,8 @@ def config_from_args(args, **fixed) -> TrainConfig:
         batch_size=args.batch_size, max_epochs=args.epochs, plateau_factor=args.plateau_factor,
         plateau_patience=args.plateau_patience, early_stopping_patience=args.early_stopping_patience,
         weight_decay=args.weight_decay, seed=args.seed, split_seed=args.split_seed,
-        val_fraction=args.val_fraction, test_fraction=args.test_fraction, num_workers=args.workers, threads=args.threads,
+        val_fraction=args.val_fraction, test_fraction=args.test_fraction, num_workers=args.workers,
+        in_memory=args.data_in_memory, threads=args.threads,
         accelerator=args.accelerator, progress=not args.no_progress)
     values.update(fixed)
     return TrainConfig(**values)

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 MODEL_NAMES = ("netemb", "netconemb", "netgated")  # the registry in fusionnav.models, in table order
 PAPER_LR_GRID = (1e-6, 3e-6, 3e-5, 1e-4, 3e-4)
+IN_MEMORY_CHOICES = ("auto", "on", "off")
 
 
 @dataclass
@@ -34,7 +35,8 @@ class TrainConfig:
     split_seed: int = 0
     val_fraction: float = 0.15
     test_fraction: float = 0.15
-    num_workers: int = 2
+    num_workers: int = 2  # loader processes when streaming (none when the data is held in memory)
+    in_memory: str = "auto"  # preprocess the frames once and train from RAM: "on", "off", or "auto" (when they fit)
     threads: int = 0  # torch threads for the training step; 0 = torch's default (all cores)
     accelerator: str = "auto"
     progress: bool = True

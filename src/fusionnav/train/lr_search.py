@@ -18,9 +18,10 @@ from fusionnav.data.dataset import FrameDataset, load_split
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, make_config
-from fusionnav.train.checkpoint import write_json_atomic
 from fusionnav.parallel import run_side_by_side
-from fusionnav.train.trainer import ImitationModule, TrainConfig, make_loader, make_trainer, torch_threads
+from fusionnav.train.checkpoint import write_json_atomic
+from fusionnav.train.config import TrainConfig
+from fusionnav.train.loop import ImitationModule, holds_in_memory, make_loader, make_trainer, torch_threads
 
 
 @dataclass
@@ -74,7 +75,8 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     module = ImitationModule(net, lr, config.weight_decay, plateau_patience=-1)
     trainer = make_trainer(config, config.lr_search_epochs, [], out_dir)
     with torch_threads(config.threads):
-        trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed))
+        trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed,
+                                        holds_in_memory(config.in_memory, [train_set]), config.progress))
     loss = float(trainer.callback_metrics["train_loss"])
     return loss if math.isfinite(loss) else float("inf")
 

@@ -2,63 +2,30 @@
 
 `train_model(TrainConfig(...))` is what `fusionnav train` and `fusionnav reproduce` call. The
 run directory it fills is described in `fusionnav.train.checkpoint`. Rerunning with the same
-output directory resumes an interrupted run from its last finished epoch and does nothing for a
-finished one.
+output directory resumes an interrupted run from its last finished epoch (checkpoints/last.ckpt,
+written after every epoch) and does nothing for a finished one. Data that fits in memory is
+preprocessed once and trained from RAM (`TrainConfig.in_memory`, `fusionnav.train.loop`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import logging
 import os
 import time
-import warnings
 from dataclasses import asdict
 from pathlib import Path
 
 import lightning as L
-import torch
-import torch.nn.functional as F
-from lightning.pytorch.callbacks import Callback, EarlyStopping, ModelCheckpoint, TQDMProgressBar
-from torch.utils.data import DataLoader
+from lightning.pytorch.callbacks import Callback, EarlyStopping, ModelCheckpoint
 
 from fusionnav.data.dataset import FrameDataset, load_split
 from fusionnav.data.transforms import InputConfig, check_modality
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, count_trainable_parameters, make_config
-from fusionnav.train.config import TrainConfig
 from fusionnav.train.checkpoint import CONFIG_FILE, WEIGHTS_FILE, read_run_config, save_weights, write_json_atomic
+from fusionnav.train.config import TrainConfig
 from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
-
-class ImitationModule(L.LightningModule):
-    """The net plus its loss and optimizer; nothing else."""
-
-    def __init__(self, net: torch.nn.Module, lr: float, weight_decay: float = 0.0,
-                 plateau_factor: float = 0.2, plateau_patience: int = 3):
-        super().__init__()
-        self.net = net
-        self.lr, self.weight_decay = lr, weight_decay
-        self.plateau_factor, self.plateau_patience = plateau_factor, plateau_patience
-
-    def _loss(self, batch) -> torch.Tensor:
-        color, depth, angular_velocity = batch
-        return F.mse_loss(self.net(color, depth), angular_velocity)
-
-    def training_step(self, batch, batch_idx):
-        loss = self._loss(batch)
-        self.log("train_loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
-        return loss
-
-    def validation_step(self, batch, batch_idx):
-        self.log("val_loss", self._loss(batch), on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
-
-    def configure_optimizers(self):
-        optimizer = torch.optim.Adam(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-        if self.plateau_patience < 0:
-            return optimizer
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer, mode="min", factor=self.plateau_factor, patience=self.plateau_patience)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val_loss"}}
+from fusionnav.train.loop import ImitationModule, holds_in_memory, make_loader, make_trainer, torch_threads
+from fusionnav.train.lr_search import run_lr_search
 
 
 class RunRecorder(Callback):
@@ -88,46 +55,6 @@ class RunRecorder(Callback):
     def load_state_dict(self, state):
         self.history = state["history"]
         self.best_val_loss, self.best_epoch = state["best_val_loss"], state["best_epoch"]
-
-
-def quiet_lightning() -> None:
-    """Keep Lightning's banner lines and advice warnings off the user's terminal."""
-    for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
-        logging.getLogger(name).setLevel(logging.ERROR)
-    warnings.filterwarnings("ignore", ".*does not have many workers.*")
-    warnings.filterwarnings("ignore", ".*LeafSpec.*")
-    warnings.filterwarnings("ignore", ".*tensorboardX.*")
-    warnings.filterwarnings("ignore", ".*have no `val_dataloader`.*")
-
-
-@contextlib.contextmanager
-def torch_threads(threads: int):
-    """Run the block with `threads` torch threads (0: leave as is). Small nets train fastest on one
-    thread when other processes (loader workers, renderers) share the cores: a parallel op then
-    waits for a descheduled thread at every layer."""
-    previous = torch.get_num_threads()
-    if threads > 0:
-        torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
-
-
-def make_loader(dataset: FrameDataset, batch_size: int, shuffle: bool, num_workers: int, seed: int = 0) -> DataLoader:
-    generator = torch.Generator().manual_seed(seed)
-    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
-                      persistent_workers=num_workers > 0, generator=generator, drop_last=False)
-
-
-def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir: Path) -> L.Trainer:
-    quiet_lightning()
-    if config.progress:
-        callbacks = [*callbacks, TQDMProgressBar(leave=True)]
-    checkpointing = any(isinstance(c, ModelCheckpoint) for c in callbacks)
-    return L.Trainer(max_epochs=max_epochs, accelerator=config.accelerator, devices=1, logger=False,
-                     callbacks=callbacks, enable_checkpointing=checkpointing, enable_progress_bar=config.progress, enable_model_summary=False,
-                     num_sanity_val_steps=0, default_root_dir=str(run_dir), deterministic=False)
 
 
 def _validate(config: TrainConfig) -> None:
@@ -170,13 +97,12 @@ def train_model(config: TrainConfig) -> Path:
         lr = config.lr
     run_dir.mkdir(parents=True, exist_ok=True)
     if lr == "auto":
-        from fusionnav.train.lr_search import run_lr_search
-
         lr = run_lr_search(config, run_dir / "lr_search", split=split).best_lr
         print(f"grid search picked initial learning rate {lr:g}")
     L.seed_everything(config.seed, verbose=False)
     net = build_model(model_config)
     train_set, val_set = _datasets(config, split, input_config)
+    in_memory = holds_in_memory(config.in_memory, [train_set, val_set])
     run_config = {
         "status": "training",
         "model": model_config.to_json(),
@@ -186,20 +112,26 @@ def train_model(config: TrainConfig) -> Path:
         "modality_dropout": config.modality_dropout,
         "mirror_augment": config.mirror_augment,
         "data": {"root": str(Path(config.data_dir).resolve()), "split": split,
-                 "split_seed": config.split_seed, "frames": {"train": len(train_set), "val": len(val_set)}},
+                 "split_seed": config.split_seed, "frames": {"train": len(train_set), "val": len(val_set)},
+                 "in_memory": in_memory},
         "training": {**asdict(config), "lr": lr},
     }
     write_json_atomic(run_dir / CONFIG_FILE, run_config)
     module = ImitationModule(net, float(lr), config.weight_decay, config.plateau_factor, config.plateau_patience)
     recorder = RunRecorder(run_dir)
     stopper = EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stopping_patience)
-    last = ModelCheckpoint(dirpath=run_dir / "checkpoints", save_last=True, save_top_k=0)
+    # the one "top" checkpoint without a monitor is the latest, written after every epoch (save_last
+    # with save_top_k=0 would write it only when training ends, and a killed run would start over)
+    last = ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="last", monitor=None, save_top_k=1,
+                           save_on_train_epoch_end=True, enable_version_counter=False)
     trainer = make_trainer(config, config.max_epochs, [recorder, stopper, last], run_dir)
     resume = run_dir / "checkpoints" / "last.ckpt"
     started = time.perf_counter()
     with torch_threads(config.threads):
-        trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed),
-                    make_loader(val_set, config.batch_size, False, config.num_workers),
+        trainer.fit(module,
+                    make_loader(train_set, config.batch_size, True, config.num_workers, config.seed, in_memory,
+                                config.progress),
+                    make_loader(val_set, config.batch_size, False, config.num_workers, 0, in_memory, config.progress),
                     ckpt_path=str(resume) if resume.exists() else None, weights_only=True)
     if trainer.interrupted:  # Lightning swallows Ctrl-C; the finished epochs are in last.ckpt
         raise KeyboardInterrupt

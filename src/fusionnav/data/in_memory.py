@@ -1,0 +1,149 @@
+"""Training from memory: a FrameDataset preprocessed once into tensors, served a whole batch at a time.
+
+For data sets that fit in RAM (the quick scale: a few thousand frames, ~60 kB each at 45x80), the
+streaming path's per-sample work (a memory-map read, `preprocess`, augmentation, collation) costs
+as much as the small nets' training step. Here every frame goes through the same `preprocess`
+once, so the values are those the streaming path yields; an epoch is then a seeded permutation
+cut into batches, each gathered from the tensors by indexing and augmented vectorised, with the
+probabilities and semantics of `FrameDataset` (modality dropout zeroes one input, color or depth
+with p 0.5 each; mirroring flips both images left-right and negates the angular velocity).
+
+All the randomness of an epoch (order, dropout, mirroring) comes from one generator seeded by
+(seed, epoch), so a run is reproducible from its seed and a resumed run draws the epochs it has
+left as an uninterrupted run would.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, Sampler
+from tqdm import tqdm
+
+from fusionnav.data.dataset import FrameDataset
+from fusionnav.data.transforms import preprocess
+
+MEMORY_CAP_BYTES = 4 * 2**30  # never hold more than this in memory, whatever the machine has
+MEMORY_SHARE = 0.25  # nor more than this share of the memory available when training starts
+PREPROCESS_CHUNK_FRAMES = 256
+
+
+def available_memory_bytes() -> int | None:
+    """MemAvailable from /proc/meminfo (Linux), else free physical pages; None when unknown."""
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def fits_in_memory(nbytes: int) -> bool:
+    """Whether `nbytes` of preprocessed frames fit comfortably: at most 4 GiB and at most a quarter
+    of the memory available now (two runs side by side each take their own copy)."""
+    available = available_memory_bytes()
+    budget = MEMORY_CAP_BYTES if available is None else min(MEMORY_CAP_BYTES, MEMORY_SHARE * available)
+    return nbytes <= budget
+
+
+def preprocessed_nbytes(dataset: FrameDataset) -> int:
+    """Bytes the dataset's frames take preprocessed: float32 color (3, h, w), depth (1, h, w), label."""
+    height, width = dataset.input_config.input_hw
+    return len(dataset) * 4 * (4 * height * width + 1)
+
+
+class BatchPlan(NamedTuple):
+    """One batch: which samples, and which of them lose color, lose depth, or are mirrored ((B,) bools)."""
+
+    indices: torch.Tensor
+    zero_color: torch.Tensor
+    zero_depth: torch.Tensor
+    mirrored: torch.Tensor
+
+
+class EpochBatches(Sampler[BatchPlan]):
+    """The BatchPlans of an epoch, drawn from a generator seeded by (seed, epoch).
+
+    Lightning calls `set_epoch` before every epoch, resumed runs included. The draws per sample
+    follow `FrameDataset.__getitem__`: dropout with `modality_dropout`, then color or depth with
+    p 0.5 each; mirroring with `mirror_probability`.
+    """
+
+    def __init__(self, frames: int, batch_size: int, shuffle: bool, seed: int = 0,
+                 modality_dropout: float = 0.0, mirror_probability: float = 0.0):
+        self.frames, self.batch_size, self.shuffle, self.seed = frames, batch_size, shuffle, seed
+        self.modality_dropout, self.mirror_probability = modality_dropout, mirror_probability
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return math.ceil(self.frames / self.batch_size)
+
+    def __iter__(self):
+        epoch_seed = int(np.random.SeedSequence([self.seed, self.epoch]).generate_state(1, np.uint64)[0])
+        generator = torch.Generator().manual_seed(epoch_seed)
+        order = torch.randperm(self.frames, generator=generator) if self.shuffle else torch.arange(self.frames)
+        for indices in order.split(self.batch_size):
+            size = len(indices)
+            dropped = torch.rand(size, generator=generator) < self.modality_dropout
+            keeps_color = torch.rand(size, generator=generator) < 0.5
+            mirrored = torch.rand(size, generator=generator) < self.mirror_probability
+            yield BatchPlan(indices, dropped & ~keeps_color, dropped & keeps_color, mirrored)
+
+
+class PreprocessedFrames(Dataset):
+    """Preprocessed frames in memory: color (N, 3, h, w), depth (N, 1, h, w), angular velocity (N,) rad/s.
+
+    Indexed by a BatchPlan, it returns the whole augmented batch, as a DataLoader collates it from
+    FrameDataset samples; indexed by an int, one unaugmented sample.
+    """
+
+    def __init__(self, color: torch.Tensor, depth: torch.Tensor, angular_velocity_radps: torch.Tensor):
+        self.color, self.depth, self.angular_velocity_radps = color, depth, angular_velocity_radps
+
+    @classmethod
+    def from_dataset(cls, dataset: FrameDataset, progress: bool = False) -> PreprocessedFrames:
+        """Every frame of `dataset` through `preprocess` (with its modality mask), once; a progress
+        bar appears when this takes over a second and `progress` is set."""
+        height, width = dataset.input_config.input_hw
+        color = torch.empty((len(dataset), 3, height, width))
+        depth = torch.empty((len(dataset), 1, height, width))
+        start = 0
+        with tqdm(total=len(dataset), desc="preprocessing frames into memory", unit="frame", delay=1.0,
+                  leave=False, disable=not progress) as bar:
+            for raw_color, raw_depth, depth_scale_m in dataset.raw_frame_runs(PREPROCESS_CHUNK_FRAMES):
+                stop = start + len(raw_color)
+                color[start:stop], depth[start:stop] = preprocess(raw_color, raw_depth, depth_scale_m,
+                                                                  dataset.input_config, dataset.modality)
+                bar.update(stop - start)
+                start = stop
+        return cls(color, depth, torch.from_numpy(dataset.angular_velocity_radps.copy()))
+
+    def __len__(self) -> int:
+        return len(self.angular_velocity_radps)
+
+    def __getitem__(self, plan: BatchPlan | int):
+        if not isinstance(plan, BatchPlan):
+            return self.color[plan], self.depth[plan], self.angular_velocity_radps[plan]
+        color, depth = self.color[plan.indices], self.depth[plan.indices]  # gathered copies, safe to edit
+        angular_velocity = self.angular_velocity_radps[plan.indices]
+        if plan.zero_color.any():
+            color[plan.zero_color] = 0.0
+        if plan.zero_depth.any():
+            depth[plan.zero_depth] = 0.0
+        if plan.mirrored.any():
+            color[plan.mirrored] = color[plan.mirrored].flip(-1)
+            depth[plan.mirrored] = depth[plan.mirrored].flip(-1)
+            angular_velocity = torch.where(plan.mirrored, -angular_velocity, angular_velocity)
+        return color, depth, angular_velocity

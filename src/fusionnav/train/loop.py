@@ -1,0 +1,115 @@
+"""What a training run and the grid search share: the Lightning module, the trainer, the loaders.
+
+A loader streams the dataset (frames read from the memory maps and preprocessed per sample in
+loader processes, for data larger than RAM) or serves it from memory (preprocessed once, whole
+batches gathered from tensors; `fusionnav.data.in_memory`). `--data-in-memory auto` picks memory
+when the preprocessed frames fit comfortably (at most 4 GiB and a quarter of the memory available).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import warnings
+from pathlib import Path
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
+from torch.utils.data import DataLoader
+
+from fusionnav.data.dataset import FrameDataset
+from fusionnav.data.in_memory import EpochBatches, PreprocessedFrames, fits_in_memory, preprocessed_nbytes
+from fusionnav.errors import UserError
+from fusionnav.train.config import IN_MEMORY_CHOICES, TrainConfig
+
+
+class ImitationModule(L.LightningModule):
+    """The net plus its loss and optimizer; nothing else."""
+
+    def __init__(self, net: torch.nn.Module, lr: float, weight_decay: float = 0.0,
+                 plateau_factor: float = 0.2, plateau_patience: int = 3):
+        super().__init__()
+        self.net = net
+        self.lr, self.weight_decay = lr, weight_decay
+        self.plateau_factor, self.plateau_patience = plateau_factor, plateau_patience
+
+    def _loss(self, batch) -> torch.Tensor:
+        color, depth, angular_velocity = batch
+        return F.mse_loss(self.net(color, depth), angular_velocity)
+
+    def training_step(self, batch, batch_idx):
+        loss = self._loss(batch)
+        self.log("train_loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+        return loss
+
+    def validation_step(self, batch, batch_idx):
+        self.log("val_loss", self._loss(batch), on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+
+    def configure_optimizers(self):
+        optimizer = torch.optim.Adam(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        if self.plateau_patience < 0:
+            return optimizer
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, mode="min", factor=self.plateau_factor, patience=self.plateau_patience)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val_loss"}}
+
+
+def quiet_lightning() -> None:
+    """Keep Lightning's banner lines and advice warnings off the user's terminal."""
+    for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+    warnings.filterwarnings("ignore", ".*does not have many workers.*")
+    warnings.filterwarnings("ignore", ".*LeafSpec.*")
+    warnings.filterwarnings("ignore", ".*tensorboardX.*")
+    warnings.filterwarnings("ignore", ".*have no `val_dataloader`.*")
+    warnings.filterwarnings("ignore", ".*exists and is not empty.*")  # a resumed run's checkpoints/
+
+
+@contextlib.contextmanager
+def torch_threads(threads: int):
+    """Run the block with `threads` torch threads (0: leave as is). Small nets train fastest on one
+    thread when other processes (loader workers, renderers) share the cores: a parallel op then
+    waits for a descheduled thread at every layer."""
+    previous = torch.get_num_threads()
+    if threads > 0:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def holds_in_memory(choice: str, datasets: list[FrameDataset]) -> bool:
+    """`--data-in-memory`: 'on', 'off', or for 'auto' whether the datasets' preprocessed frames fit."""
+    if choice not in IN_MEMORY_CHOICES:
+        raise UserError(f"--data-in-memory takes {', '.join(IN_MEMORY_CHOICES)}, got {choice!r}")
+    if choice == "auto":
+        return fits_in_memory(sum(preprocessed_nbytes(d) for d in datasets))
+    return choice == "on"
+
+
+def make_loader(dataset: FrameDataset, batch_size: int, shuffle: bool, num_workers: int, seed: int = 0,
+                in_memory: bool = False, progress: bool = False) -> DataLoader:
+    """Batches of `dataset` with its augmentation, shuffled from `seed`: streamed through
+    `num_workers` loader processes, or preprocessed once and served from memory."""
+    if in_memory:
+        frames = PreprocessedFrames.from_dataset(dataset, progress)
+        batches = EpochBatches(len(frames), batch_size, shuffle, seed, dataset.modality_dropout,
+                               dataset.mirror_probability)
+        return DataLoader(frames, sampler=batches, batch_size=None)
+    generator = torch.Generator().manual_seed(seed)
+    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
+                      persistent_workers=num_workers > 0, generator=generator, drop_last=False)
+
+
+def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir: Path) -> L.Trainer:
+    quiet_lightning()
+    if config.progress:
+        callbacks = [*callbacks, TQDMProgressBar(leave=True)]
+    checkpointing = any(isinstance(c, ModelCheckpoint) for c in callbacks)
+    return L.Trainer(max_epochs=max_epochs, accelerator=config.accelerator, devices=1, logger=False,
+                     callbacks=callbacks, enable_checkpointing=checkpointing, enable_progress_bar=config.progress,
+                     enable_model_summary=False, num_sanity_val_steps=0, default_root_dir=str(run_dir),
+                     deterministic=False)

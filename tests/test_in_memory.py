@@ -1,0 +1,92 @@
+"""Training from memory serves the streaming path's samples, augmented with the same rates and semantics."""
+
+import pytest
+import torch
+
+from fusionnav.data import in_memory
+from fusionnav.data.dataset import FrameDataset
+from fusionnav.data.in_memory import EpochBatches, PreprocessedFrames, preprocessed_nbytes
+from fusionnav.data.synthetic import write_synthetic_dataset
+from fusionnav.data.transforms import InputConfig
+from fusionnav.errors import UserError
+from fusionnav.train.loop import holds_in_memory, make_loader
+
+
+@pytest.fixture(scope="module")
+def camera_sized_data(tmp_path_factory):
+    """Frames at 90x160, so that preprocessing to 45x80 resizes them as a recording's would be."""
+    return write_synthetic_dataset(tmp_path_factory.mktemp("camera") / "data", episodes=3, frames_per_episode=30,
+                                   height=90, width=160)
+
+
+def _episode_names(root):
+    return sorted(p.name for p in (root / "episodes").iterdir())
+
+
+@pytest.mark.parametrize("modality", ["fused", "depth"])
+def test_in_memory_samples_equal_the_streamed_samples_without_augmentation(camera_sized_data, modality):
+    dataset = FrameDataset(camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)), modality)
+    frames = PreprocessedFrames.from_dataset(dataset)
+    assert len(frames) == len(dataset) == 90
+    for index in range(len(dataset)):
+        streamed, held = dataset[index], frames[index]
+        assert all(torch.equal(a, b) for a, b in zip(streamed, held)), index
+    in_order = [make_loader(dataset, 16, shuffle=False, num_workers=0, in_memory=memory) for memory in (False, True)]
+    for streamed, held in zip(*in_order, strict=True):
+        assert all(torch.equal(a, b) for a, b in zip(streamed, held))
+
+
+def test_in_memory_augmentation_has_the_configured_rates_and_negates_exactly_the_mirrored_labels(camera_sized_data):
+    dataset = FrameDataset(camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)),
+                           modality_dropout=0.3, mirror_probability=0.5)
+    frames = PreprocessedFrames.from_dataset(dataset)
+    batches = EpochBatches(len(frames), 32, shuffle=True, seed=0, modality_dropout=0.3, mirror_probability=0.5)
+    counts = {"samples": 0, "mirrored": 0, "dropped": 0, "color_zeroed": 0}
+    for epoch in range(50):
+        batches.set_epoch(epoch)
+        for plan in batches:
+            color, depth, angular_velocity = frames[plan]
+            stored_color, stored_depth, stored_label = (t[plan.indices] for t in frames[torch.arange(len(frames))])
+            flip = plan.mirrored[:, None, None, None]
+            expected_color = torch.where(flip, stored_color.flip(-1), stored_color) * ~plan.zero_color[:, None, None, None]
+            expected_depth = torch.where(flip, stored_depth.flip(-1), stored_depth) * ~plan.zero_depth[:, None, None, None]
+            assert torch.equal(color, expected_color) and torch.equal(depth, expected_depth)
+            assert torch.equal(angular_velocity[plan.mirrored], -stored_label[plan.mirrored])
+            assert torch.equal(angular_velocity[~plan.mirrored], stored_label[~plan.mirrored])
+            assert not (plan.zero_color & plan.zero_depth).any()
+            counts["samples"] += len(plan.indices)
+            counts["mirrored"] += int(plan.mirrored.sum())
+            counts["dropped"] += int((plan.zero_color | plan.zero_depth).sum())
+            counts["color_zeroed"] += int(plan.zero_color.sum())
+    assert counts["samples"] == 50 * len(frames)
+    assert counts["mirrored"] / counts["samples"] == pytest.approx(0.5, abs=0.03)
+    assert counts["dropped"] / counts["samples"] == pytest.approx(0.3, abs=0.03)
+    assert counts["color_zeroed"] / counts["dropped"] == pytest.approx(0.5, abs=0.05)
+
+
+def test_an_epoch_visits_every_sample_once_in_an_order_set_by_seed_and_epoch():
+    def order(seed, epoch):
+        batches = EpochBatches(100, 32, shuffle=True, seed=seed)
+        batches.set_epoch(epoch)
+        return torch.cat([plan.indices for plan in batches])
+
+    assert len(EpochBatches(100, 32, shuffle=True)) == 4
+    assert sorted(order(0, 0).tolist()) == list(range(100))
+    assert torch.equal(order(0, 3), order(0, 3))
+    assert not torch.equal(order(0, 0), order(0, 1)) and not torch.equal(order(0, 0), order(1, 0))
+
+
+def test_auto_holds_the_data_in_memory_when_it_takes_at_most_a_quarter_of_free_memory_and_4_gib(
+        camera_sized_data, monkeypatch):
+    dataset = FrameDataset(camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)))
+    nbytes = preprocessed_nbytes(dataset)
+    assert nbytes == 90 * 4 * (4 * 45 * 80 + 1)
+    monkeypatch.setattr(in_memory, "available_memory_bytes", lambda: 4 * nbytes)
+    assert holds_in_memory("auto", [dataset]) and holds_in_memory("on", [dataset])
+    assert not holds_in_memory("off", [dataset])
+    monkeypatch.setattr(in_memory, "available_memory_bytes", lambda: 4 * nbytes - 4)
+    assert not holds_in_memory("auto", [dataset]) and holds_in_memory("on", [dataset])
+    monkeypatch.setattr(in_memory, "available_memory_bytes", lambda: 2**40)
+    assert in_memory.fits_in_memory(4 * 2**30) and not in_memory.fits_in_memory(4 * 2**30 + 1)
+    with pytest.raises(UserError, match="auto, on, off"):
+        holds_in_memory("yes", [dataset])
