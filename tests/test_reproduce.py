@@ -75,6 +75,21 @@ def test_success_table_has_every_cell_with_counts_from_the_trial_files(study):
     assert sum("modality dropout" in r[0] for r in dropout_rows) == 18
 
 
+def test_the_failure_table_counts_each_cells_failures_by_class_from_its_trial_file(study):
+    from fusionnav.sim.failures import FAILURE_CLASSES
+
+    rows = _table((study / "report.md").read_text(), "## Why closed-loop trials failed")
+    assert len(rows) == 2 * 3 * 3 * 2  # with and without dropout x nets x modalities x families
+    names = {"NetEmb": "netemb", "NetConEmb": "netconemb", "NetGated": "netgated"}
+    for row in rows:
+        net, dropout = row[0].split(" + ")[0], "+ modality dropout" in row[0]
+        run = names[net] + ("-dropout" if dropout else "")
+        trials = json.loads((study / "trials" / run / f"{row[2]}-{row[1]}" / "trials.json").read_text())
+        failures = [r["failure"] for r in trials["results"] if not r["success"]]
+        assert row[3] == f"{len(failures)}/{trials['trials']}" and None not in failures
+        assert row[4:] == [str(failures.count(kind)) for kind in FAILURE_CLASSES]
+
+
 def test_the_dagger_table_agrees_with_its_trial_files_and_compares_on_the_same_worlds(study):
     rows = _table((study / "report.md").read_text(), "## Beyond the paper: DAgger")
     assert [r[0] for r in rows] == ["NetEmb, demonstrations only", "NetEmb, DAgger round 1"]

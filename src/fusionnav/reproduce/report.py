@@ -1,7 +1,8 @@
 """DIR/report.md: the paper's tables with our numbers beside the paper's, success rates, figures.
 
 Every number in the report is read from the files the stages wrote (tables/*.json,
-trials/*/summary.json, latency.json, runs/*/config.json), never computed a second way.
+trials/*/summary.json, trials/*/*/trials.json, latency.json, runs/*/config.json), never computed a
+second way.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from fusionnav.evaluate.metrics import DISPLAY_NAMES, table2_markdown, table3_markdown  # noqa: E402
 from fusionnav.reproduce.profiles import NETS  # noqa: E402
+from fusionnav.sim.failures import FAILURE_CLASSES, STUCK_PROGRESS_M, STUCK_WINDOW_S  # noqa: E402
 from fusionnav.train.curves import read_loss_curve_csv  # noqa: E402
 
 PAPER_TABLE1 = {
@@ -116,6 +118,29 @@ def success_markdown(cells: list[dict], with_paper: bool) -> str:
             row.append(paper.get(c["family"], f"{paper['pooled']} (both environments)" if paper else "–"))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
+
+
+def failures_markdown(out_dir: Path, cells: list[dict]) -> list[str]:
+    """Report lines: per net x input x family, how many trials failed for each reason, from each
+    cell's trials.json (its `failures` counts; `fusionnav.sim.failures` says how each is decided)."""
+    lines = ["## Why closed-loop trials failed", "",
+             "Each failed trial's class is decided from the world where it ended: the wall (on a straight, or "
+             "within one corridor width of a corner or bend), standing obstacle or walking person it touched; "
+             f"for a timeout, `stuck` when the robot got less than {STUCK_PROGRESS_M:g} m further along the corridor "
+             f"in its last {STUCK_WINDOW_S:g} s; "
+             "`nonfinite_command` when the net output NaN or inf. Replay and film failures with "
+             "`fusionnav navigate RUN --video K`.", "",
+             "| Network | Input | Family | failed / trials | " + " | ".join(FAILURE_CLASSES) + " |",
+             "|" + "---|" * (4 + len(FAILURE_CLASSES))]
+    for c in cells:
+        cell_dir = out_dir / "trials" / c["run"] / f"{c['family']}-{c['modality']}"
+        trials = json.loads((cell_dir / "trials.json").read_text())
+        counts = trials.get("failures")  # absent in trial files written before failures were classified
+        row = [_display(c["net"]), c["modality"], c["family"],
+               f"{trials['trials'] - trials['successes']}/{trials['trials']}",
+               *(str(counts[kind]) if counts else "–" for kind in FAILURE_CLASSES)]
+        lines.append("| " + " | ".join(row) + " |")
+    return [*lines, ""]
 
 
 def saliency_markdown(out_dir: Path, figures: Path, frames: int = 4) -> list[str]:
@@ -234,6 +259,7 @@ def write_report(study) -> Path:
                                                             for m in ("fused", "color", "depth")) + " |"
           for n, d in dropout.items()],
         "", success_markdown(dropout_cells, with_paper=False),
+        *failures_markdown(out_dir, cells),
         *(dagger_markdown(_stage(out_dir, "dagger"), profile.dagger) if (out_dir / "stages" / "dagger.json").exists()
           else []),
         "## Control latency (raw frames → angular velocity, batch 1, this machine's CPU)", "",

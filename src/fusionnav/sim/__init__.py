@@ -9,6 +9,7 @@ Modules, in the order data flows through them:
 - `demonstrator`: the teleoperator-like expert (and `DemonstratorPolicy`, the oracle)
 - `record`: `record_dataset(...)`, demonstrations into episodes
 - `trials`: `run_trials(policy, ...)`, closed-loop success rates with path plots
+- `failures`, `failure_videos`: why each failed trial failed; videos of failed trials replayed
 - `plots`, `cli`: figures, and the `sim record`, `sim show` and `navigate` commands
 
 The main entry points are importable from here: `from fusionnav.sim import record_dataset, run_trials`.
@@ -26,6 +27,7 @@ _EXPORTS = {
     "DemonstratorParams": "demonstrator", "DemonstratorPolicy": "demonstrator",
     "record_dataset": "record", "TRIAL_SEED_START": "record",
     "run_trials": "trials", "wilson_interval": "trials", "MODALITIES": "trials",
+    "classify_failure": "failures", "FAILURE_CLASSES": "failures", "write_failure_videos": "failure_videos",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -22,6 +22,19 @@ worlds:
   Seeds below 1,000,000 are for recording, seeds from 1,000,000 up for trials."""
 
 
+def _failure_help() -> str:
+    from fusionnav.sim.failures import STUCK_PROGRESS_M, STUCK_WINDOW_S
+
+    return f"""\
+failure classes (trials.json "failure", decided from the world where the trial ended):
+  wall_straight, wall_corner   hit a wall; corner: within one corridor width of a turn or bend
+  obstacle, walker             hit a standing obstacle / a person walking across
+  stuck                        timed out, less than {STUCK_PROGRESS_M:g} m further along the corridor in the last \
+{STUCK_WINDOW_S:g} s
+  timeout                      timed out while still getting further
+  nonfinite_command            the policy output NaN or inf at least once (checked first)"""
+
+
 def _describe(text: str, *blocks: str) -> str:
     """A --help description: `text` wrapped to the terminal's usual width, then preformatted blocks."""
     return "\n\n".join([textwrap.fill(text, 88), *blocks])
@@ -120,8 +133,10 @@ def register(subparsers, formatter_class) -> None:
             "Drive a trained policy in --trials seeded worlds (seeds from 1,000,000 up, never used for recording) "
             "at 5 Hz through the robot's kinematics. A trial succeeds when the robot crosses the goal line "
             "without touching anything before its time limit. Writes trials.json (success rate with a 95% Wilson "
-            "interval, every trial with its path), trials.csv and paths.png (paths over the world maps).",
-            WORLD_HELP,
+            "interval, every trial with its path and, when it failed, why), trials.csv and paths.png (paths over "
+            "the world maps). --video K replays the first K failed trials and films each into OUT/videos: the "
+            "frames the policy got, its angular velocity beside the demonstrator's at the same poses, and the path "
+            "over the map.", WORLD_HELP, _failure_help(),
             "examples:\n  fusionnav navigate runs/netemb --family unknown --trials 20 --modality depth\n"
             "  fusionnav navigate --demonstrator --family known --trials 100 --out demo-check"),
         formatter_class=formatter_class)
@@ -137,6 +152,11 @@ def register(subparsers, formatter_class) -> None:
     navigate.add_argument("--time-limit-factor", type=float, default=1.5,
                           help="time limit = this x the demonstrator route's duration + 10 s")
     navigate.add_argument("--plot-trials", type=int, default=12, help="how many trials paths.png draws")
+    navigate.add_argument("--video", type=int, default=0, metavar="K",
+                          help="replay the first K failed trials and write one MP4 each into OUT/videos "
+                               "(needs imageio-ffmpeg; default 0: no videos)")
+    navigate.add_argument("--failure-filter", metavar="CLASS",
+                          help="film only failures of this class (see below), with --video")
     navigate.add_argument("--workers", type=int, default=1,
                           help="trial processes, each with its own copy of the policy and renderer; 2 on a 2-core "
                                "machine finish in about 0.6x the time of 1, with the same results trial for trial")
@@ -210,7 +230,9 @@ def run_dagger(args) -> int:
 
 def run_navigate(args) -> int:
     from fusionnav.sim.demonstrator import DemonstratorPolicy
+    from fusionnav.sim.failures import check_failure_class
     from fusionnav.sim.trials import check_modality, check_trial_seeds, run_trials, run_trials_in_processes
+    from fusionnav.video import check_mp4_writer
 
     params, camera, sensor = _settings(args)
     check_trial_seeds(args.seed_start, args.trials)
@@ -219,6 +241,14 @@ def run_navigate(args) -> int:
         raise UserError("give either a RUN directory or --demonstrator (exactly one)")
     if args.threads < 1 or args.workers < 1:
         raise UserError(f"--threads and --workers must be >= 1, got {args.threads} and {args.workers}")
+    if args.video < 0:
+        raise UserError(f"--video must be >= 0 (how many failed trials to film), got {args.video}")
+    if args.failure_filter is not None:
+        if not args.video:
+            raise UserError("--failure-filter picks which failed trials --video films; give --video K as well")
+        check_failure_class(args.failure_filter)
+    if args.video:
+        check_mp4_writer()
     if args.demonstrator:
         if not args.out:
             raise UserError("--demonstrator needs --out DIR for its results")
@@ -235,14 +265,38 @@ def run_navigate(args) -> int:
     common = dict(family=args.family, trials=args.trials, seed_start=args.seed_start, modality=args.modality,
                   out_dir=out, world=params, camera=camera, sensor=sensor, time_limit_factor=args.time_limit_factor,
                   plot_trials=args.plot_trials, progress=not args.no_progress)
+    import torch
+
+    torch.set_num_threads(args.threads)  # this process drives the trials, or with --workers the video replays
     if args.workers > 1:
         summary = run_trials_in_processes(make_policy, args.workers, policy_name=policy.name, threads=args.threads,
                                           **common)
     else:
-        import torch
-
-        torch.set_num_threads(args.threads)
         summary = run_trials(policy, **common)
     print(summary.line())
+    print(summary.failures_line())
     print(f"wrote {', '.join(summary.files.values())}")
+    if args.video:
+        _film_failures(args, policy, summary, out / "videos", params, camera, sensor)
     return 0
+
+
+def _film_failures(args, policy, summary, out_dir: Path, params, camera, sensor) -> None:
+    import sys
+
+    from fusionnav.sim.failure_videos import write_failure_videos
+
+    videos = write_failure_videos(policy, summary, out_dir, args.video, args.failure_filter, world=params,
+                                  camera=camera, sensor=sensor, time_limit_factor=args.time_limit_factor,
+                                  progress=not args.no_progress)
+    for video in videos:
+        if not video.reproduced:
+            print(f"fusionnav: warning: the replay of seed {video.seed} did not end as its trial did (is the policy "
+                  f"deterministic?); {video.path} shows the replay", file=sys.stderr)
+    wanted = f" {args.failure_filter}" if args.failure_filter else ""
+    failed = sum(r.failure is not None and args.failure_filter in (None, r.failure) for r in summary.results)
+    if videos:
+        plural = "s" if len(videos) > 1 else ""
+        print(f"wrote {len(videos)} video{plural} of {failed}{wanted} failed trials into {out_dir}")
+    else:
+        print(f"no{wanted} failed trials to film")

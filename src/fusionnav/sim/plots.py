@@ -30,8 +30,9 @@ def _shape_patch(shape, **style):
     return Polygon(_box_corners(shape), closed=True, **style)
 
 
-def draw_world(ax, world, show_route: bool = True, time_s: float = 0.0) -> None:
-    """Walls, obstacles, walkers (their sweep and where they are at `time_s`), start, goal and route."""
+def draw_world(ax, world, show_route: bool = True, time_s: float = 0.0) -> list[CirclePatch]:
+    """Walls, obstacles, walkers (their sweep and where they are at `time_s`), start, goal and route;
+    returns the walkers' discs, in `world.walkers` order, for moving them (`set_center`)."""
     for box in world.backdrop:
         ax.add_patch(_shape_patch(box, facecolor="0.85", edgecolor="none"))
     for box in world.walls:
@@ -40,11 +41,12 @@ def draw_world(ax, world, show_route: bool = True, time_s: float = 0.0) -> None:
         colour = obstacle.geoms[0].rgba[:3] if obstacle.geoms else (0.5, 0.5, 0.5)
         for shape in obstacle.footprint:
             ax.add_patch(_shape_patch(shape, facecolor=colour, edgecolor="black", linewidth=0.6))
+    walker_discs = []
     for walker in world.walkers:
         ax.plot(*zip(walker.a, walker.b), color="tab:purple", alpha=0.25, linewidth=2 * 72 * walker.radius_m / 2,
                 solid_capstyle="round")
-        ax.add_patch(CirclePatch(walker.position(time_s), walker.radius_m, facecolor="tab:purple",
-                                 edgecolor="black", linewidth=0.6))
+        walker_discs.append(ax.add_patch(CirclePatch(walker.position(time_s), walker.radius_m, facecolor="tab:purple",
+                                                     edgecolor="black", linewidth=0.6)))
     if show_route:
         route = world.plan().route
         if len(route):
@@ -61,6 +63,7 @@ def draw_world(ax, world, show_route: bool = True, time_s: float = 0.0) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+    return walker_discs
 
 
 def draw_path(ax, path_xy: np.ndarray, outcome: str, label: str | None = None) -> None:

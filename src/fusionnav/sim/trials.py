@@ -12,6 +12,9 @@ on raw frames: colour (H, W, 3) uint8 RGB, depth (H, W) uint16 (0 = no reading).
 simulating a failed sensor. An oracle may also define `sim_reset(world, robot)` and
 `sim_observe(pose, time_s)` to receive the true state (see `DemonstratorPolicy`).
 
+Every failed trial carries a failure class (`fusionnav.sim.failures`: which wall, obstacle or
+walker it hit, or why it ran out of time), decided from the world's geometry where it ended.
+
 Trial seeds start at `TRIAL_SEED_START` (1,000,000); recording seeds stay below it, so no
 trial world was ever recorded for training.
 """
@@ -32,12 +35,14 @@ from tqdm import tqdm
 from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (MODALITIES re-exported by fusionnav.sim)
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
+from fusionnav.sim.failures import FAILURE_CLASSES, classify_failure, corridor_progress
 from fusionnav.sim.record import TRIAL_SEED_START
 from fusionnav.sim.robot import COLLISION, GOAL, RUNNING, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
-from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
+from fusionnav.sim.worlds import FAMILIES, World, WorldParams, check_family, generate_world, world_params
 
 CSV_FIELDS = ["seed", "outcome", "success", "collision", "time_s", "time_limit_s", "path_length_m",
-              "route_length_m", "mean_abs_angular_velocity_radps", "nonfinite_commands", "clipped_commands"]
+              "route_length_m", "mean_abs_angular_velocity_radps", "nonfinite_commands", "clipped_commands", "failure",
+              "progress"]
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
@@ -64,6 +69,8 @@ class TrialResult:
     clipped_commands: int  # outputs beyond the robot's angular velocity limit
     world: dict
     path: list = field(repr=False)  # [[x, y], ...] metres, one point per control step
+    failure: str | None = None  # one of FAILURE_CLASSES for a failed trial (fusionnav.sim.failures), None for a success
+    progress: float = 0.0  # the furthest it got, as a fraction of the corridor from the start to the goal line
 
     @property
     def success(self) -> bool:
@@ -108,6 +115,16 @@ class TrialSummary:
     def count(self, outcome: str) -> int:
         return sum(r.outcome == outcome for r in self.results)
 
+    @property
+    def failures(self) -> dict[str, int]:
+        """How many trials failed for each reason, every class of FAILURE_CLASSES in order."""
+        return {kind: sum(r.failure == kind for r in self.results) for kind in FAILURE_CLASSES}
+
+    def failures_line(self) -> str:
+        """E.g. "failures: 3 obstacle, 1 wall_corner, 1 timeout", most frequent first."""
+        counted = sorted(((n, kind) for kind, n in self.failures.items() if n), key=lambda item: -item[0])
+        return "failures: " + (", ".join(f"{n} {kind}" for n, kind in counted) or "none")
+
     def line(self) -> str:
         low, high = self.ci95
         return (f"{self.policy} [{self.modality}] in {self.family} worlds: {self.successes}/{self.trials} succeeded "
@@ -125,8 +142,8 @@ class TrialSummary:
         return {"family": self.family, "modality": self.modality, "policy": self.policy,
                 "trials": self.trials, "successes": self.successes, "success_rate": self.success_rate,
                 "ci95": [low, high], "collisions": self.count(COLLISION), "timeouts": self.count(TIMEOUT),
-                "seed_start": self.seed_start, "seconds": round(self.seconds, 2), "settings": self.settings,
-                "results": results}
+                "failures": self.failures, "seed_start": self.seed_start, "seconds": round(self.seconds, 2),
+                "settings": self.settings, "results": results}
 
 
 def check_trial_seeds(seed_start: int, trials: int) -> None:
@@ -148,48 +165,18 @@ def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_ST
     with its path), `trials.csv` (one row per trial) and `paths.png` (the first `plot_trials`
     trials drawn over their maps).
     """
-    params, camera, sensor, robot, settings = _trial_settings(family, trials, seed_start, modality, world, camera,
-                                                              sensor, robot, time_limit_factor)
-    from fusionnav.sim.scene import SceneRenderer
-
+    params, camera, sensor, robot, settings = trial_settings(family, trials, seed_start, modality, world, camera,
+                                                             sensor, robot, time_limit_factor)
     name = policy_name or getattr(policy, "name", None) or type(policy).__name__
-    reset, observe = getattr(policy, "sim_reset", None), getattr(policy, "sim_observe", None)
     started = time.perf_counter()
     results, plotted = [], []
     bar = tqdm(range(seed_start, seed_start + trials), unit="trial", desc=f"navigate {family} {modality}",
                disable=not progress)
     for seed in bar:
-        w = generate_world(family, seed, params, robot.radius_m)
-        sim = SimulatedRobot(w, robot, time_limit_s(w, robot, time_limit_factor))
-        sensor_model = SensorModel(sensor, camera.width, camera.height,
-                                   np.random.default_rng([seed, FAMILIES.index(family), 1]))
-        if reset:
-            reset(w, robot)
-        blank_color = np.zeros((camera.height, camera.width, 3), dtype=np.uint8)
-        blank_depth = np.zeros((camera.height, camera.width), dtype=np.uint16)
-        commands, nonfinite = [], 0
-        with SceneRenderer(w, camera) as renderer:
-            while sim.status == RUNNING:
-                rgb, depth_m = renderer.render(sim.pose, sim.time_s)
-                color = blank_color if modality == "depth" else sensor_model.color(rgb)
-                depth = blank_depth if modality == "color" else sensor_model.depth(depth_m)
-                if observe:
-                    observe(sim.pose, sim.time_s)
-                command = float(policy(color, depth, depth_scale_m=DEPTH_SCALE_M))
-                if not math.isfinite(command):
-                    nonfinite += 1
-                    command = 0.0
-                commands.append(command)
-                sim.step(command)
-        path = np.round(sim.path_array(), 4)
-        results.append(TrialResult(
-            seed=seed, outcome=sim.status, time_s=round(sim.time_s, 3), time_limit_s=round(sim.time_limit_s, 3),
-            path_length_m=round(sim.distance_m, 4), route_length_m=round(w.plan(robot.radius_m).route_length_m, 4),
-            mean_abs_angular_velocity_radps=round(float(np.mean(np.abs(commands))) if commands else 0.0, 5),
-            nonfinite_commands=nonfinite, clipped_commands=sim.clipped_commands, world=w.summary(),
-            path=path.tolist()))
+        w, result = drive_trial(policy, family, seed, params, camera, sensor, robot, modality, time_limit_factor)
+        results.append(result)
         if len(plotted) < plot_trials:
-            plotted.append(_plotted(w, results[-1]))
+            plotted.append(_plotted(w, result))
         bar.set_postfix(success=f"{sum(r.success for r in results)}/{len(results)}", refresh=False)
     bar.close()
     summary = TrialSummary(family, modality, name, seed_start, results, settings, time.perf_counter() - started)
@@ -198,7 +185,52 @@ def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_ST
     return summary
 
 
-def _trial_settings(family, trials, seed_start, modality, world, camera, sensor, robot, time_limit_factor):
+def drive_trial(policy, family: str, seed: int, params: WorldParams, camera: CameraParams, sensor: SensorParams,
+                robot: RobotParams, modality: str = "fused", time_limit_factor: float = 1.5,
+                on_step=None) -> tuple[World, TrialResult]:
+    """One trial: `policy` drives world `seed` of `family` (settings checked by `trial_settings`).
+
+    `on_step(pose, time_s, color, depth, command)`, when given, sees every step: the pose and time
+    the frames were taken at, the colour and depth exactly as the policy got them (after modality
+    masking) and the policy's raw output (before non-finite outputs are driven as 0)."""
+    from fusionnav.sim.scene import SceneRenderer
+
+    w = generate_world(family, seed, params, robot.radius_m)
+    sim = SimulatedRobot(w, robot, time_limit_s(w, robot, time_limit_factor))
+    sensor_model = SensorModel(sensor, camera.width, camera.height,
+                               np.random.default_rng([seed, FAMILIES.index(family), 1]))
+    reset, observe = getattr(policy, "sim_reset", None), getattr(policy, "sim_observe", None)
+    if reset:
+        reset(w, robot)
+    blank_color = np.zeros((camera.height, camera.width, 3), dtype=np.uint8)
+    blank_depth = np.zeros((camera.height, camera.width), dtype=np.uint16)
+    commands, nonfinite = [], 0
+    with SceneRenderer(w, camera) as renderer:
+        while sim.status == RUNNING:
+            rgb, depth_m = renderer.render(sim.pose, sim.time_s)
+            color = blank_color if modality == "depth" else sensor_model.color(rgb)
+            depth = blank_depth if modality == "color" else sensor_model.depth(depth_m)
+            if observe:
+                observe(sim.pose, sim.time_s)
+            command = float(policy(color, depth, depth_scale_m=DEPTH_SCALE_M))
+            if on_step:
+                on_step(sim.pose, sim.time_s, color, depth, command)
+            if not math.isfinite(command):
+                nonfinite += 1
+                command = 0.0
+            commands.append(command)
+            sim.step(command)
+    path = sim.path_array()
+    return w, TrialResult(
+        seed=seed, outcome=sim.status, time_s=round(sim.time_s, 3), time_limit_s=round(sim.time_limit_s, 3),
+        path_length_m=round(sim.distance_m, 4), route_length_m=round(w.plan(robot.radius_m).route_length_m, 4),
+        mean_abs_angular_velocity_radps=round(float(np.mean(np.abs(commands))) if commands else 0.0, 5),
+        nonfinite_commands=nonfinite, clipped_commands=sim.clipped_commands, world=w.summary(),
+        path=np.round(path, 4).tolist(), failure=classify_failure(w, sim.status, path, sim.time_s, nonfinite, robot),
+        progress=round(corridor_progress(w, path), 3))
+
+
+def trial_settings(family, trials, seed_start, modality, world, camera, sensor, robot, time_limit_factor):
     """Checked (world params, camera, sensor, robot, settings for trials.json); UserError on bad input."""
     check_family(family)
     check_trial_seeds(seed_start, trials)
@@ -214,7 +246,8 @@ def _trial_settings(family, trials, seed_start, modality, world, camera, sensor,
 
 
 def _plotted(w, result: TrialResult) -> tuple:
-    return w, np.asarray(result.path), result.outcome, f"seed {result.seed}: {result.outcome} after {result.time_s:.0f} s"
+    ending = result.outcome if result.failure in (None, result.outcome) else f"{result.outcome} ({result.failure})"
+    return w, np.asarray(result.path), result.outcome, f"seed {result.seed}: {ending} after {result.time_s:.0f} s"
 
 
 _WORKER_POLICY = None  # the policy of a process running trials, made once by `_start_trial_worker`
@@ -248,8 +281,8 @@ def run_trials_in_processes(make_policy, workers: int, family: str, trials: int,
     `run_trials`, trial for trial."""
     from fusionnav.parallel import child_environment, run_side_by_side
 
-    params, camera, sensor, robot, settings = _trial_settings(family, trials, seed_start, modality, world, camera,
-                                                              sensor, robot, time_limit_factor)
+    params, camera, sensor, robot, settings = trial_settings(family, trials, seed_start, modality, world, camera,
+                                                             sensor, robot, time_limit_factor)
     started = time.perf_counter()
     seeds = range(seed_start, seed_start + trials)
     tasks = [(family, seed, modality, params, camera, sensor, robot, time_limit_factor) for seed in seeds]

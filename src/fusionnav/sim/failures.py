@@ -1,0 +1,101 @@
+"""Why a closed-loop trial failed, decided from the world's geometry where it ended.
+
+`classify_failure` gives one class per failed trial (None for a success), checked in this order:
+
+- `nonfinite_command`: the policy output NaN or ±inf at least once (such steps are driven
+  straight); a broken output explains whatever came after it, so it is checked first.
+- A collision is put down to whatever is nearest the robot's centre at the pose and moment of
+  the collision, by the signed distances the collision check itself uses
+  (`fusionnav.sim.geometry`):
+  `walker` (a person walking across, where they were at that moment), `obstacle` (a standing
+  object's footprint, standing people included), or a wall: `wall_corner` when the robot's
+  centre was within one corridor width of a turn of the corridor (an inner vertex of its
+  centreline: a 90° corner in the known family, a 25–50° bend in the unknown), `wall_straight`
+  anywhere else (the end walls included).
+- A timeout is `stuck` when the robot got nowhere in the last `STUCK_WINDOW_S` seconds: its
+  furthest progress along the corridor grew by less than `STUCK_PROGRESS_M` (it circled, turned
+  to and fro, or drove back); otherwise `timeout` (still getting further, too slowly).
+
+Progress along the corridor is the arc length of the nearest point on the corridor's centreline.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fusionnav.errors import UserError
+from fusionnav.sim.geometry import ShapeSet
+from fusionnav.sim.robot import COLLISION, GOAL, TIMEOUT, RobotParams
+from fusionnav.sim.worlds import GOAL_OFFSET_M
+
+FAILURE_CLASSES = ("wall_straight", "wall_corner", "obstacle", "walker", "timeout", "stuck", "nonfinite_command")
+STUCK_WINDOW_S = 30.0
+STUCK_PROGRESS_M = 0.5  # in STUCK_WINDOW_S at 0.1 m/s the robot drives 3 m
+
+
+def check_failure_class(failure: str) -> str:
+    if failure not in FAILURE_CLASSES:
+        raise UserError(f"unknown failure class {failure!r}; choose from {', '.join(FAILURE_CLASSES)}")
+    return failure
+
+
+def classify_failure(world, outcome: str, path_xy: np.ndarray, time_s: float, nonfinite_commands: int,
+                     robot: RobotParams | None = None) -> str | None:
+    """The failure class of a trial in `world` (see the module docstring); None when it reached the goal.
+
+    `path_xy` (N, 2) holds the robot's centre once per control step and its last row is where the
+    trial ended; `time_s` is when it ended (walkers move, so a collision needs the moment).
+    """
+    if outcome == GOAL:
+        return None
+    if nonfinite_commands > 0:
+        return "nonfinite_command"
+    path_xy = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
+    if outcome == COLLISION:
+        x, y = path_xy[-1]
+        touched = _nearest_thing(world, x, y, time_s)
+        if touched != "wall":
+            return touched
+        turns = world.centerline[1:-1]
+        near_turn = len(turns) > 0 and np.hypot(turns[:, 0] - x, turns[:, 1] - y).min() <= world.width_m
+        return "wall_corner" if near_turn else "wall_straight"
+    if outcome != TIMEOUT:
+        raise ValueError(f"trial outcome {outcome!r} is not goal, collision or timeout")
+    furthest = np.maximum.accumulate(distance_along_corridor(world, path_xy))
+    window_steps = int(round(STUCK_WINDOW_S * (robot or RobotParams()).control_hz))
+    before = furthest[max(0, len(furthest) - 1 - window_steps)]
+    return "stuck" if furthest[-1] - before < STUCK_PROGRESS_M else "timeout"
+
+
+def corridor_progress(world, path_xy: np.ndarray) -> float:
+    """How far the robot got at best, as a fraction (0–1) of the corridor from its start to the goal line."""
+    start, goal = distance_along_corridor(world, np.array([world.start[:2]]))[0], world.length_m - GOAL_OFFSET_M
+    furthest = float(distance_along_corridor(world, path_xy).max())
+    return float(np.clip((furthest - start) / (goal - start), 0.0, 1.0))
+
+
+def distance_along_corridor(world, points: np.ndarray) -> np.ndarray:
+    """(N,) metres along the corridor's centreline, from its start wall, of the nearest centreline
+    point to each of (N, 2) points."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    a, b = world.centerline[:-1], world.centerline[1:]
+    ab = b - a
+    length = np.linalg.norm(ab, axis=1)
+    t = np.clip(((points[:, None, :] - a) * ab).sum(-1) / (length ** 2), 0.0, 1.0)  # (N, segments)
+    nearest = a + t[..., None] * ab
+    segment = np.linalg.norm(points[:, None, :] - nearest, axis=-1).argmin(axis=1)
+    start_of = np.concatenate([[0.0], np.cumsum(length)[:-1]])
+    return start_of[segment] + t[np.arange(len(points)), segment] * length[segment]
+
+
+def _nearest_thing(world, x: float, y: float, time_s: float) -> str:
+    """"walker", "obstacle" or "wall": whichever surface is nearest (or deepest in) at this point and moment."""
+    distances = {
+        "wall": ShapeSet(world.walls).distance_at(x, y),
+        "obstacle": ShapeSet([s for o in world.obstacles for s in o.footprint]).distance_at(x, y),
+        "walker": min((math.hypot(x - px, y - py) - w.radius_m
+                       for w, (px, py) in zip(world.walkers, world.walker_positions(time_s))), default=math.inf),
+    }
+    return min(distances, key=distances.get)
