@@ -41,12 +41,13 @@ def test_in_memory_augmentation_has_the_configured_rates_and_negates_exactly_the
                            modality_dropout=0.3, mirror_probability=0.5)
     frames = PreprocessedFrames.from_dataset(dataset)
     batches = EpochBatches(len(frames), 32, shuffle=True, seed=0, modality_dropout=0.3, mirror_probability=0.5)
+    stored = frames.color, frames.depth, frames.angular_velocity_radps
     counts = {"samples": 0, "mirrored": 0, "dropped": 0, "color_zeroed": 0}
     for epoch in range(50):
         batches.set_epoch(epoch)
         for plan in batches:
             color, depth, angular_velocity = frames[plan]
-            stored_color, stored_depth, stored_label = (t[plan.indices] for t in frames[torch.arange(len(frames))])
+            stored_color, stored_depth, stored_label = (t[plan.indices] for t in stored)
             flip = plan.mirrored[:, None, None, None]
             expected_color = torch.where(flip, stored_color.flip(-1), stored_color) * ~plan.zero_color[:, None, None, None]
             expected_depth = torch.where(flip, stored_depth.flip(-1), stored_depth) * ~plan.zero_depth[:, None, None, None]

@@ -136,14 +136,11 @@ class PreprocessedFrames(Dataset):
     def __getitem__(self, plan: BatchPlan | int):
         if not isinstance(plan, BatchPlan):
             return self.color[plan], self.depth[plan], self.angular_velocity_radps[plan]
-        color, depth = self.color[plan.indices], self.depth[plan.indices]  # gathered copies, safe to edit
-        angular_velocity = self.angular_velocity_radps[plan.indices]
-        if plan.zero_color.any():
-            color[plan.zero_color] = 0.0
-        if plan.zero_depth.any():
-            depth[plan.zero_depth] = 0.0
-        if plan.mirrored.any():
-            color[plan.mirrored] = color[plan.mirrored].flip(-1)
-            depth[plan.mirrored] = depth[plan.mirrored].flip(-1)
-            angular_velocity = torch.where(plan.mirrored, -angular_velocity, angular_velocity)
-        return color, depth, angular_velocity
+        color, depth, angular_velocity = (t.index_select(0, plan.indices)  # copies, safe to edit in place
+                                          for t in (self.color, self.depth, self.angular_velocity_radps))
+        color.index_fill_(0, plan.zero_color.nonzero().squeeze(1), 0.0)
+        depth.index_fill_(0, plan.zero_depth.nonzero().squeeze(1), 0.0)
+        mirrored = plan.mirrored.nonzero().squeeze(1)
+        for images in (color, depth):
+            images.index_copy_(0, mirrored, images.index_select(0, mirrored).flip(-1))
+        return color, depth, torch.where(plan.mirrored, -angular_velocity, angular_velocity)

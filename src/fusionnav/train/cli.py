@@ -62,7 +62,7 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
     parser.add_argument("--workers", type=int, default=DEFAULTS.num_workers,
                         help="data loader processes when streaming the data from disk")
     parser.add_argument("--data-in-memory", default=DEFAULTS.in_memory, choices=list(IN_MEMORY_CHOICES),
-                        help="preprocess every frame once and train from RAM (several times faster for small nets); "
+                        help="preprocess every frame once and train from RAM (no per-sample loading); "
                              "auto: when the preprocessed frames take at most 4 GiB and a quarter of the free memory")
     parser.add_argument("--threads", type=int, default=DEFAULTS.threads,
                         help="torch threads for training (0: all cores); 1 is fastest for small nets on a shared CPU")

@@ -95,13 +95,18 @@ def make_loader(dataset: FrameDataset, batch_size: int, shuffle: bool, num_worke
     """Batches of `dataset` with its augmentation, shuffled from `seed`: streamed through
     `num_workers` loader processes, or preprocessed once and served from memory."""
     if in_memory:
-        frames = PreprocessedFrames.from_dataset(dataset, progress)
-        batches = EpochBatches(len(frames), batch_size, shuffle, seed, dataset.modality_dropout,
-                               dataset.mirror_probability)
-        return DataLoader(frames, sampler=batches, batch_size=None)
+        return memory_loader(PreprocessedFrames.from_dataset(dataset, progress), batch_size, shuffle, seed,
+                             dataset.modality_dropout, dataset.mirror_probability)
     generator = torch.Generator().manual_seed(seed)
     return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
                       persistent_workers=num_workers > 0, generator=generator, drop_last=False)
+
+
+def memory_loader(frames: PreprocessedFrames, batch_size: int, shuffle: bool, seed: int = 0,
+                  modality_dropout: float = 0.0, mirror_probability: float = 0.0) -> DataLoader:
+    """Whole batches gathered from `frames` in this process (nothing to collate, no workers)."""
+    batches = EpochBatches(len(frames), batch_size, shuffle, seed, modality_dropout, mirror_probability)
+    return DataLoader(frames, sampler=batches, batch_size=None)
 
 
 def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir: Path) -> L.Trainer:
