@@ -27,7 +27,7 @@ def _table(report: str, heading: str) -> list[list[str]]:
 def test_every_stage_finished_and_the_report_links_existing_figures(study):
     stages = sorted(p.stem for p in (study / "stages").glob("*.json"))
     assert stages == sorted(["record", "lr_search", "train", "evaluate", "ablate", "train_dropout",
-                             "navigate", "dagger", "latency", "report"])
+                             "navigate", "navigate_full", "dagger", "latency", "report"])
     report = (study / "report.md").read_text()
     links = re.findall(r"\]\(([^)]+\.png)\)", report)
     assert "figures/loss_curves.png" in links and "figures/success_rates.png" in links
@@ -119,7 +119,7 @@ def test_table_1_marks_the_learning_rate_each_net_was_trained_with(study):
 def test_rerun_skips_finished_stages(study, capsys):
     before = (study / "report.md").stat().st_mtime_ns
     assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress"]) == 0
-    assert capsys.readouterr().out.count("done earlier, skipping") == 10
+    assert capsys.readouterr().out.count("done earlier, skipping") == 11
     assert (study / "report.md").stat().st_mtime_ns == before
 
 
@@ -137,3 +137,20 @@ def test_profile_overrides_are_typed_and_checked():
         resolve_profile("quick", ["train.epochs=3"])
     with pytest.raises(UserError, match="unknown profile 'huge'"):
         resolve_profile("huge")
+
+
+def test_full_length_trials_drive_every_net_in_each_familys_default_worlds(study):
+    rows = _table((study / "report.md").read_text(), "## Closed-loop trials in full-length worlds")
+    assert [(r[0], r[2]) for r in rows] == [(n, f) for n in ("NetEmb", "NetConEmb", "NetGated") for f in ("known", "unknown")]
+    for row, (net, family) in zip(rows, [(n, f) for n in ("netemb", "netconemb", "netgated") for f in ("known", "unknown")]):
+        trials = json.loads((study / "trials-full" / net / f"{family}-fused" / "trials.json").read_text())
+        assert row[3] == f"{trials['successes']}/{trials['trials']}"
+        assert trials["settings"]["world_params"]["length_m"][0] >= 7.0  # the family's defaults, not the profile's
+    assert "the **headline** block" in (study / "report.md").read_text()
+
+
+def test_bad_study_settings_are_refused_before_anything_runs(tmp_path, capsys):
+    for setting in ("trials.per_cell=0", "dagger.net=bogus", "trials.seed_start=5", "trials.modalities=sonar"):
+        assert main(["reproduce", "--profile", "tiny", "--out", str(tmp_path / "x"), "--set", setting]) == 2
+        assert capsys.readouterr().err.startswith("fusionnav: error:")
+        assert not (tmp_path / "x").exists()

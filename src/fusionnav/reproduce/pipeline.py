@@ -6,7 +6,8 @@
     DIR/lr_search/<net>/           Table 1 rows
     DIR/runs/<net>[-color|-depth|-dropout]/   trained runs
     DIR/tables/                    Table 1, 2, 3 as JSON and Markdown
-    DIR/trials/<run>/<family>-<modality>/     closed-loop trials (results, path plots)
+    DIR/trials/<run>/<family>-<modality>/     closed-loop trials (results, path plots, failure classes)
+    DIR/trials-full/<net>/<family>-fused/     the same in each family's full-length default worlds
     DIR/dagger/                    DAgger rounds: data-round-<k>/, <net>-round-<k>/, trials/<run>/
     DIR/latency.json               control latency per net
     DIR/report.md + DIR/figures/   the report
@@ -74,9 +75,11 @@ class Study:
     def best_lr(self, net: str) -> float:
         return json.loads((self.out_dir / "lr_search" / net / "lr_search.json").read_text())["best_lr"]
 
-    def trial_runs(self) -> list[tuple[str, str]]:
-        """(label, run directory name) of every net that goes into closed-loop trials."""
-        return [(net, net) for net in NETS] + [(f"{net}+dropout", f"{net}-dropout") for net in NETS]
+    def trial_runs(self) -> list[tuple[str, str, tuple[str, ...]]]:
+        """(label, run directory name, inputs it is driven with) of every net that goes into closed-loop trials."""
+        t = self.profile.trials
+        return ([(net, net, t.modalities) for net in NETS]
+                + [(f"{net}+dropout", f"{net}-dropout", t.dropout_modalities) for net in NETS])
 
 
 # ---- stages -------------------------------------------------------------------------------------
@@ -162,23 +165,47 @@ def _trial_cell(task: tuple) -> dict:
     summary = run_trials(load_policy(run_dir), family=family, trials=trials, seed_start=seed_start,
                          modality=modality, out_dir=out_dir, world=world, camera=camera, policy_name=label,
                          progress=progress)
-    return {"line": summary.line()}
+    return {"line": f"{summary.line()}; {summary.failures_line()}"}
 
 
 def stage_navigate(study: Study) -> dict:
     p = study.profile.trials
     camera = _camera(study)
     tasks, cells = [], []
-    for label, run_name in study.trial_runs():
+    for label, run_name, modalities in study.trial_runs():
         for family in p.families:
-            for modality in p.modalities:
+            for modality in modalities:
                 out = study.out_dir / "trials" / run_name / f"{family}-{modality}"
                 cells.append((label, run_name, family, modality, out))
                 if not (out / "trials.json").exists():  # finished cells survive a crash
                     tasks.append((study.out_dir / "runs" / run_name, out, family, modality, p.per_cell,
                                   p.seed_start, study.profile.worlds.get(family), camera, label, False))
+    return {"cells": _run_trial_cells(study, tasks, cells, "closed-loop trials")}
+
+
+def stage_navigate_full(study: Study) -> dict:
+    """Every net, fused, in each family's default full-length worlds (what `fusionnav navigate` gives
+    without --world-param): the quick profile's short worlds are not all a user's robot will meet."""
+    p = study.profile.trials
+    if p.full_length_trials < 1:
+        return {"cells": []}
+    camera = _camera(study)
+    tasks, cells = [], []
+    for net in NETS:
+        for family in p.families:
+            out = study.out_dir / "trials-full" / net / f"{family}-fused"
+            cells.append((net, net, family, "fused", out))
+            if not (out / "trials.json").exists():
+                tasks.append((study.run_dir(net), out, family, "fused", p.full_length_trials, p.seed_start, None,
+                              camera, net, False))
+    return {"cells": _run_trial_cells(study, tasks, cells, "full-length trials")}
+
+
+def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what: str) -> list[dict]:
+    """Run the unfinished cells' trials (`trials.workers` cells side by side) and collect every cell's row."""
+    p = study.profile.trials
     if tasks:
-        bar = tqdm(total=len(tasks), unit="cell", desc="closed-loop trials", disable=not study.progress)
+        bar = tqdm(total=len(tasks), unit="cell", desc=what, disable=not study.progress)
         with child_environment(LP_NUM_THREADS="1"):  # one Mesa thread per renderer: the workers share the cores
             for _, result in run_side_by_side(_trial_cell, tasks, p.workers):
                 bar.write(result["line"])
@@ -191,8 +218,9 @@ def stage_navigate(study: Study) -> dict:
                      "successes": summary["successes"], "trials": summary["trials"],
                      "success_rate": summary["success_rate"], "ci95": summary["ci95"],
                      "collisions": summary["collisions"], "timeouts": summary["timeouts"],
-                     "plot": str(Path("trials", run_name, f"{family}-{modality}", "paths.png"))})
-    return {"cells": rows}
+                     "failures": summary.get("failures", {}), "seed_start": summary.get("seed_start", p.seed_start),
+                     "plot": str((out / "paths.png").relative_to(study.out_dir))})
+    return rows
 
 
 def stage_dagger(study: Study) -> dict:
@@ -316,6 +344,7 @@ STAGES = (
     Stage("ablate", "single-modality ablation (Table 3)", 0.2, stage_ablate),
     Stage("train_dropout", "train the nets with modality dropout (beyond the paper)", 0.12, stage_train_dropout),
     Stage("navigate", "closed-loop trials: nets x modality x family", 0.33, stage_navigate),
+    Stage("navigate_full", "closed-loop trials in full-length worlds: nets x family, fused", 0.15, stage_navigate_full),
     Stage("dagger", "DAgger rounds vs the demonstrations-only net (beyond the paper)", 0.2, stage_dagger),
     Stage("latency", "control latency per net", 0.01, stage_latency),
     Stage("report", "write the report", 0.01, stage_report),
@@ -329,6 +358,7 @@ def _format_minutes(seconds: float) -> str:
 def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> Path:
     """Run every unfinished stage; return the report's path."""
     out_dir = Path(out_dir)
+    profile.validate()  # bad settings fail now, not after minutes of training
     study = Study(profile, out_dir, progress)
     profile_file = out_dir / "profile.json"
     if profile_file.exists():

@@ -10,6 +10,9 @@ import json
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from fusionnav.errors import UserError
+from fusionnav.modalities import check_modality
+from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
+from fusionnav.sim.worlds import check_family
 from fusionnav.train.config import MODEL_NAMES as NETS
 
 
@@ -46,11 +49,27 @@ class TrainSettings:
 
 @dataclass(frozen=True)
 class TrialSettings:
-    per_cell: int = 20  # closed-loop trials per net x modality x family
-    seed_start: int = 1_000_000  # disjoint from every recording seed
+    per_cell: int = 50  # closed-loop trials per net x modality x family
+    seed_start: int = HEADLINE_SEED_START  # the block no tuning ever used (tuning: 1,000,000-1,999,999)
     families: tuple[str, ...] = ("known", "unknown")
     modalities: tuple[str, ...] = ("fused", "color", "depth")
+    dropout_modalities: tuple[str, ...] = ("fused", "depth")  # inputs the modality-dropout nets are driven with
+    full_length_trials: int = 30  # per net and family, fused, in the family's default (full-length) worlds; 0 skips
     workers: int = 2
+
+    def validate(self) -> None:
+        if self.per_cell < 1 or self.full_length_trials < 0:
+            raise UserError(f"trials.per_cell must be >= 1 and trials.full_length_trials >= 0, "
+                            f"got {self.per_cell} and {self.full_length_trials}")
+        check_trial_seeds(self.seed_start, self.per_cell)
+        for family in self.families:
+            check_family(family)
+        for modality in (*self.modalities, *self.dropout_modalities):
+            check_modality(modality)
+
+    @property
+    def seed_block(self) -> str:
+        return seed_block(self.seed_start)
 
 
 @dataclass(frozen=True)
@@ -60,7 +79,7 @@ class DaggerSettings:
     rounds: int = 2  # 0 skips the stage
     episodes_per_round: int = 10  # driven by the previous round's net, labelled by the demonstrator
     beta: float = 0.3  # chance per step that the demonstrator's command is executed instead
-    seed_start: int = 500_000  # DAgger world seeds: below the trials', above the demonstrations'
+    seed_start: int = DAGGER_SEED_START  # DAgger world seeds: below the trials', above the demonstrations'
     trials: int = 40  # known-family fused trials for the base net and each round, from trials.seed_start
 
 
@@ -78,6 +97,16 @@ class Profile:
 
     def to_json(self) -> dict:
         return asdict(self)
+
+    def validate(self) -> None:
+        """UserError on settings that no study could run with, before anything is recorded or trained."""
+        self.trials.validate()
+        if self.record.episodes < 3:
+            raise UserError(f"record.episodes must be >= 3 (a train/val/test split by episode), got {self.record.episodes}")
+        if self.dagger.net not in NETS:
+            raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {self.dagger.net!r}")
+        if self.dagger.rounds < 0 or (self.dagger.rounds and (self.dagger.episodes_per_round < 1 or self.dagger.trials < 1)):
+            raise UserError("dagger.rounds must be >= 0, and with rounds, episodes_per_round and trials >= 1")
 
 
 _SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -116,7 +145,7 @@ PROFILES: dict[str, Profile] = {
                                                    "head_dims": [16, 8]}, netconemb_fusion_dims=(16,)),
         train=TrainSettings(batch_size=32, max_epochs=2, lr_grid=(1e-4, 1e-3), lr_search_epochs=1,
                             plateau_patience=1, early_stopping_patience=2, workers=0),
-        trials=TrialSettings(per_cell=1, workers=2),
+        trials=TrialSettings(per_cell=1, full_length_trials=1, workers=2),
         dagger=DaggerSettings(rounds=1, episodes_per_round=2, trials=2),
         latency_frames=5,
     ),

@@ -35,7 +35,17 @@ PAPER_SUCCESS = {
     ("netemb", "depth"): {"pooled": "6/6"}, ("netconemb", "depth"): {"pooled": "6/6"},
     ("netgated", "depth"): {"pooled": "5/6"},
 }
-QUICK_TARGET = 0.8  # the quick profile must give a net with >= 80% known-family fused success
+QUICK_TARGET = 0.95  # the quick profile's best net, known family, fused input
+# The quick profile's closed-loop targets: (what, which cells, least success rate of each cell).
+TARGETS = (
+    ("every net, known family, fused", lambda c: c["worlds"] == "profile" and "+" not in c["net"]
+     and c["family"] == "known" and c["modality"] == "fused", 0.90),
+    ("every net, unknown family, fused", lambda c: c["worlds"] == "profile" and "+" not in c["net"]
+     and c["family"] == "unknown" and c["modality"] == "fused", 0.85),
+    ("every net, full-length worlds, fused", lambda c: c["worlds"] == "full-length", 0.80),
+    ("modality-dropout nets, depth only", lambda c: c["worlds"] == "profile" and "+" in c["net"]
+     and c["modality"] == "depth", 0.85),
+)
 
 
 def _stage(out_dir: Path, name: str) -> dict:
@@ -87,14 +97,16 @@ def plot_success_rates(cells: list[dict], families: list[str], path: Path) -> No
     width = 0.8 / len(modalities)
     for ax, family in zip(axes[0], families):
         for m, modality in enumerate(modalities):
-            chosen = [next(c for c in cells if c["net"] == label and c["family"] == family and c["modality"] == modality)
-                      for label in labels]
-            rates = [c["success_rate"] for c in chosen]
-            errors = [[r - c["ci95"][0] for r, c in zip(rates, chosen)], [c["ci95"][1] - r for r, c in zip(rates, chosen)]]
-            xs = [i + (m - (len(modalities) - 1) / 2) * width for i in range(len(labels))]
+            chosen = [(i, next((c for c in cells if c["net"] == label and c["family"] == family
+                                and c["modality"] == modality), None)) for i, label in enumerate(labels)]
+            chosen = [(i, c) for i, c in chosen if c is not None]  # not every net is driven with every input
+            rates = [c["success_rate"] for _, c in chosen]
+            errors = [[r - c["ci95"][0] for r, (_, c) in zip(rates, chosen)],
+                      [c["ci95"][1] - r for r, (_, c) in zip(rates, chosen)]]
+            xs = [i + (m - (len(modalities) - 1) / 2) * width for i, _ in chosen]
             ax.bar(xs, rates, width, yerr=errors, capsize=2, label=f"{modality} input")
         ax.set_xticks(range(len(labels)), [_display(label).replace(" + ", "\n+ ") for label in labels], fontsize=8)
-        ax.set_title(f"{family} family ({chosen[0]['trials']} trials per bar, 95% CI)")
+        ax.set_title(f"{family} family ({chosen[0][1]['trials']} trials per bar, 95% CI)")
         ax.set_ylim(0, 1.05)
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("success rate")
@@ -133,14 +145,56 @@ def failures_markdown(out_dir: Path, cells: list[dict]) -> list[str]:
              "| Network | Input | Family | failed / trials | " + " | ".join(FAILURE_CLASSES) + " |",
              "|" + "---|" * (4 + len(FAILURE_CLASSES))]
     for c in cells:
-        cell_dir = out_dir / "trials" / c["run"] / f"{c['family']}-{c['modality']}"
-        trials = json.loads((cell_dir / "trials.json").read_text())
+        trials = json.loads((out_dir / Path(c["plot"]).parent / "trials.json").read_text())
         counts = trials.get("failures")  # absent in trial files written before failures were classified
-        row = [_display(c["net"]), c["modality"], c["family"],
+        family = c["family"] + (" (full length)" if c.get("worlds") == "full-length" else "")
+        row = [_display(c["net"]), c["modality"], family,
                f"{trials['trials'] - trials['successes']}/{trials['trials']}",
                *(str(counts[kind]) if counts else "–" for kind in FAILURE_CLASSES)]
         lines.append("| " + " | ".join(row) + " |")
     return [*lines, ""]
+
+
+def full_length_markdown(cells: list[dict], profile) -> list[str]:
+    if not cells:
+        return []
+    return ["## Closed-loop trials in full-length worlds", "",
+            f"Every net with fused input in each family's default worlds (known: 8–12 m, up to two 90° corners; "
+            f"unknown: 7–10 m, one or two bends), {profile.trials.full_length_trials} trials each, the worlds "
+            "`fusionnav navigate` drives without `--world-param`; the nets were trained on the profile's own worlds.", "",
+            success_markdown(cells, with_paper=False)]
+
+
+def _top_failures(cell: dict, count: int = 3) -> str:
+    failures = sorted(((n, k) for k, n in (cell.get("failures") or {}).items() if n), reverse=True)
+    return ", ".join(f"{n} {k}" for n, k in failures[:count]) or "no failure class recorded"
+
+
+def _target_row(what: str, cell: dict, rate: float) -> tuple[str, bool]:
+    met = cell["success_rate"] >= rate
+    verdict = "yes" if met else f"no, {100 * (rate - cell['success_rate']):.0f} points short"
+    return (f"| {what} | {_display(cell['net'])}, {cell['family']} | {cell['successes']}/{cell['trials']} | "
+            f"{100 * cell['success_rate']:.0f}% | ≥ {100 * rate:.0f}% | {verdict} | "
+            f"{'' if met else _top_failures(cell)} |"), met
+
+
+def targets_markdown(cells: list[dict]) -> list[str]:
+    """The quick profile's closed-loop targets against the measured cells; a missed one says by how much
+    and how its trials failed."""
+    lines = ["## Closed-loop targets (quick profile)", "",
+             "| target | cell | successes | rate | target rate | met | failures where missed |",
+             "|---|---|---|---|---|---|---|"]
+    results = []
+    for what, chosen, rate in TARGETS:
+        results += [_target_row(what, c, rate) for c in cells if chosen(c)]
+    known_fused = [c for c in cells if TARGETS[0][1](c)]
+    if known_fused:
+        results.append(_target_row("the best net, known family, fused",
+                                   max(known_fused, key=lambda c: c["success_rate"]), QUICK_TARGET))
+    missed = sum(not met for _, met in results)
+    lines += [row for row, _ in results]
+    lines += ["", f"{missed} of {len(results)} target cells missed." if missed else "Every target met.", ""]
+    return lines
 
 
 def saliency_markdown(out_dir: Path, figures: Path, frames: int = 4) -> list[str]:
@@ -195,7 +249,9 @@ def write_report(study) -> Path:
     table3 = _stage(out_dir, "ablate")["rows"]
     trained = _stage(out_dir, "train")
     dropout = _stage(out_dir, "train_dropout")
-    cells = _stage(out_dir, "navigate")["cells"]
+    cells = [{**c, "worlds": "profile"} for c in _stage(out_dir, "navigate")["cells"]]
+    full_cells = ([{**c, "worlds": "full-length"} for c in _stage(out_dir, "navigate_full")["cells"]]
+                  if (out_dir / "stages" / "navigate_full.json").exists() else [])
     latency = json.loads((out_dir / "latency.json").read_text())
     record = _stage(out_dir, "record")
     plot_loss_curves(out_dir, figures / "loss_curves.png")
@@ -218,6 +274,11 @@ def write_report(study) -> Path:
         f"trainable parameters {sizes} (the paper's reference nets have 21,040,049 / 28,229,233 / ≈20.2 M at "
         f"90×160). Data: {record.get('episodes', '?')} demonstrations, {record.get('frames', '?')} frames at "
         f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]}, known family.",
+        "",
+        f"Trial worlds: seeds from {profile.trials.seed_start:,}, the **{profile.trials.seed_block}** block "
+        + ("(2,000,000 up), which no tuning of data, demonstrator or recipe ever used." if profile.trials.seed_block == "headline"
+           else "(1,000,000–1,999,999), the block recipes were tuned on: these figures are not a held-out result.")
+        + " No trial world was recorded for training (recording seeds stay below 1,000,000).",
         "",
     ]
     if best is not None:
@@ -250,6 +311,7 @@ def write_report(study) -> Path:
         *[f"- {_display(c['net'])}, {c['modality']} input, {c['family']} family: [{c['plot']}]({c['plot']})"
           for c in paper_cells],
         "",
+        *full_length_markdown(full_cells, profile),
         "## Beyond the paper: modality dropout",
         "",
         f"The same nets trained with modality dropout p = {profile.train.modality_dropout} (one input zeroed "
@@ -259,7 +321,8 @@ def write_report(study) -> Path:
                                                             for m in ("fused", "color", "depth")) + " |"
           for n, d in dropout.items()],
         "", success_markdown(dropout_cells, with_paper=False),
-        *failures_markdown(out_dir, cells),
+        *failures_markdown(out_dir, cells + full_cells),
+        *(targets_markdown(cells + full_cells) if profile.name == "quick" else []),
         *(dagger_markdown(_stage(out_dir, "dagger"), profile.dagger) if (out_dir / "stages" / "dagger.json").exists()
           else []),
         "## Control latency (raw frames → angular velocity, batch 1, this machine's CPU)", "",

@@ -33,11 +33,11 @@ from fusionnav.data.episodes import EpisodeMeta, EpisodeWriter, init_dataset
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
-from fusionnav.sim.record import _is_complete, check_recording_seeds
+from fusionnav.sim.record import _is_complete
 from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.seeds import DAGGER_SEED_START, check_recording_seeds  # noqa: F401  (re-exported)
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
 
-DAGGER_SEED_START = 500_000
 
 
 @dataclass

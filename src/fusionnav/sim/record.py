@@ -35,10 +35,10 @@ from fusionnav.errors import UserError
 from fusionnav.parallel import child_environment
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
+from fusionnav.sim.seeds import TRIAL_SEED_START, check_recording_seeds  # noqa: F401  (re-exported)
 from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
 
-TRIAL_SEED_START = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -230,14 +230,6 @@ class RecordSummary:
     @property
     def outcomes(self) -> dict:
         return dict(Counter(e["outcome"] for e in self.episodes))
-
-
-def check_recording_seeds(seed_start: int, episodes: int) -> None:
-    if seed_start < 0 or episodes < 1:
-        raise UserError(f"need --episodes >= 1 and --seed-start >= 0, got {episodes} and {seed_start}")
-    if seed_start + episodes > TRIAL_SEED_START:
-        raise UserError(f"recording seeds must stay below {TRIAL_SEED_START:,} (trial worlds start there); "
-                        f"seeds {seed_start}..{seed_start + episodes - 1} do not")
 
 
 def record_dataset(out_dir: str | Path, family: str = "known", episodes: int = 10, seed_start: int = 0,

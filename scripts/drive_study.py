@@ -1,0 +1,196 @@
+"""What makes the quick nets drive? Levers compared on the same worlds, McNemar's exact test per pair.
+
+Each *arm* is one recipe (data, demonstrator, training); every arm records its own demonstrations
+(cached by data settings), trains the quick profile's NetEmb (or another net) and drives the same
+trial worlds of the tuning block (seeds from 1,000,000): the quick profile's short known and unknown
+worlds and the known family's full-length default worlds. Paired results go to OUT/results.json and
+a Markdown table to OUT/study.md.
+
+    .venv/bin/python scripts/drive_study.py OUT                      # every arm in ARMS
+    .venv/bin/python scripts/drive_study.py OUT --arms base delay0   # some arms
+    .venv/bin/python scripts/drive_study.py OUT --trials 50 --full-trials 30
+
+Arms are cached: a rerun skips finished recordings, trainings and trial cells.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from functools import partial
+from math import comb
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+BASE = dict(
+    episodes=20, noise=0.04, reaction_delay_s=0.2, lookahead_m=0.5, turn_rates=None, record_seed_start=0,
+    record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
+    batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80),
+)
+QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
+SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
+                "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]}}
+CONTINUOUS = tuple(round(x * 0.05, 2) for x in range(-10, 11))  # 21 rates, 0.05 rad/s apart
+
+ARMS = {
+    "base": {},
+    "delay0": dict(reaction_delay_s=0.0),
+    "nomirror": dict(mirror=0.0),
+    "look08": dict(lookahead_m=0.8),
+    "fine_rates": dict(turn_rates=CONTINUOUS),
+    "ep60": dict(episodes=60),
+    "epochs20": dict(max_epochs=20, early_stop=6, plateau=3, val_fraction=0.2),
+    "noise10": dict(noise=0.10),
+    "full60": dict(episodes=60, record_worlds="full"),
+    "full150": dict(episodes=150, record_worlds="full", max_epochs=20, early_stop=5, plateau=3),
+    "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
+    "res90": dict(input_hw=(90, 160)),
+}
+
+
+def arm_settings(name: str, extra: dict | None = None) -> dict:
+    spec = {**BASE, **ARMS.get(name, {}), **(extra or {})}
+    spec["sizes"] = spec["sizes"] or QUICK_SIZES
+    return spec
+
+
+def data_key(spec: dict) -> str:
+    keys = ("episodes", "noise", "reaction_delay_s", "lookahead_m", "turn_rates", "record_seed_start", "record_worlds")
+    return "data-" + "-".join(str(spec[k]).replace(" ", "").replace(",", "_").replace("(", "").replace(")", "")
+                              for k in keys)[:120]
+
+
+def demonstrator_params(spec: dict):
+    from fusionnav.sim.demonstrator import DemonstratorParams
+
+    kwargs = dict(noise_probability=spec["noise"], reaction_delay_s=spec["reaction_delay_s"],
+                  lookahead_m=spec["lookahead_m"])
+    if spec["turn_rates"]:
+        kwargs["turn_rates_radps"] = tuple(spec["turn_rates"])
+    return DemonstratorParams(**kwargs)
+
+
+def record(out: Path, spec: dict) -> Path:
+    from fusionnav.sim.camera import CameraParams
+    from fusionnav.sim.record import record_dataset
+
+    data = out / data_key(spec)
+    marker = data / "complete"
+    if not marker.exists():
+        world = SHORT_WORLDS["known"] if spec["record_worlds"] == "short" else None
+        record_dataset(data, "known", spec["episodes"], spec["record_seed_start"], workers=2, world=world,
+                       camera=CameraParams(width=160, height=90), demonstrator=demonstrator_params(spec),
+                       progress=False)
+        marker.write_text("")
+    return data
+
+
+def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
+    from fusionnav.train.config import TrainConfig
+    from fusionnav.train.trainer import train_model
+
+    sizes = dict(spec["sizes"])
+    if spec["net"] == "netconemb":
+        sizes["fusion_dims"] = [256]
+    config = TrainConfig(model=spec["net"], data_dir=str(data), out_dir=str(out / f"run-{arm}"), model_overrides=sizes,
+                         input_hw=tuple(spec["input_hw"]), mirror_augment=spec["mirror"], lr=spec["lr"],
+                         batch_size=spec["batch_size"], max_epochs=spec["max_epochs"],
+                         plateau_patience=spec["plateau"], early_stopping_patience=spec["early_stop"],
+                         val_fraction=spec["val_fraction"], seed=spec["train_seed"], num_workers=0, threads=1,
+                         progress=False)
+    return train_model(config)
+
+
+def drive(out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: int) -> dict[int, bool]:
+    from fusionnav.policy import load_policy
+    from fusionnav.sim.camera import CameraParams
+    from fusionnav.sim.trials import run_trials_in_processes, successes_by_seed
+
+    family, worlds = cell.split("-")
+    target = out / f"trials-{arm}" / cell
+    if not (target / "trials.json").exists():
+        world = SHORT_WORLDS[family] if worlds == "short" else None
+        run_trials_in_processes(partial(load_policy, str(run)), 2, family, trials, seed_start, out_dir=target,
+                                world=world, camera=CameraParams(width=160, height=90), progress=False)
+    return successes_by_seed(json.loads((target / "trials.json").read_text()))
+
+
+def mcnemar_p(only_a: int, only_b: int) -> float:
+    n = only_a + only_b
+    if n == 0:
+        return 1.0
+    k = min(only_a, only_b)
+    return min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2 ** n)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--arms", nargs="+", default=list(ARMS), help=f"arms to run (default: all of {', '.join(ARMS)})")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                        help="change a setting for every arm named here, e.g. --set train_seed=1")
+    parser.add_argument("--suffix", default="", help="appended to every arm's name (for --set variants)")
+    parser.add_argument("--cells", nargs="+", default=["known-short", "unknown-short", "known-full"])
+    parser.add_argument("--trials", type=int, default=50, help="trials per short-world cell (default: 50)")
+    parser.add_argument("--full-trials", type=int, default=30, help="trials per full-length cell (default: 30)")
+    parser.add_argument("--seed-start", type=int, default=1_100_000, help="first trial seed (tuning block)")
+    args = parser.parse_args(argv)
+    unknown = [a for a in args.arms if a not in ARMS]
+    if unknown:
+        parser.error(f"unknown arm(s) {', '.join(unknown)}; choose from {', '.join(ARMS)}")
+    extra = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
+    args.out.mkdir(parents=True, exist_ok=True)
+    results_file = args.out / "results.json"
+    results = json.loads(results_file.read_text()) if results_file.exists() else {}
+    for arm in args.arms:
+        name = arm + args.suffix
+        spec = arm_settings(arm, extra)
+        started = time.perf_counter()
+        data = record(args.out, spec)
+        run = train(args.out, name, spec, data)
+        config = json.loads((run / "config.json").read_text())
+        entry = {"spec": spec, "epochs_run": config["epochs_run"], "best_epoch": config["best_epoch"],
+                 "best_val_loss": config["best_val_loss"], "cells": {}}
+        for cell in args.cells:
+            n = args.full_trials if cell.endswith("full") else args.trials
+            by_seed = drive(args.out, name, run, cell, n, args.seed_start)
+            entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
+        entry["seconds"] = round(time.perf_counter() - started, 1)
+        results[name] = entry
+        results_file.write_text(json.dumps(results, indent=1))
+        line = ", ".join(f"{c} {sum(v.values())}/{len(v)}" for c, v in entry["cells"].items())
+        print(f"{name}: {line} (epochs {entry['epochs_run']}, best {entry['best_epoch']}, {entry['seconds']:.0f} s)",
+              flush=True)
+    write_table(args.out, results)
+    return 0
+
+
+def write_table(out: Path, results: dict) -> None:
+    cells = sorted({c for e in results.values() for c in e["cells"]})
+    lines = ["| arm | " + " | ".join(cells) + " | vs base: only arm / only base, McNemar p |",
+             "|---|" + "---|" * (len(cells) + 1)]
+    base = results.get("base")
+    for name, entry in results.items():
+        row = [f"{sum(entry['cells'][c].values())}/{len(entry['cells'][c])}" if c in entry["cells"] else "" for c in cells]
+        paired = ""
+        if base and name != "base":
+            a = b = 0
+            for c in cells:
+                if c in entry["cells"] and c in base["cells"]:
+                    for seed, ok in entry["cells"][c].items():
+                        other = base["cells"][c].get(seed)
+                        if other is not None:
+                            a += ok and not other
+                            b += other and not ok
+            paired = f"{a} / {b}, p = {mcnemar_p(a, b):.3g}"
+        lines.append(f"| {name} | " + " | ".join(row) + f" | {paired} |")
+    (out / "study.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
