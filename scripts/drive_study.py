@@ -29,7 +29,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 BASE = dict(
     episodes=20, noise=0.04, reaction_delay_s=0.2, lookahead_m=0.5, turn_rates=None, record_seed_start=0,
     record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
-    batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80),
+    batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -47,6 +47,10 @@ ARMS = {
     "noise10": dict(noise=0.10),
     "full60": dict(episodes=60, record_worlds="full"),
     "full150": dict(episodes=150, record_worlds="full", max_epochs=20, early_stop=5, plateau=3),
+    "lr1e4": dict(lr=1e-4, max_epochs=12, early_stop=5, plateau=3),
+    "corners": dict(record_worlds="short-corners"),
+    "combo": dict(episodes=60, reaction_delay_s=0.0),
+    "dagger2": dict(dagger_rounds=2),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
     "res90": dict(input_hw=(90, 160)),
 }
@@ -81,7 +85,8 @@ def record(out: Path, spec: dict) -> Path:
     data = out / data_key(spec)
     marker = data / "complete"
     if not marker.exists():
-        world = SHORT_WORLDS["known"] if spec["record_worlds"] == "short" else None
+        world = {"short": SHORT_WORLDS["known"], "full": None,
+                 "short-corners": {"length_m": [6.4, 7.0], "turns": [1, 1]}}[spec["record_worlds"]]
         record_dataset(data, "known", spec["episodes"], spec["record_seed_start"], workers=2, world=world,
                        camera=CameraParams(width=160, height=90), demonstrator=demonstrator_params(spec),
                        progress=False)
@@ -90,13 +95,37 @@ def record(out: Path, spec: dict) -> Path:
 
 
 def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
+    """The arm's net; with dagger_rounds, each round's net drives `dagger_episodes` new worlds (beta 0.3),
+    the demonstrator labels them, and the next net trains on everything so far."""
+    import shutil
+
+    from fusionnav.policy import load_policy
+    from fusionnav.sim.camera import CameraParams
+    from fusionnav.sim.dagger import aggregate
+
+    run = _train_one(out / f"run-{arm}" if not spec["dagger_rounds"] else out / f"run-{arm}-round0", spec, data)
+    for k in range(1, spec["dagger_rounds"] + 1):
+        round_data = out / f"data-{arm}-round{k}"
+        if not (round_data / "complete").exists():
+            shutil.rmtree(round_data, ignore_errors=True)
+            shutil.copytree(data, round_data)
+            aggregate(load_policy(run), round_data, "known", spec["dagger_episodes"],
+                      500_000 + (k - 1) * spec["dagger_episodes"], 0.3, SHORT_WORLDS["known"],
+                      CameraParams(width=160, height=90), progress=False)
+            (round_data / "complete").write_text("")
+        data = round_data
+        run = _train_one(out / (f"run-{arm}" if k == spec["dagger_rounds"] else f"run-{arm}-round{k}"), spec, data)
+    return run
+
+
+def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
     from fusionnav.train.config import TrainConfig
     from fusionnav.train.trainer import train_model
 
     sizes = dict(spec["sizes"])
     if spec["net"] == "netconemb":
         sizes["fusion_dims"] = [256]
-    config = TrainConfig(model=spec["net"], data_dir=str(data), out_dir=str(out / f"run-{arm}"), model_overrides=sizes,
+    config = TrainConfig(model=spec["net"], data_dir=str(data), out_dir=str(run_dir), model_overrides=sizes,
                          input_hw=tuple(spec["input_hw"]), mirror_augment=spec["mirror"], lr=spec["lr"],
                          batch_size=spec["batch_size"], max_epochs=spec["max_epochs"],
                          plateau_patience=spec["plateau"], early_stopping_patience=spec["early_stop"],

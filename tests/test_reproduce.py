@@ -72,19 +72,21 @@ def test_success_table_has_every_cell_with_counts_from_the_trial_files(study):
         trials = json.loads((study / "trials" / net / f"{row[2]}-{row[1]}" / "trials.json").read_text())
         assert row[3] == f"{trials['successes']}/{trials['trials']}"
     dropout_rows = _table((study / "report.md").read_text(), "## Beyond the paper")
-    assert sum("modality dropout" in r[0] for r in dropout_rows) == 18
+    assert sum("modality dropout" in r[0] for r in dropout_rows) == 3 * 2  # nets x families, depth only
 
 
 def test_the_failure_table_counts_each_cells_failures_by_class_from_its_trial_file(study):
     from fusionnav.sim.failures import FAILURE_CLASSES
 
     rows = _table((study / "report.md").read_text(), "## Why closed-loop trials failed")
-    assert len(rows) == 2 * 3 * 3 * 2  # with and without dropout x nets x modalities x families
+    assert len(rows) == 3 * 3 * 2 + 3 * 2 + 3 * 2  # nets x inputs x families, dropout nets depth only, full length
     names = {"NetEmb": "netemb", "NetConEmb": "netconemb", "NetGated": "netgated"}
     for row in rows:
         net, dropout = row[0].split(" + ")[0], "+ modality dropout" in row[0]
         run = names[net] + ("-dropout" if dropout else "")
-        trials = json.loads((study / "trials" / run / f"{row[2]}-{row[1]}" / "trials.json").read_text())
+        family, full_length = row[2].split(" ")[0], row[2].endswith("(full length)")
+        cell = study / ("trials-full" if full_length else "trials") / run / f"{family}-{row[1]}"
+        trials = json.loads((cell / "trials.json").read_text())
         failures = [r["failure"] for r in trials["results"] if not r["success"]]
         assert row[3] == f"{len(failures)}/{trials['trials']}" and None not in failures
         assert row[4:] == [str(failures.count(kind)) for kind in FAILURE_CLASSES]

@@ -257,6 +257,9 @@ def stage_dagger(study: Study) -> dict:
     rows, by_seed = [], []
     for label, run in runs:
         out = root / "trials" / run.name
+        if run == study.run_dir(d.net) and (d.trials, p.trials.seed_start) == (p.trials.per_cell, p.trials.seed_start) \
+                and "known" in p.trials.families and "fused" in p.trials.modalities:
+            out = study.out_dir / "trials" / d.net / "known-fused"  # the same net on the same worlds: trials done
         if not (out / "trials.json").exists():
             run_trials_in_processes(functools.partial(load_policy, run, modality="fused"), p.trials.workers, "known",
                                     d.trials, p.trials.seed_start, "fused", out, p.worlds.get("known"), _camera(study),

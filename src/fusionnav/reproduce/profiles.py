@@ -53,7 +53,7 @@ class TrialSettings:
     seed_start: int = HEADLINE_SEED_START  # the block no tuning ever used (tuning: 1,000,000-1,999,999)
     families: tuple[str, ...] = ("known", "unknown")
     modalities: tuple[str, ...] = ("fused", "color", "depth")
-    dropout_modalities: tuple[str, ...] = ("fused", "depth")  # inputs the modality-dropout nets are driven with
+    dropout_modalities: tuple[str, ...] = ("depth",)  # inputs the modality-dropout nets are driven with
     full_length_trials: int = 30  # per net and family, fused, in the family's default (full-length) worlds; 0 skips
     workers: int = 2
 
@@ -118,23 +118,25 @@ PROFILES: dict[str, Profile] = {
     "paper": Profile(
         name="paper",
         description="the paper's input size (90x160) and reference nets, a data set of the paper's scale "
-                    "(~3,500 frames at 424x240, ≈1.8 GB like the paper's 1.745 GB), 20 trials per cell; for a GPU",
+                    "(~3,500 frames at 424x240, ≈1.8 GB like the paper's 1.745 GB), 50 trials per cell; for a GPU",
         record=RecordSettings(episodes=120, camera_hw=(240, 424)),
         nets=NetSettings(),
         train=TrainSettings(parallel=1),  # one GPU: one run at a time
-        trials=TrialSettings(per_cell=20),
+        trials=TrialSettings(),
         dagger=DaggerSettings(episodes_per_round=30, trials=100),
     ),
     "quick": Profile(
         name="quick",
         description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
-                    "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, left-right mirroring, 10 trials per cell",
+                    "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, left-right mirroring, 50 trials per cell "
+                    "(30 per net and family in full-length worlds)",
         record=RecordSettings(episodes=20, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
         train=TrainSettings(batch_size=64, max_epochs=8, lr_search_epochs=2, plateau_patience=2,
                             early_stopping_patience=3, mirror_augment=0.5),
-        trials=TrialSettings(per_cell=10),
+        trials=TrialSettings(per_cell=50, full_length_trials=30),
+        dagger=DaggerSettings(rounds=1, trials=50),
     ),
     "tiny": Profile(
         name="tiny",

@@ -148,7 +148,9 @@ def register(subparsers, formatter_class) -> None:
     navigate.add_argument("--modality", default="fused",
                           help="fused, or color / depth to zero the other input at run time (a failed sensor)")
     navigate.add_argument("--out", metavar="DIR", help="results directory; without it, RUN/navigate/FAMILY-MODALITY")
-    navigate.add_argument("--seed-start", type=int, default=1_000_000, help="world seed of the first trial")
+    navigate.add_argument("--seed-start", type=int, default=1_000_000,
+                          help="world seed of the first trial: 1,000,000-1,999,999 is the block for tuning "
+                               "recipes, 2,000,000 up the block for figures you report")
     navigate.add_argument("--time-limit-factor", type=float, default=1.5,
                           help="time limit = this x the demonstrator route's duration + 10 s")
     navigate.add_argument("--plot-trials", type=int, default=12, help="how many trials paths.png draws")

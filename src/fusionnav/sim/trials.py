@@ -16,7 +16,7 @@ Every failed trial carries a failure class (`fusionnav.sim.failures`: which wall
 walker it hit, or why it ran out of time), decided from the world's geometry where it ended.
 
 Trial seeds start at `TRIAL_SEED_START` (1,000,000); recording seeds stay below it, so no
-trial world was ever recorded for training.
+trial world was ever recorded for training (`fusionnav.sim.seeds` holds every range).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (MODALITIES re-exported by fusionnav.sim)
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.failures import FAILURE_CLASSES, classify_failure, corridor_progress
-from fusionnav.sim.record import TRIAL_SEED_START
+from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds  # noqa: F401  (check_trial_seeds re-exported)
 from fusionnav.sim.robot import COLLISION, GOAL, RUNNING, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.worlds import FAMILIES, World, WorldParams, check_family, generate_world, world_params
 
@@ -144,14 +144,6 @@ class TrialSummary:
                 "ci95": [low, high], "collisions": self.count(COLLISION), "timeouts": self.count(TIMEOUT),
                 "failures": self.failures, "seed_start": self.seed_start, "seconds": round(self.seconds, 2),
                 "settings": self.settings, "results": results}
-
-
-def check_trial_seeds(seed_start: int, trials: int) -> None:
-    if trials < 1:
-        raise UserError(f"--trials must be >= 1, got {trials}")
-    if seed_start < TRIAL_SEED_START:
-        raise UserError(f"trial seeds start at {TRIAL_SEED_START:,} so that no trial world was recorded for "
-                        f"training; got --seed-start {seed_start}")
 
 
 def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_START, modality: str = "fused",
