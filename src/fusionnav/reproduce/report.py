@@ -105,7 +105,8 @@ def plot_success_rates(cells: list[dict], families: list[str], path: Path) -> No
                       [c["ci95"][1] - r for r, (_, c) in zip(rates, chosen)]]
             xs = [i + (m - (len(modalities) - 1) / 2) * width for i, _ in chosen]
             ax.bar(xs, rates, width, yerr=errors, capsize=2, label=f"{modality} input")
-        ax.set_xticks(range(len(labels)), [_display(label).replace(" + ", "\n+ ") for label in labels], fontsize=8)
+        ax.set_xticks(range(len(labels)), [_display(label).replace(" + modality dropout", "\n+ dropout") for label in labels],
+                      fontsize=8)
         ax.set_title(f"{family} family ({chosen[0][1]['trials']} trials per bar, 95% CI)")
         ax.set_ylim(0, 1.05)
         ax.grid(axis="y", alpha=0.3)
