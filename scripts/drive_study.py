@@ -30,6 +30,7 @@ BASE = dict(
     episodes=20, noise=0.04, reaction_delay_s=0.2, lookahead_m=0.5, turn_rates=None, record_seed_start=0,
     record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
     batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
+    modality_dropout=0.0,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -51,6 +52,7 @@ ARMS = {
     "corners": dict(record_worlds="short-corners"),
     "combo": dict(episodes=60, reaction_delay_s=0.0),
     "dagger2": dict(dagger_rounds=2),
+    "mdrop": dict(modality_dropout=0.3),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
     "res90": dict(input_hw=(90, 160)),
 }
@@ -127,6 +129,7 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         sizes["fusion_dims"] = [256]
     config = TrainConfig(model=spec["net"], data_dir=str(data), out_dir=str(run_dir), model_overrides=sizes,
                          input_hw=tuple(spec["input_hw"]), mirror_augment=spec["mirror"], lr=spec["lr"],
+                         modality_dropout=spec["modality_dropout"],
                          batch_size=spec["batch_size"], max_epochs=spec["max_epochs"],
                          plateau_patience=spec["plateau"], early_stopping_patience=spec["early_stop"],
                          val_fraction=spec["val_fraction"], seed=spec["train_seed"], num_workers=0, threads=1,

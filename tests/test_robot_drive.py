@@ -108,7 +108,7 @@ def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, 
 
 
 def test_drive_without_a_camera_says_no_realsense_camera_found(robot_run, emulator, capsys):
-    pytest.importorskip("pyrealsense2")
+    pytest.importorskip("pyrealsense2", exc_type=ImportError, reason="pyrealsense2 needs libusb-1.0 (apt-get install libusb-1.0-0)")
     assert main(["drive", str(robot_run), "--port", emulator.port]) == 2
     assert "no RealSense camera found" in capsys.readouterr().err
     assert emulator.received == []
