@@ -24,8 +24,6 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from fusionnav.sim.worlds import GOAL_OFFSET_M
-
 RESOLUTION_M = 0.04
 PASS_MARGIN_M = 0.03  # a passage must leave this much free on each side of the disc
 PREFERRED_CLEARANCE_M = 0.8  # free space beside the disc below which steps cost more: routes keep to the middle
@@ -127,7 +125,7 @@ def plan_world(world, robot_radius_m: float, resolution_m: float = RESOLUTION_M)
     goal_mid = (np.array(world.goal[0]) + np.array(world.goal[1])) / 2
     along = (points - goal_mid) @ np.array(world.goal_direction)
     across = (points - goal_mid) @ np.array([-world.goal_direction[1], world.goal_direction[0]])
-    beyond_goal = (along >= 0) & (along <= GOAL_OFFSET_M) & (np.abs(across) <= world.width_m / 2)
+    beyond_goal = (along >= 0) & (along <= world.goal_offset_m) & (np.abs(across) <= world.width_m / 2)
     goal_cells = np.flatnonzero(beyond_goal & occupiable)
 
     rows, cols, weights = [], [], []

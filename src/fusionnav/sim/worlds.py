@@ -258,6 +258,7 @@ class World:
     appearance: Appearance
     attempts: int = 1  # how many draws it took to get a passable world
     _plans: dict = field(default_factory=dict, repr=False, compare=False)
+    goal_offset_m = GOAL_OFFSET_M  # the goal line lies this far before the end wall (a class constant)
 
     @cached_property
     def static_shapes(self) -> ShapeSet:
