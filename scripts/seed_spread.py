@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     for net in NETS:
         for seed in args.seeds:
             drive_study.main([str(args.out), "--arms", args.arm, "--set", f'net="{net}"', "--set", f"train_seed={seed}",
-                              "--suffix", f"-{net}-s{seed}", "--cells", *args.cells, "--trials", str(args.trials)])
+                              f"--suffix=-{net}-s{seed}", "--cells", *args.cells, "--trials", str(args.trials)])
     results = json.loads((args.out / "results.json").read_text())
     lines = ["| net | cell | successes per training seed | mean | spread (max − min) |", "|---|---|---|---|---|"]
     stats: dict[tuple[str, str], tuple[float, int]] = {}
