@@ -30,7 +30,7 @@ BASE = dict(
     episodes=20, noise=0.04, reaction_delay_s=0.2, lookahead_m=0.5, turn_rates=None, record_seed_start=0,
     record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
     batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
-    modality_dropout=0.0,
+    modality_dropout=0.0, noise_duration_s=(0.4, 1.4),
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -53,6 +53,7 @@ ARMS = {
     "combo": dict(episodes=60, reaction_delay_s=0.0),
     "dagger2": dict(dagger_rounds=2),
     "mdrop": dict(modality_dropout=0.3),
+    "noise_long": dict(noise=0.06, noise_duration_s=(1.0, 3.0)),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
     "res90": dict(input_hw=(90, 160)),
 }
@@ -66,6 +67,8 @@ def arm_settings(name: str, extra: dict | None = None) -> dict:
 
 def data_key(spec: dict) -> str:
     keys = ("episodes", "noise", "reaction_delay_s", "lookahead_m", "turn_rates", "record_seed_start", "record_worlds")
+    if tuple(spec["noise_duration_s"]) != tuple(BASE["noise_duration_s"]):
+        keys += ("noise_duration_s",)
     return "data-" + "-".join(str(spec[k]).replace(" ", "").replace(",", "_").replace("(", "").replace(")", "")
                               for k in keys)[:120]
 
@@ -74,7 +77,7 @@ def demonstrator_params(spec: dict):
     from fusionnav.sim.demonstrator import DemonstratorParams
 
     kwargs = dict(noise_probability=spec["noise"], reaction_delay_s=spec["reaction_delay_s"],
-                  lookahead_m=spec["lookahead_m"])
+                  lookahead_m=spec["lookahead_m"], noise_duration_s=tuple(spec["noise_duration_s"]))
     if spec["turn_rates"]:
         kwargs["turn_rates_radps"] = tuple(spec["turn_rates"])
     return DemonstratorParams(**kwargs)

@@ -305,7 +305,9 @@ def write_report(study) -> Path:
         "## Closed-loop trials (cf. the paper's Fig. 8–10)", "",
         "A trial succeeds when the robot crosses the goal line with no collision before the time limit. "
         "Color-only and depth-only rows zero the other input at run time (a failed sensor), as the paper does. "
-        "Intervals are Wilson 95% intervals.", "",
+        "Intervals are Wilson 95% intervals. Each net is one training run: training seeds alone move a cell "
+        "by several worlds (measure it with `scripts/seed_spread.py`, which trains each net with 3 seeds), so a "
+        "gap between two nets smaller than that spread does not make one better.", "",
         success_markdown(paper_cells, with_paper=True),
         "![success rates](figures/success_rates.png)", "",
         "Path plots (top-down over the world map):", "",
