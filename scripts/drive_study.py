@@ -30,7 +30,7 @@ BASE = dict(
     episodes=20, noise=0.04, reaction_delay_s=0.2, lookahead_m=0.5, turn_rates=None, record_seed_start=0,
     record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
     batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
-    modality_dropout=0.0, noise_duration_s=(0.4, 1.4),
+    modality_dropout=0.0, noise_duration_s=(0.4, 1.4), centring_weight=None,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -54,6 +54,7 @@ ARMS = {
     "dagger2": dict(dagger_rounds=2),
     "mdrop": dict(modality_dropout=0.3),
     "noise_long": dict(noise=0.06, noise_duration_s=(1.0, 3.0)),
+    "centre30": dict(centring_weight=30.0),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
     "res90": dict(input_hw=(90, 160)),
 }
@@ -69,6 +70,8 @@ def data_key(spec: dict) -> str:
     keys = ("episodes", "noise", "reaction_delay_s", "lookahead_m", "turn_rates", "record_seed_start", "record_worlds")
     if tuple(spec["noise_duration_s"]) != tuple(BASE["noise_duration_s"]):
         keys += ("noise_duration_s",)
+    if spec["centring_weight"] is not None:
+        keys += ("centring_weight",)
     return "data-" + "-".join(str(spec[k]).replace(" ", "").replace(",", "_").replace("(", "").replace(")", "")
                               for k in keys)[:120]
 
@@ -90,9 +93,14 @@ def record(out: Path, spec: dict) -> Path:
     data = out / data_key(spec)
     marker = data / "complete"
     if not marker.exists():
+        workers = 2
+        if spec["centring_weight"] is not None:  # the demonstrator's route keeps harder to the middle of free space
+            import fusionnav.sim.planning as planning
+
+            planning.CLEARANCE_WEIGHT, workers = spec["centring_weight"], 1  # (a spawned worker would not see it)
         world = {"short": SHORT_WORLDS["known"], "full": None,
                  "short-corners": {"length_m": [6.4, 7.0], "turns": [1, 1]}}[spec["record_worlds"]]
-        record_dataset(data, "known", spec["episodes"], spec["record_seed_start"], workers=2, world=world,
+        record_dataset(data, "known", spec["episodes"], spec["record_seed_start"], workers=workers, world=world,
                        camera=CameraParams(width=160, height=90), demonstrator=demonstrator_params(spec),
                        progress=False)
         marker.write_text("")
