@@ -185,6 +185,12 @@ def main(argv=None) -> int:
     unknown = [a for a in args.arms if a not in ARMS]
     if unknown:
         parser.error(f"unknown arm(s) {', '.join(unknown)}; choose from {', '.join(ARMS)}")
+    from fusionnav.sim.seeds import HEADLINE_SEED_START, TUNING_SEED_START
+
+    last_seed = args.seed_start + max(args.trials, args.full_trials) - 1
+    if args.seed_start < TUNING_SEED_START or last_seed >= HEADLINE_SEED_START:
+        parser.error(f"a study tunes recipes, so its trials stay in the tuning block {TUNING_SEED_START:,}-"
+                     f"{HEADLINE_SEED_START - 1:,}; seeds {args.seed_start:,}-{last_seed:,} do not")
     extra = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
     args.out.mkdir(parents=True, exist_ok=True)
     results_file = args.out / "results.json"
