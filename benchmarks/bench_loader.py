@@ -15,14 +15,15 @@ import tempfile
 import time
 
 import torch
-import torch.nn.functional as F
 
 from fusionnav.data.dataset import FrameDataset
 from fusionnav.data.episodes import list_episodes
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.data.transforms import InputConfig
-from fusionnav.models import build_model
+from fusionnav.models import make_config
 from fusionnav.train.loop import make_loader
+
+from bench_train import plain_step_samples_per_s  # noqa: E402  (the same training step; benchmarks/ is on sys.path)
 
 
 def loader_samples_per_s(dataset: FrameDataset, workers: int, batch_size: int) -> float:
@@ -33,19 +34,6 @@ def loader_samples_per_s(dataset: FrameDataset, workers: int, batch_size: int) -
     for color, depth, target in iterator:
         samples += len(target)
     return samples / (time.perf_counter() - started)
-
-
-def training_samples_per_s(batch_size: int, steps: int) -> float:
-    net = build_model("netemb").train()
-    optimizer = torch.optim.Adam(net.parameters(), lr=1e-4)
-    color, depth, target = torch.rand(batch_size, 3, 90, 160), torch.rand(batch_size, 1, 90, 160), torch.rand(batch_size)
-    for step in range(steps + 1):
-        if step == 1:
-            started = time.perf_counter()  # the first step warms up allocators
-        optimizer.zero_grad()
-        F.mse_loss(net(color, depth), target).backward()
-        optimizer.step()
-    return steps * batch_size / (time.perf_counter() - started)
 
 
 def main() -> None:
@@ -60,7 +48,7 @@ def main() -> None:
         names = [e.name for e in list_episodes(root)]
         dataset = FrameDataset(root, names, InputConfig((90, 160)))
         loader_rate = loader_samples_per_s(dataset, args.workers, args.batch_size)
-    train_rate = training_samples_per_s(args.batch_size, args.train_steps)
+    train_rate = plain_step_samples_per_s(make_config("netemb"), args.batch_size, args.train_steps, threads=0)
     print(f"torch threads: {torch.get_num_threads()}, loader workers: {args.workers}")
     print(f"loader (424x240 frames -> 90x160 inputs): {loader_rate:8.1f} samples/s")
     print(f"NetEmb training step (90x160, batch {args.batch_size}): {train_rate:8.1f} samples/s")

@@ -1,8 +1,8 @@
 """What `--profile paper` costs: per-epoch time and peak memory of the paper-size nets at 90x160.
 
 For each reference net (NetEmb 21.0 M, NetConEmb 28.2 M, NetGated 20.2 M parameters) this measures,
-each in a fresh process so peak memory is its own: training samples/s of the plain step (Adam, MSE,
-batch 32, random tensors at 90x160) on this CPU, peak resident memory, and the training FLOP per
+each in a fresh process so peak memory is its own: training samples/s of the plain step
+(`bench_train.plain_step_samples_per_s`: Adam, MSE, batch 32, random tensors at 90x160) on this CPU, peak resident memory, and the training FLOP per
 sample; then the per-epoch time of the paper profile's data set here, and on a GPU at an assumed
 sustained share of its float32 (TF32) throughput, which the output states.
 
@@ -16,37 +16,22 @@ import json
 import resource
 import subprocess
 import sys
-import time
 
 NETS = ("netemb", "netconemb", "netgated")
 
 
 def measure(net: str, steps: int, threads: int, batch_size: int) -> dict:
-    import torch
-    import torch.nn.functional as F
-
     sys.path.insert(0, __file__.rsplit("/", 1)[0])
-    from bench_train import training_flop_per_sample  # noqa: E402  (same FLOP count as bench_train)
+    from bench_train import plain_step_samples_per_s, training_flop_per_sample  # noqa: E402  (bench_train's step and FLOP count)
 
     from fusionnav.models import build_model, count_trainable_parameters, make_config
 
-    torch.set_num_threads(threads)
-    model = build_model(make_config(net, input_hw=(90, 160)))
-    flop = training_flop_per_sample(model, (90, 160))
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
-    color, depth = torch.rand(batch_size, 3, 90, 160), torch.rand(batch_size, 1, 90, 160)
-    target = torch.rand(batch_size) - 0.5
-    model.train()
-    times = []
-    for _ in range(steps + 1):  # the first step warms up
-        started = time.perf_counter()
-        optimizer.zero_grad(set_to_none=True)
-        F.mse_loss(model(color, depth), target).backward()
-        optimizer.step()
-        times.append(time.perf_counter() - started)
-    step_s = sorted(times[1:])[len(times[1:]) // 2]
-    return {"net": net, "parameters": count_trainable_parameters(model), "samples_per_s": batch_size / step_s,
-            "flop_per_sample": flop, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    config = make_config(net, input_hw=(90, 160))
+    model = build_model(config)
+    return {"net": net, "parameters": count_trainable_parameters(model),
+            "samples_per_s": plain_step_samples_per_s(config, batch_size, steps, threads),
+            "flop_per_sample": training_flop_per_sample(model, (90, 160)),
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
 def main() -> None:

@@ -16,6 +16,7 @@ Arms are cached: a rerun skips finished recordings, trainings and trial cells.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -47,7 +48,6 @@ ARMS = {
     "epochs20": dict(max_epochs=20, early_stop=6, plateau=3, val_fraction=0.2),
     "noise10": dict(noise=0.10),
     "full60": dict(episodes=60, record_worlds="full"),
-    "full150": dict(episodes=150, record_worlds="full", max_epochs=20, early_stop=5, plateau=3),
     "lr1e4": dict(lr=1e-4, max_epochs=12, early_stop=5, plateau=3),
     "corners": dict(record_worlds="short-corners"),
     "combo": dict(episodes=60, reaction_delay_s=0.0),
@@ -56,7 +56,6 @@ ARMS = {
     "noise_long": dict(noise=0.06, noise_duration_s=(1.0, 3.0)),
     "centre30": dict(centring_weight=30.0),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
-    "res90": dict(input_hw=(90, 160)),
 }
 
 
@@ -72,8 +71,8 @@ def data_key(spec: dict) -> str:
         keys += ("noise_duration_s",)
     if spec["centring_weight"] is not None:
         keys += ("centring_weight",)
-    return "data-" + "-".join(str(spec[k]).replace(" ", "").replace(",", "_").replace("(", "").replace(")", "")
-                              for k in keys)[:120]
+    text = "-".join(str(spec[k]).replace(" ", "").replace(",", "_").replace("(", "").replace(")", "") for k in keys)
+    return f"data-{text[:80]}-{hashlib.sha1(text.encode()).hexdigest()[:8]}"  # readable, and unique when cut
 
 
 def demonstrator_params(spec: dict):

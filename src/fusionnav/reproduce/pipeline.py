@@ -218,7 +218,7 @@ def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what:
                      "successes": summary["successes"], "trials": summary["trials"],
                      "success_rate": summary["success_rate"], "ci95": summary["ci95"],
                      "collisions": summary["collisions"], "timeouts": summary["timeouts"],
-                     "failures": summary.get("failures", {}), "seed_start": summary.get("seed_start", p.seed_start),
+                     "failures": summary.get("failures"),  # absent in trial files from before failures were classified
                      "plot": str((out / "paths.png").relative_to(study.out_dir))})
     return rows
 
@@ -257,8 +257,8 @@ def stage_dagger(study: Study) -> dict:
     rows, by_seed = [], []
     for label, run in runs:
         out = root / "trials" / run.name
-        if run == study.run_dir(d.net) and (d.trials, p.trials.seed_start) == (p.trials.per_cell, p.trials.seed_start) \
-                and "known" in p.trials.families and "fused" in p.trials.modalities:
+        if run == study.run_dir(d.net) and d.trials == p.trials.per_cell and "known" in p.trials.families \
+                and "fused" in p.trials.modalities:
             out = study.out_dir / "trials" / d.net / "known-fused"  # the same net on the same worlds: trials done
         if not (out / "trials.json").exists():
             run_trials_in_processes(functools.partial(load_policy, run, modality="fused"), p.trials.workers, "known",

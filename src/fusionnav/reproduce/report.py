@@ -18,6 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from fusionnav.evaluate.metrics import DISPLAY_NAMES, table2_markdown, table3_markdown  # noqa: E402
 from fusionnav.reproduce.profiles import NETS  # noqa: E402
 from fusionnav.sim.failures import FAILURE_CLASSES, STUCK_PROGRESS_M, STUCK_WINDOW_S  # noqa: E402
+from fusionnav.sim.seeds import HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START  # noqa: E402
+from fusionnav.sim.worlds import world_params  # noqa: E402
 from fusionnav.train.curves import read_loss_curve_csv  # noqa: E402
 
 PAPER_TABLE1 = {
@@ -133,9 +135,9 @@ def success_markdown(cells: list[dict], with_paper: bool) -> str:
     return "\n".join(lines) + "\n"
 
 
-def failures_markdown(out_dir: Path, cells: list[dict]) -> list[str]:
+def failures_markdown(cells: list[dict]) -> list[str]:
     """Report lines: per net x input x family, how many trials failed for each reason, from each
-    cell's trials.json (its `failures` counts; `fusionnav.sim.failures` says how each is decided)."""
+    cell's `failures` counts (its trials.json's; `fusionnav.sim.failures` says how each is decided)."""
     lines = ["## Why closed-loop trials failed", "",
              "Each failed trial's class is decided from the world where it ended: the wall (on a straight, or "
              "within one corridor width of a corner or bend), standing obstacle or walking person it touched; "
@@ -146,11 +148,9 @@ def failures_markdown(out_dir: Path, cells: list[dict]) -> list[str]:
              "| Network | Input | Family | failed / trials | " + " | ".join(FAILURE_CLASSES) + " |",
              "|" + "---|" * (4 + len(FAILURE_CLASSES))]
     for c in cells:
-        trials = json.loads((out_dir / Path(c["plot"]).parent / "trials.json").read_text())
-        counts = trials.get("failures")  # absent in trial files written before failures were classified
+        counts = c.get("failures")  # absent in trial files written before failures were classified
         family = c["family"] + (" (full length)" if c.get("worlds") == "full-length" else "")
-        row = [_display(c["net"]), c["modality"], family,
-               f"{trials['trials'] - trials['successes']}/{trials['trials']}",
+        row = [_display(c["net"]), c["modality"], family, f"{c['trials'] - c['successes']}/{c['trials']}",
                *(str(counts[kind]) if counts else "–" for kind in FAILURE_CLASSES)]
         lines.append("| " + " | ".join(row) + " |")
     return [*lines, ""]
@@ -159,10 +159,12 @@ def failures_markdown(out_dir: Path, cells: list[dict]) -> list[str]:
 def full_length_markdown(cells: list[dict], profile) -> list[str]:
     if not cells:
         return []
+    sizes = "; ".join(f"{family}: {p.length_m[0]:g}–{p.length_m[1]:g} m, {p.turns[0]}–{p.turns[1]} turns"
+                      for family, p in ((f, world_params(f)) for f in profile.trials.families))
     return ["## Closed-loop trials in full-length worlds", "",
-            f"Every net with fused input in each family's default worlds (known: 8–12 m, up to two 90° corners; "
-            f"unknown: 7–10 m, one or two bends), {profile.trials.full_length_trials} trials each, the worlds "
-            "`fusionnav navigate` drives without `--world-param`; the nets were trained on the profile's own worlds.", "",
+            f"Every net with fused input in each family's default worlds ({sizes}), "
+            f"{profile.trials.full_length_trials} trials each, the worlds `fusionnav navigate` drives without "
+            "`--world-param`; the nets were trained on the profile's own worlds.", "",
             success_markdown(cells, with_paper=False)]
 
 
@@ -277,9 +279,11 @@ def write_report(study) -> Path:
         f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]}, known family.",
         "",
         f"Trial worlds: seeds from {profile.trials.seed_start:,}, the **{profile.trials.seed_block}** block "
-        + ("(2,000,000 up), which no tuning of data, demonstrator or recipe ever used." if profile.trials.seed_block == "headline"
-           else "(1,000,000–1,999,999), the block recipes were tuned on: these figures are not a held-out result.")
-        + " No trial world was recorded for training (recording seeds stay below 1,000,000).",
+        + (f"({HEADLINE_SEED_START:,} up), which no tuning of data, demonstrator or recipe ever used."
+           if profile.trials.seed_block == "headline" else
+           f"({TUNING_SEED_START:,}–{HEADLINE_SEED_START - 1:,}), the block recipes were tuned on: these figures are "
+           "not a held-out result.")
+        + f" No trial world was recorded for training (recording seeds stay below {TRIAL_SEED_START:,}).",
         "",
     ]
     if best is not None:
@@ -324,7 +328,7 @@ def write_report(study) -> Path:
                                                             for m in ("fused", "color", "depth")) + " |"
           for n, d in dropout.items()],
         "", success_markdown(dropout_cells, with_paper=False),
-        *failures_markdown(out_dir, cells + full_cells),
+        *failures_markdown(cells + full_cells),
         *(targets_markdown(cells + full_cells) if profile.name == "quick" else []),
         *(dagger_markdown(_stage(out_dir, "dagger"), profile.dagger) if (out_dir / "stages" / "dagger.json").exists()
           else []),

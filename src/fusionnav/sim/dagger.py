@@ -35,9 +35,8 @@ from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, Senso
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.record import _is_complete
 from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
-from fusionnav.sim.seeds import DAGGER_SEED_START, check_recording_seeds  # noqa: F401  (re-exported)
+from fusionnav.sim.seeds import DAGGER_SEED_START, check_recording_seeds
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
-
 
 
 @dataclass

@@ -35,10 +35,9 @@ from fusionnav.errors import UserError
 from fusionnav.parallel import child_environment
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
-from fusionnav.sim.seeds import TRIAL_SEED_START, check_recording_seeds  # noqa: F401  (re-exported)
 from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.seeds import TRIAL_SEED_START, check_recording_seeds  # noqa: F401  (TRIAL_SEED_START re-exported)
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
-
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (MODALITIES re-exported by fusionnav.sim)
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.failures import FAILURE_CLASSES, classify_failure, corridor_progress
-from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds  # noqa: F401  (check_trial_seeds re-exported)
+from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds
 from fusionnav.sim.robot import COLLISION, GOAL, RUNNING, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.worlds import FAMILIES, World, WorldParams, check_family, generate_world, world_params
 
