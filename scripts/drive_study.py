@@ -31,7 +31,7 @@ BASE = dict(
     episodes=20, noise=0.04, reaction_delay_s=0.2, lookahead_m=0.5, turn_rates=None, record_seed_start=0,
     record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
     batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
-    modality_dropout=0.0, noise_duration_s=(0.4, 1.4), centring_weight=None,
+    modality_dropout=0.0, noise_duration_s=(0.4, 1.4), centring_weight=None, demo=None, depth_encoding="depth", weights="best",
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -55,6 +55,13 @@ ARMS = {
     "mdrop": dict(modality_dropout=0.3),
     "noise_long": dict(noise=0.06, noise_duration_s=(1.0, 3.0)),
     "centre30": dict(centring_weight=30.0),
+    "field": dict(demo=dict(steering="field", steer_gain=3.0, field_power=2.0, view_half_angle_deg=34.0, view_range_m=3.0)),
+    "progress": dict(demo=dict(steering="progress", steer_gain=3.0, field_power=1.0, view_half_angle_deg=34.0, view_range_m=3.0)),
+    "along": dict(demo=dict(steering="along", steer_gain=3.0, field_power=2.0, view_half_angle_deg=34.0, view_range_m=3.0)),
+    "ep150": dict(episodes=150, max_epochs=12, early_stop=4, plateau=2, depth_encoding="nearness"),
+    "fit60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
+    "near": dict(depth_encoding="nearness"),
+    "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
 }
 
@@ -71,6 +78,8 @@ def data_key(spec: dict) -> str:
         keys += ("noise_duration_s",)
     if spec["centring_weight"] is not None:
         keys += ("centring_weight",)
+    if spec["demo"]:
+        keys += ("demo",)
     text = "-".join(str(spec[k]).replace(" ", "").replace(",", "_").replace("(", "").replace(")", "") for k in keys)
     return f"data-{text[:80]}-{hashlib.sha1(text.encode()).hexdigest()[:8]}"  # readable, and unique when cut
 
@@ -82,6 +91,7 @@ def demonstrator_params(spec: dict):
                   lookahead_m=spec["lookahead_m"], noise_duration_s=tuple(spec["noise_duration_s"]))
     if spec["turn_rates"]:
         kwargs["turn_rates_radps"] = tuple(spec["turn_rates"])
+    kwargs.update(spec["demo"] or {})
     return DemonstratorParams(**kwargs)
 
 
@@ -139,12 +149,30 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         sizes["fusion_dims"] = [256]
     config = TrainConfig(model=spec["net"], data_dir=str(data), out_dir=str(run_dir), model_overrides=sizes,
                          input_hw=tuple(spec["input_hw"]), mirror_augment=spec["mirror"], lr=spec["lr"],
-                         modality_dropout=spec["modality_dropout"],
+                         modality_dropout=spec["modality_dropout"], depth_encoding=spec["depth_encoding"],
                          batch_size=spec["batch_size"], max_epochs=spec["max_epochs"],
                          plateau_patience=spec["plateau"], early_stopping_patience=spec["early_stop"],
                          val_fraction=spec["val_fraction"], seed=spec["train_seed"], num_workers=0, threads=1,
                          progress=False)
-    return train_model(config)
+    run = train_model(config)
+    if spec["weights"] == "last":  # drive the last epoch's weights, not the lowest validation loss's
+        _keep_last_epoch(run)
+    return run
+
+
+def _keep_last_epoch(run: Path) -> None:
+    import torch
+
+    from fusionnav.train.checkpoint import WEIGHTS_FILE, save_weights, load_run
+
+    marker = run / "weights-from-last-epoch"
+    if marker.exists():
+        return
+    net = load_run(run)[0]
+    state = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["state_dict"]
+    net.load_state_dict({k.removeprefix("net."): v for k, v in state.items() if k.startswith("net.")})
+    save_weights(net, run / WEIGHTS_FILE)
+    marker.write_text("")
 
 
 def drive(out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: int) -> dict[int, bool]:

@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from fusionnav.errors import UserError
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.geometry import Box
 from fusionnav.sim.record import RecordSettings, drive_demonstrator
@@ -15,12 +16,13 @@ ROBOT = RobotParams()
 RATES = set(DemonstratorParams().turn_rates_radps)
 
 
+@pytest.mark.parametrize("steering", ["route", "progress"])
 @pytest.mark.parametrize("family", ["known", "unknown"])
-def test_demonstrator_reaches_the_goal_in_every_world_without_noise(family):
+def test_demonstrator_reaches_the_goal_in_every_world_without_noise(family, steering):
     for seed in range(12):
         world = generate_world(family, 1_000_000 + seed)
         robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
-        demonstrator = Demonstrator(world, DemonstratorParams(), ROBOT)
+        demonstrator = Demonstrator(world, DemonstratorParams(steering=steering), ROBOT)
         while robot.status == RUNNING:
             label, executed = demonstrator.step(robot.pose, robot.time_s)
             assert label == executed
@@ -58,18 +60,38 @@ def test_commands_come_from_a_few_discrete_rates_and_react_one_step_late():
     assert set(labels) <= RATES and len(set(labels)) >= 3
 
 
+@pytest.mark.parametrize("steering", ["route", "free_space", "progress"])
 @pytest.mark.parametrize("side, expected_sign", [(+1, -1), (-1, +1)])
-def test_demonstrator_turns_toward_the_free_side_of_an_obstacle_ahead(side, expected_sign):
+def test_demonstrator_turns_toward_the_free_side_of_an_obstacle_ahead(side, expected_sign, steering):
     params = world_params("known", {"turns": "0", "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0",
                                     "start_lateral_jitter_m": "0", "width_m": "1.6"})
     empty = generate_world("known", 0, params)
     x, y, _ = empty.start
     box = Box(x + 1.5, y + side * 0.4, 0.25, 0.4)  # covers the left (+1) or right (-1) half, 1.5 m ahead
     world = dataclasses.replace(empty, obstacles=[Obstacle("box", [box], [])], _plans={})
-    demonstrator = Demonstrator(world, DemonstratorParams(reaction_delay_s=0.0), ROBOT)
+    demonstrator = Demonstrator(world, DemonstratorParams(reaction_delay_s=0.0, steering=steering), ROBOT)
     robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
     first_turn = 0.0
     while robot.status == RUNNING and first_turn == 0.0:
         first_turn, executed = demonstrator.step(robot.pose, robot.time_s)
         robot.step(executed)
     assert np.sign(first_turn) == expected_sign
+
+
+def test_view_rays_stop_where_the_disc_would_touch_the_wall_ahead():
+    params = world_params("known", {"turns": "0", "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0",
+                                    "start_lateral_jitter_m": "0", "width_m": "1.6", "length_m": "6"})
+    world = generate_world("known", 0, params)
+    view = DemonstratorParams(view_range_m=8.0, view_margin_m=0.0)
+    bearings, free = Demonstrator(world, view, ROBOT).free_distances(world.start)
+    ahead = world.length_m - 0.5 - ROBOT.radius_m  # the start lies 0.5 m along; the end wall faces the centreline end
+    assert abs(free[len(free) // 2] - ahead) < 0.12
+    assert free[0] < free[len(free) // 2] and free[-1] < free[len(free) // 2]  # the side walls cut the outer rays
+    np.testing.assert_allclose(free, free[::-1], atol=0.09)  # centred in a straight corridor: symmetric
+
+
+def test_an_unknown_steering_or_a_bad_view_setting_is_refused():
+    with pytest.raises(UserError, match="steering"):
+        DemonstratorParams(steering="teleport")
+    with pytest.raises(UserError, match="view"):
+        DemonstratorParams(steering="free_space", view_rays=1)

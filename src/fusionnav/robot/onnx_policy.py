@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from fusionnav.data.transforms import InputConfig, check_modality, preprocess
+from fusionnav.data.transforms import InputConfig, check_modality, encode_depth, preprocess
 from fusionnav.errors import UserError
 from fusionnav.robot.quantize import (DISABLED_OPTIMIZERS, activation_maxima, choose_int8_convolutions, fold_batch_norm,
                                       int8_convolution_candidates, with_8bit_fully_connected, with_int8_convolutions)
@@ -77,6 +77,7 @@ class RawFrameNet(nn.Module):
         self.input_hw = (h, w)
         self.factors = (frame_hw[0] // h, frame_hw[1] // w)
         self.max_depth_m = float(input_config.max_depth_m)
+        self.depth_encoding = input_config.depth_encoding
         fh, fw = self.factors
         # (fw * 3, 3): sums each channel over fw pixels and scales the block sum to a [0, 1] mean
         block_mean = torch.eye(3).repeat(fw, 1) / (255.0 * fh * fw)
@@ -91,7 +92,7 @@ class RawFrameNet(nn.Module):
         (h, w), fw = self.input_hw, self.factors[1]
         color = (color_row_sums.float().reshape(h * w, fw * 3) @ self.block_mean)  # (h * w, 3) block means
         color = color.reshape(1, h, w, 3).permute(0, 3, 1, 2)
-        depth = (depth.float() * (depth_scale_m / self.max_depth_m)).clamp(0.0, 1.0)[:, None]  # (1, 1, h, w)
+        depth = encode_depth(depth.float() * (depth_scale_m / self.max_depth_m), self.depth_encoding)[:, None]  # (1, 1, h, w)
         return self.model(color, depth)
 
 

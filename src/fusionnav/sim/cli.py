@@ -85,6 +85,7 @@ def register(subparsers, formatter_class) -> None:
     record.add_argument("--noise-probability", type=float, default=0.04,
                         help="chance per control step that the demonstrator's command is perturbed for a moment "
                              "(labels stay clean); 0 switches noise injection off")
+    _add_steering_flag(record)
     _add_world_flags(record)
     record.add_argument("--no-progress", action="store_true", help="no progress bar")
     record.set_defaults(func=run_record)
@@ -144,6 +145,7 @@ def register(subparsers, formatter_class) -> None:
     navigate.add_argument("--demonstrator", action="store_true",
                           help="drive the demonstrator instead of a net (it sees the true geometry): a check of the "
                                "worlds and the harness")
+    _add_steering_flag(navigate)
     navigate.add_argument("--trials", type=int, default=10, help="how many trials (one world each)")
     navigate.add_argument("--modality", default="fused",
                           help="fused, or color / depth to zero the other input at run time (a failed sensor)")
@@ -170,12 +172,19 @@ def register(subparsers, formatter_class) -> None:
     navigate.set_defaults(func=run_navigate)
 
 
+def _add_steering_flag(parser) -> None:
+    from fusionnav.sim.demonstrator import STEERING_MODES
+
+    parser.add_argument("--steering", choices=list(STEERING_MODES), default="route",
+                        help="how the demonstrator steers: " + "; ".join(f"{k}: {v}" for k, v in STEERING_MODES.items()))
+
+
 def run_record(args) -> int:
     from fusionnav.sim.demonstrator import DemonstratorParams
     from fusionnav.sim.record import record_dataset
 
     params, camera, sensor = _settings(args)
-    demonstrator = DemonstratorParams(noise_probability=args.noise_probability)
+    demonstrator = DemonstratorParams(noise_probability=args.noise_probability, steering=args.steering)
     summary = record_dataset(args.out, args.family, args.episodes, args.seed_start, args.workers, params, camera,
                              sensor, demonstrator=demonstrator, progress=not args.no_progress)
     outcomes = ", ".join(f"{count} {name}" for name, count in sorted(summary.outcomes.items()))
@@ -231,7 +240,7 @@ def run_dagger(args) -> int:
 
 
 def run_navigate(args) -> int:
-    from fusionnav.sim.demonstrator import DemonstratorPolicy
+    from fusionnav.sim.demonstrator import DemonstratorParams, DemonstratorPolicy
     from fusionnav.sim.failures import check_failure_class
     from fusionnav.sim.trials import check_modality, check_trial_seeds, run_trials, run_trials_in_processes
     from fusionnav.video import check_mp4_writer
@@ -254,7 +263,7 @@ def run_navigate(args) -> int:
     if args.demonstrator:
         if not args.out:
             raise UserError("--demonstrator needs --out DIR for its results")
-        make_policy, out = DemonstratorPolicy, Path(args.out)
+        make_policy, out = functools.partial(DemonstratorPolicy, DemonstratorParams(steering=args.steering)), Path(args.out)
     else:
         from fusionnav.policy import load_policy
 

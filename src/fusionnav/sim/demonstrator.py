@@ -1,13 +1,19 @@
 """The demonstrator: drives like a teleoperator who can see the world's true geometry.
 
-It follows the planner's cost-to-go field (`fusionnav.sim.planning`), which bends around the
-obstacles ahead and keeps away from walls, by pure pursuit of the route point `lookahead_m`
-ahead. Like a person on a keyboard or joystick it commands only a few discrete turn rates and
-reacts late: the command in effect at a frame was decided `reaction_delay_s` earlier.
+Three ways to steer (`DemonstratorParams.steering`, see STEERING_MODES):
 
-The route a step ahead is decided by what lies in front of the robot (the lookahead point is
-in the camera's view), so the commands are a function of what the camera sees, which is what
-a policy has to learn from the images.
+- `route` (the default): pure pursuit of the planner's route point `lookahead_m` ahead; the route
+  follows the cost-to-go field (`fusionnav.sim.planning`), which bends around the obstacles ahead
+  and keeps away from walls.
+- `free_space`: rays across the camera's field of view measure how far the robot disc could drive
+  straight along each (walls, obstacles, walkers' strips); the robot turns toward their mean
+  bearing, each ray weighted by its free length. Its command is a smooth function of the geometry
+  in view, but it fails at some 90° corners (88 of 100 full-length known worlds reached).
+- `progress`: as `free_space`, with each ray weighted by the route cost its free length saves, so
+  that it never turns into the dead end of a corner.
+
+Like a person on a keyboard or joystick it commands only a few discrete turn rates and reacts
+late: the command in effect at a frame was decided `reaction_delay_s` earlier.
 
 Noise injection (for recording): now and then the executed command is replaced for a moment
 by a random turn, while the recorded label stays the demonstrator's own command, so the data
@@ -27,6 +33,13 @@ from fusionnav.robot.kinematics import Pose, wrap_angle
 from fusionnav.sim.robot import RobotParams
 
 
+STEERING_MODES = {
+    "route": "pure pursuit of the planner's route lookahead_m ahead (the default)",
+    "free_space": "toward the mean ray in view, each weighted by how far the disc could drive along it",
+    "progress": "as free_space, each ray weighted by the route cost its free length saves",
+}
+
+
 @dataclass(frozen=True)
 class DemonstratorParams:
     turn_rates_radps: tuple[float, ...] = (-0.5, -0.3, -0.15, -0.05, 0.0, 0.05, 0.15, 0.3, 0.5)
@@ -37,10 +50,23 @@ class DemonstratorParams:
     noise_max_rate_radps: float = 0.3  # perturbations turn at one of the discrete rates up to this
     noise_min_clearance_m: float = 0.06  # a perturbation is only begun if it and the recovery keep this free
     noise_recovery_s: float = 4.0  # how long after a perturbation the recovery is checked for
+    steering: str = "route"  # see STEERING_MODES
+    view_half_angle_deg: float = 34.0  # free_space/progress: rays within ± this of the heading (the camera's FOV)
+    view_rays: int = 31
+    view_range_m: float = 3.0  # rays are traced this far
+    view_margin_m: float = 0.04  # a ray is blocked where less than this would be free beside the disc
+    view_power: float = 2.0  # each ray weighs (its free length, or its route progress) to this power
+    steer_gain_radps_per_rad: float = 3.0  # turn rate per radian of bearing to the weighted mean ray
 
     def __post_init__(self):
         if not self.turn_rates_radps or 0.0 not in self.turn_rates_radps:
             raise UserError("the demonstrator's turn rates must include 0 (driving straight)")
+        if self.steering not in STEERING_MODES:
+            raise UserError(f"unknown demonstrator steering {self.steering!r}; choose from {', '.join(STEERING_MODES)}")
+        if not (0 < self.view_half_angle_deg < 90 and self.view_rays >= 3 and self.view_range_m > 0
+                and self.view_margin_m >= 0 and self.view_power > 0 and self.steer_gain_radps_per_rad > 0):
+            raise UserError("view steering needs 0 < view_half_angle_deg < 90, view_rays >= 3, view_range_m > 0, "
+                            "view_margin_m >= 0, view_power > 0 and steer_gain_radps_per_rad > 0")
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
             raise UserError("lookahead_m must be > 0 and reaction_delay_s >= 0")
         if not 0 <= self.noise_probability <= 1:
@@ -55,10 +81,18 @@ class DemonstratorParams:
         return cls(noise_probability=0.04)
 
     def to_json(self) -> dict:
-        return {"turn_rates_radps": list(self.turn_rates_radps), "lookahead_m": self.lookahead_m,
+        raw = {"turn_rates_radps": list(self.turn_rates_radps), "lookahead_m": self.lookahead_m,
                 "reaction_delay_s": self.reaction_delay_s, "noise_probability": self.noise_probability,
                 "noise_duration_s": list(self.noise_duration_s), "noise_max_rate_radps": self.noise_max_rate_radps,
                 "noise_min_clearance_m": self.noise_min_clearance_m, "noise_recovery_s": self.noise_recovery_s}
+        if self.steering == "route":  # (the view settings do not matter; datasets from before them stay comparable)
+            return raw
+        return {**raw, "steering": self.steering, "view_half_angle_deg": self.view_half_angle_deg,
+                "view_rays": self.view_rays, "view_range_m": self.view_range_m, "view_margin_m": self.view_margin_m,
+                "view_power": self.view_power, "steer_gain_radps_per_rad": self.steer_gain_radps_per_rad}
+
+
+_RAY_STEP_M = 0.04  # rays are sampled this often on the planner's clearance map
 
 
 class Demonstrator:
@@ -80,6 +114,8 @@ class Demonstrator:
 
     def decide(self, pose: Pose) -> float:
         """The turn rate (one of the discrete rates) this pose calls for, without delay or noise."""
+        if self.params.steering != "route":
+            return self._snap(self.params.steer_gain_radps_per_rad * self.view_bearing(pose))
         v = self.robot.linear_velocity_mps
         target = self.plan.lookahead(pose.x_m, pose.y_m, self.params.lookahead_m)
         if target is None:  # off the map (only after a collision): head for the goal line
@@ -95,7 +131,46 @@ class Demonstrator:
             alpha = wrap_angle(math.atan2(dy, dx) - pose.theta_rad)
             desired = (2 * v * math.sin(alpha) / distance if abs(alpha) < math.pi / 2
                        else math.copysign(self._rates[-1], alpha))
-        return float(self._rates[np.argmin(np.abs(self._rates - desired))])
+        return self._snap(desired)
+
+    def _snap(self, desired_radps: float) -> float:
+        return float(self._rates[np.argmin(np.abs(self._rates - desired_radps))])
+
+    def free_distances(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        """(bearings rad, free m): how far the robot disc could drive straight along each ray in view
+        before it touches a wall, an obstacle or a walker's strip, capped at view_range_m."""
+        p, plan = self.params, self.plan
+        bearings = np.radians(np.linspace(-p.view_half_angle_deg, p.view_half_angle_deg, p.view_rays))
+        steps = np.arange(1, int(p.view_range_m / _RAY_STEP_M) + 1) * _RAY_STEP_M
+        angles = pose.theta_rad + bearings
+        xs = pose.x_m + np.cos(angles)[:, None] * steps
+        ys = pose.y_m + np.sin(angles)[:, None] * steps
+        ix = np.rint((xs - plan.origin[0]) / plan.resolution_m).astype(np.int64)
+        iy = np.rint((ys - plan.origin[1]) / plan.resolution_m).astype(np.int64)
+        inside = (ix >= 0) & (ix < plan.shape[1]) & (iy >= 0) & (iy < plan.shape[0])
+        clearance = np.where(inside, plan.clearance[np.clip(iy, 0, plan.shape[0] - 1), np.clip(ix, 0, plan.shape[1] - 1)], -np.inf)
+        needed = min(self.robot.radius_m + p.view_margin_m, plan.clearance_at(pose.x_m, pose.y_m) - 0.01)
+        blocked = clearance < needed
+        first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(steps))
+        free = np.where(first > 0, steps[np.maximum(first - 1, 0)], 0.0)
+        return bearings, np.minimum(free, p.view_range_m)
+
+    def view_bearing(self, pose: Pose) -> float:
+        """Bearing (rad, left positive) of the mean ray in view, each ray weighted by its free length
+        (free_space) or by the route cost its free length saves (progress), to the power view_power."""
+        bearings, free = self.free_distances(pose)
+        if self.params.steering == "progress":
+            plan = self.plan
+            here = plan.cell_index(pose.x_m, pose.y_m)
+            ends = [plan.cell_index(pose.x_m + d * math.cos(pose.theta_rad + b), pose.y_m + d * math.sin(pose.theta_rad + b))
+                    for b, d in zip(bearings, free)]
+            saved = np.array([plan.cost_to_go[here] - plan.cost_to_go[e] if here >= 0 and e >= 0 else 0.0 for e in ends])
+            value = np.where(np.isfinite(saved), np.maximum(saved, 0.0), 0.0)
+        else:
+            value = free
+        weights = value ** self.params.view_power
+        total = float(weights.sum())
+        return float((weights * bearings).sum() / total) if total > 0 else 0.0
 
     def step(self, pose: Pose, time_s: float) -> tuple[float, float]:
         """(label, executed): the demonstrator's command in effect now, and what the robot is sent."""

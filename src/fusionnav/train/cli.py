@@ -44,6 +44,9 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
                         help="model input size; frames are resized to it")
     parser.add_argument("--max-depth-m", type=float, default=DEFAULTS.max_depth_m,
                         help="depth clipped here and scaled to [0, 1]")
+    parser.add_argument("--depth-encoding", choices=("nearness", "depth"), default=DEFAULTS.depth_encoding,
+                        help="depth input: 'nearness' = 1 - depth / max, no reading = 0 = far (default); "
+                             "'depth' = depth / max, no reading = 0 (runs from before this option)")
     parser.add_argument("--model-config", type=model_sizes, default={}, metavar="JSON",
                         help='override net sizes, e.g. \'{"trunk_channels": [8, 16, 32, 32], "embed_dim": 128}\'')
     parser.add_argument("--batch-size", type=int, default=DEFAULTS.batch_size)
@@ -74,6 +77,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
     values = dict(
         model=getattr(args, "model", DEFAULTS.model), data_dir=args.data, out_dir=getattr(args, "out", ""),
         model_overrides=args.model_config, input_hw=tuple(args.input_hw), max_depth_m=args.max_depth_m,
+        depth_encoding=args.depth_encoding,
         modality=getattr(args, "modality", "fused"), modality_dropout=args.modality_dropout,
         mirror_augment=args.mirror,
         lr=getattr(args, "lr", DEFAULTS.lr), lr_grid=tuple(args.lr_grid), lr_search_epochs=args.lr_search_epochs,

@@ -19,6 +19,7 @@ class TrainConfig:
     model_overrides: dict = field(default_factory=dict)  # e.g. {"trunk_channels": [8, 16, 32, 32]}
     input_hw: tuple[int, int] = (90, 160)
     max_depth_m: float = 6.0
+    depth_encoding: str = "nearness"  # "nearness" (1 - depth / max, no reading = 0) or "depth"; see data.transforms
     modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
     mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)

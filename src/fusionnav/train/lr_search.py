@@ -67,7 +67,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     config, lr, split, out_dir = task
     print(f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
           f"{config.lr_search_epochs} epochs", flush=True)
-    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m)
+    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
     train_set = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
                              config.mirror_augment)
     L.seed_everything(config.seed, verbose=False)

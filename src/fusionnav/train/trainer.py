@@ -81,7 +81,7 @@ def train_model(config: TrainConfig) -> Path:
     _validate(config)
     run_dir = Path(config.out_dir)
     model_config = make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides)
-    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m)
+    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
     previous = read_run_config(run_dir) if (run_dir / CONFIG_FILE).exists() else None
     if previous is not None:
         if previous["model"]["name"] != config.model:

@@ -1,0 +1,89 @@
+"""Can the demonstrator's command be learnt from the geometry in view, and would that drive?
+
+A regressor (scikit-learn's gradient boosting) is trained on the exact geometry in the camera's
+field of view instead of images: for each of 35 rays across ±34°, how far the robot disc could
+drive straight along it before touching a wall, an obstacle or a walker's strip (up to 6 m). It
+learns the demonstrator's labels from N known-family demonstrations (recording seeds 0..N-1,
+mirrored like the quick profile's training data), is scored on held-out demonstrations
+(explained variance), and then drives, without rendering, the same tuning worlds as
+`scripts/drive_study.py` (seeds from 1,100,000).
+
+If it drives where the nets do not, the labels are learnable from one view and what is missing is
+the nets' reading of the geometry from pixels; if it fails too, the labels themselves are the
+problem.
+
+    .venv/bin/python scripts/view_oracle.py                       # the route demonstrator (default)
+    .venv/bin/python scripts/view_oracle.py --steering free_space --episodes 60 --trials 50
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+
+import numpy as np
+
+SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
+                "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]}}
+CELLS = (("known", "short"), ("known", "full"), ("unknown", "short"), ("unknown", "full"))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steering", default="route", help="the demonstrator's steering (route, free_space, progress)")
+    parser.add_argument("--episodes", type=int, default=60, help="known-family demonstrations to learn from")
+    parser.add_argument("--trials", type=int, default=50, help="closed-loop worlds per cell")
+    parser.add_argument("--seed-start", type=int, default=1_100_000, help="first trial seed (tuning block)")
+    args = parser.parse_args(argv)
+
+    from sklearn.ensemble import HistGradientBoostingRegressor
+    from sklearn.metrics import explained_variance_score
+    from tqdm import tqdm
+
+    from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
+    from fusionnav.sim.failures import classify_failure
+    from fusionnav.sim.record import RecordSettings, drive_demonstrator
+    from fusionnav.sim.robot import RUNNING, SimulatedRobot, time_limit_s
+    from fusionnav.sim.seeds import HEADLINE_SEED_START, TUNING_SEED_START
+    from fusionnav.sim.worlds import generate_world, world_params
+
+    if not TUNING_SEED_START <= args.seed_start <= HEADLINE_SEED_START - args.trials:
+        parser.error(f"trials must stay in the tuning block {TUNING_SEED_START:,}-{HEADLINE_SEED_START - 1:,}")
+    demonstrator = DemonstratorParams(steering=args.steering, noise_probability=0.04)
+    eye = DemonstratorParams(view_half_angle_deg=34.0, view_rays=35, view_range_m=6.0)
+    settings = RecordSettings(family="known", world=world_params("known", SHORT_WORLDS["known"]), demonstrator=demonstrator)
+    rays, labels, episode = [], [], []
+    for seed in tqdm(range(args.episodes), desc="demonstrations", unit="episode"):
+        world = generate_world("known", seed, settings.world)
+        run = drive_demonstrator(world, settings, seed)
+        view = Demonstrator(world, eye, settings.robot)
+        for pose, label in zip(run.poses, run.labels_radps):
+            free = view.free_distances(pose)[1]
+            rays += [free, free[::-1]]  # and its mirror image, label negated
+            labels += [label, -label]
+            episode += [seed, seed]
+    rays, labels, episode = np.array(rays), np.array(labels), np.array(episode)
+    held_out = episode >= int(args.episodes * 0.8)
+    fit = HistGradientBoostingRegressor(max_iter=300, random_state=0).fit(rays[~held_out], labels[~held_out])
+    print(f"{args.steering} labels, {len(labels) // 2} frames: explained variance from the view "
+          f"{explained_variance_score(labels[~held_out], fit.predict(rays[~held_out])):.2f} on training episodes, "
+          f"{explained_variance_score(labels[held_out], fit.predict(rays[held_out])):.2f} on held-out ones")
+    policy = HistGradientBoostingRegressor(max_iter=300, random_state=0).fit(rays, labels)
+    for family, length in CELLS:
+        params = world_params(family, SHORT_WORLDS[family] if length == "short" else None)
+        outcomes = Counter()
+        for seed in range(args.seed_start, args.seed_start + args.trials):
+            world = generate_world(family, seed, params)
+            robot = SimulatedRobot(world, settings.robot, time_limit_s(world, settings.robot))
+            view = Demonstrator(world, eye, settings.robot)
+            while robot.status == RUNNING:
+                robot.step(float(policy.predict(view.free_distances(robot.pose)[1][None])[0]))
+            outcomes[classify_failure(world, robot.status, robot.path_array(), robot.time_s, 0) or "goal"] += 1
+        failures = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()) if k != "goal") or "none"
+        print(f"  drives {family} {length}: {outcomes['goal']}/{args.trials} goals (failures: {failures})", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
