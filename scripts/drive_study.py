@@ -149,30 +149,12 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         sizes["fusion_dims"] = [256]
     config = TrainConfig(model=spec["net"], data_dir=str(data), out_dir=str(run_dir), model_overrides=sizes,
                          input_hw=tuple(spec["input_hw"]), mirror_augment=spec["mirror"], lr=spec["lr"],
-                         modality_dropout=spec["modality_dropout"], depth_encoding=spec["depth_encoding"],
+                         modality_dropout=spec["modality_dropout"], depth_encoding=spec["depth_encoding"], keep_weights=spec["weights"],
                          batch_size=spec["batch_size"], max_epochs=spec["max_epochs"],
                          plateau_patience=spec["plateau"], early_stopping_patience=spec["early_stop"],
                          val_fraction=spec["val_fraction"], seed=spec["train_seed"], num_workers=0, threads=1,
                          progress=False)
-    run = train_model(config)
-    if spec["weights"] == "last":  # drive the last epoch's weights, not the lowest validation loss's
-        _keep_last_epoch(run)
-    return run
-
-
-def _keep_last_epoch(run: Path) -> None:
-    import torch
-
-    from fusionnav.train.checkpoint import WEIGHTS_FILE, save_weights, load_run
-
-    marker = run / "weights-from-last-epoch"
-    if marker.exists():
-        return
-    net = load_run(run)[0]
-    state = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["state_dict"]
-    net.load_state_dict({k.removeprefix("net."): v for k, v in state.items() if k.startswith("net.")})
-    save_weights(net, run / WEIGHTS_FILE)
-    marker.write_text("")
+    return train_model(config)
 
 
 def drive(out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: int) -> dict[int, bool]:

@@ -171,3 +171,22 @@ def test_train_cli_data_in_memory_flag_picks_the_path(toy_data, tmp_path, choice
                  "--no-progress", "--data-in-memory", choice]) == 0
     config = json.loads((run / "config.json").read_text())
     assert config["data"]["in_memory"] is (choice == "on") and config["training"]["in_memory"] == choice
+
+
+def test_keep_last_keeps_the_final_epochs_weights_and_best_the_lowest_validation_loss(toy_data, tmp_path):
+    """The same run twice (same seed, so the same epochs), keeping the best epoch or the last one."""
+    runs = {keep: train_model(tiny_train_config(toy_data, tmp_path / keep, max_epochs=4, in_memory="on",
+                                                early_stopping_patience=99, keep_weights=keep))
+            for keep in ("best", "last")}
+    final = torch.load(runs["last"] / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["state_dict"]
+    final = {k.removeprefix("net."): v.numpy() for k, v in final.items() if k.startswith("net.")}
+    kept = {keep: load_file(run / "model.safetensors") for keep, run in runs.items()}
+    assert all(np.array_equal(kept["last"][k], final[k]) for k in final)
+    config = json.loads((runs["best"] / "config.json").read_text())
+    if config["best_epoch"] < config["epochs_run"]:  # the lowest validation loss came before the end
+        assert any(not np.array_equal(kept["best"][k], final[k]) for k in final)
+
+
+def test_an_unknown_keep_choice_is_refused(toy_data, tmp_path):
+    with pytest.raises(UserError, match="keep_weights"):
+        train_model(tiny_train_config(toy_data, tmp_path / "run", keep_weights="median"))

@@ -14,7 +14,8 @@ def _frames(depth_mm: list[int]) -> tuple[np.ndarray, np.ndarray]:
 
 def test_nearness_makes_near_large_and_no_reading_far():
     color, depth = _frames([0, 300, 1500, 6000, 9000])
-    _, encoded = preprocess(color, depth, 0.001, InputConfig(input_hw=(1, 5), max_depth_m=6.0))
+    config = InputConfig(input_hw=(1, 5), max_depth_m=6.0, depth_encoding="nearness")
+    _, encoded = preprocess(color, depth, 0.001, config)
     np.testing.assert_allclose(encoded[0, 0].numpy(), [0.0, 0.95, 0.75, 0.0, 0.0], atol=1e-6)
 
 
@@ -28,7 +29,8 @@ def test_depth_encoding_is_metres_over_the_maximum():
 def test_runs_saved_before_the_encoding_existed_keep_plain_depth():
     old = InputConfig.from_json({"input_hw": [45, 80], "max_depth_m": 6.0})
     assert old.depth_encoding == "depth"
-    assert InputConfig.from_json(InputConfig().to_json()).depth_encoding == "nearness"
+    nearness = InputConfig(depth_encoding="nearness")
+    assert InputConfig.from_json(nearness.to_json()) == nearness
 
 
 def test_an_unknown_encoding_is_refused():

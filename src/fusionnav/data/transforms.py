@@ -4,11 +4,11 @@ Color: (H, W, 3) uint8 RGB -> (3, h, w) float in [0, 1], area-resized.
 Depth: (H, W) uint16 in sensor units -> (1, h, w) float in [0, 1], nearest-resized so that invalid
 pixels (0) stay 0 rather than smearing into their neighbours. Two encodings (`depth_encoding`):
 
-- "nearness" (the default for new runs): 1 - metres / max_depth_m for a reading, 0 for none. Near
-  things are large, and "no reading" (beyond the sensor's range, or a hole beside an edge) reads
-  like "far away", which is what it almost always means.
-- "depth": metres / max_depth_m, 0 for none, so that no reading looks like a wall at the lens
-  (the encoding of runs made before `depth_encoding` existed).
+- "depth" (the default, and the encoding of runs made before `depth_encoding` existed):
+  metres / max_depth_m, 0 for none, so that no reading looks like a wall at the lens.
+- "nearness": 1 - metres / max_depth_m for a reading, 0 for none. Near things are large, and
+  "no reading" (beyond the sensor's range, or a hole beside an edge) reads like "far away", which
+  is what it almost always means. (In the quick lever study it drove within noise of "depth".)
 Modality masking zeroes one input after preprocessing, as the paper does for sensor failure.
 """
 
@@ -37,7 +37,7 @@ class InputConfig:
 
     input_hw: tuple[int, int] = (90, 160)
     max_depth_m: float = 6.0  # depth beyond this is clipped
-    depth_encoding: str = "nearness"  # see the module docstring
+    depth_encoding: str = "depth"  # see the module docstring
 
     def __post_init__(self):
         check_depth_encoding(self.depth_encoding)
@@ -48,7 +48,7 @@ class InputConfig:
     @classmethod
     def from_json(cls, raw: dict) -> InputConfig:
         return cls(input_hw=tuple(raw["input_hw"]), max_depth_m=float(raw["max_depth_m"]),
-                   depth_encoding=raw.get("depth_encoding", "depth"))  # runs from before the field: "depth"
+                   depth_encoding=raw.get("depth_encoding", "depth"))  # runs from before the field
 
 
 def check_depth_encoding(encoding: str) -> str:

@@ -13,6 +13,7 @@ from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
 from fusionnav.sim.worlds import check_family
+from fusionnav.train.config import KEEP_WEIGHTS_CHOICES
 from fusionnav.train.config import MODEL_NAMES as NETS
 
 
@@ -40,6 +41,7 @@ class TrainSettings:
     lr_search_epochs: int = 5
     plateau_patience: int = 3
     early_stopping_patience: int = 5
+    keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
     workers: int = 1  # loader processes
@@ -103,6 +105,9 @@ class Profile:
         self.trials.validate()
         if self.record.episodes < 3:
             raise UserError(f"record.episodes must be >= 3 (a train/val/test split by episode), got {self.record.episodes}")
+        if self.train.keep_weights not in KEEP_WEIGHTS_CHOICES:
+            raise UserError(f"train.keep_weights must be one of {', '.join(KEEP_WEIGHTS_CHOICES)}, "
+                            f"got {self.train.keep_weights!r}")
         if self.dagger.net not in NETS:
             raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {self.dagger.net!r}")
         if self.dagger.rounds < 0 or (self.dagger.rounds and (self.dagger.episodes_per_round < 1 or self.dagger.trials < 1)):

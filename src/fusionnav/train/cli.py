@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fusionnav.train.config import IN_MEMORY_CHOICES, MODEL_NAMES, PAPER_LR_GRID, TrainConfig
+from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, MODEL_NAMES, PAPER_LR_GRID, TrainConfig
 
 DEFAULTS = TrainConfig()
 
@@ -45,8 +45,8 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
     parser.add_argument("--max-depth-m", type=float, default=DEFAULTS.max_depth_m,
                         help="depth clipped here and scaled to [0, 1]")
     parser.add_argument("--depth-encoding", choices=("nearness", "depth"), default=DEFAULTS.depth_encoding,
-                        help="depth input: 'nearness' = 1 - depth / max, no reading = 0 = far (default); "
-                             "'depth' = depth / max, no reading = 0 (runs from before this option)")
+                        help="depth input: 'depth' = depth / max, no reading = 0 (default); "
+                             "'nearness' = 1 - depth / max, no reading = 0, so that it reads as far away")
     parser.add_argument("--model-config", type=model_sizes, default={}, metavar="JSON",
                         help='override net sizes, e.g. \'{"trunk_channels": [8, 16, 32, 32], "embed_dim": 128}\'')
     parser.add_argument("--batch-size", type=int, default=DEFAULTS.batch_size)
@@ -55,6 +55,10 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
                         help="ReduceLROnPlateau factor on validation loss")
     parser.add_argument("--plateau-patience", type=int, default=DEFAULTS.plateau_patience)
     parser.add_argument("--early-stopping-patience", type=int, default=DEFAULTS.early_stopping_patience)
+    parser.add_argument("--keep", dest="keep_weights", choices=list(KEEP_WEIGHTS_CHOICES), default=DEFAULTS.keep_weights,
+                        help="which weights the run keeps: 'best' = the epoch with the lowest validation loss (the "
+                             "paper's; default), 'last' = the final epoch (a small validation split is a noisy "
+                             "guide to closed-loop driving)")
     parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay)
     parser.add_argument("--lr-grid", type=float, nargs="+", default=PAPER_LR_GRID, help="rates the grid search tries")
     parser.add_argument("--lr-search-epochs", type=int, default=DEFAULTS.lr_search_epochs)
@@ -83,6 +87,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         lr=getattr(args, "lr", DEFAULTS.lr), lr_grid=tuple(args.lr_grid), lr_search_epochs=args.lr_search_epochs,
         batch_size=args.batch_size, max_epochs=args.epochs, plateau_factor=args.plateau_factor,
         plateau_patience=args.plateau_patience, early_stopping_patience=args.early_stopping_patience,
+        keep_weights=args.keep_weights,
         weight_decay=args.weight_decay, seed=args.seed, split_seed=args.split_seed,
         val_fraction=args.val_fraction, test_fraction=args.test_fraction, num_workers=args.workers,
         in_memory=args.data_in_memory, threads=args.threads,
@@ -105,7 +110,7 @@ def register(subparsers, formatter_class) -> None:
         "train", formatter_class=formatter_class, help="train one net (MSE, Adam, plateau schedule, early stop)",
         description="Train by imitation on a dataset split by episode. The learning rate drops by --plateau-factor "
                     "after --plateau-patience epochs without validation improvement; training stops after "
-                    "--early-stopping-patience. The best weights go to RUN/model.safetensors with RUN/config.json, "
+                    "--early-stopping-patience. The best weights (or with --keep last, the final epoch's) go to RUN/model.safetensors with RUN/config.json, "
                     "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out to resume an interrupted run.")
     train.add_argument("--out", required=True, help="run directory")
     train.add_argument("--lr", type=_learning_rate, default=DEFAULTS.lr,

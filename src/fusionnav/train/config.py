@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 MODEL_NAMES = ("netemb", "netconemb", "netgated")  # the registry in fusionnav.models, in table order
 PAPER_LR_GRID = (1e-6, 3e-6, 3e-5, 1e-4, 3e-4)
 IN_MEMORY_CHOICES = ("auto", "on", "off")
+KEEP_WEIGHTS_CHOICES = ("best", "last")
 
 
 @dataclass
@@ -19,7 +20,7 @@ class TrainConfig:
     model_overrides: dict = field(default_factory=dict)  # e.g. {"trunk_channels": [8, 16, 32, 32]}
     input_hw: tuple[int, int] = (90, 160)
     max_depth_m: float = 6.0
-    depth_encoding: str = "nearness"  # "nearness" (1 - depth / max, no reading = 0) or "depth"; see data.transforms
+    depth_encoding: str = "depth"  # "depth" (depth / max, no reading = 0) or "nearness" (1 - depth / max); see data.transforms
     modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
     mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)
@@ -31,6 +32,7 @@ class TrainConfig:
     plateau_factor: float = 0.2
     plateau_patience: int = 3
     early_stopping_patience: int = 5
+    keep_weights: str = "best"  # "best": the epoch with the lowest validation loss (the paper); "last": the final epoch
     weight_decay: float = 0.0
     seed: int = 0
     split_seed: int = 0

@@ -22,17 +22,19 @@ from fusionnav.data.transforms import InputConfig, check_modality
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, count_trainable_parameters, make_config
 from fusionnav.train.checkpoint import CONFIG_FILE, WEIGHTS_FILE, read_run_config, save_weights, write_json_atomic
-from fusionnav.train.config import TrainConfig
+from fusionnav.train.config import KEEP_WEIGHTS_CHOICES, TrainConfig
 from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
 from fusionnav.train.loop import ImitationModule, holds_in_memory, make_loader, make_trainer, torch_threads
 from fusionnav.train.lr_search import run_lr_search
 
 
 class RunRecorder(Callback):
-    """After each epoch: append the loss curve, and save the weights when validation improves."""
+    """After each epoch: append the loss curve, and save the weights when validation improves
+    (keep="best") or every epoch (keep="last")."""
 
-    def __init__(self, run_dir: Path):
+    def __init__(self, run_dir: Path, keep: str = "best"):
         self.run_dir = run_dir
+        self.keep = keep
         self.history: list[dict] = []
         self.best_val_loss = float("inf")
         self.best_epoch = -1
@@ -44,8 +46,10 @@ class RunRecorder(Callback):
         row = {"epoch": trainer.current_epoch + 1, "train_loss": float(metrics["train_loss"]),
                "val_loss": float(metrics["val_loss"]), "lr": trainer.optimizers[0].param_groups[0]["lr"]}
         self.history = [r for r in self.history if r["epoch"] < row["epoch"]] + [row]
-        if row["val_loss"] < self.best_val_loss:
+        improved = row["val_loss"] < self.best_val_loss
+        if improved:
             self.best_val_loss, self.best_epoch = row["val_loss"], row["epoch"]
+        if improved or self.keep == "last":
             save_weights(module.net, self.run_dir / WEIGHTS_FILE)
         write_loss_curve_csv(self.history, self.run_dir / "loss_curve.csv")
 
@@ -67,6 +71,8 @@ def _validate(config: TrainConfig) -> None:
         raise UserError("batch size and epochs must be at least 1")
     if not (isinstance(config.lr, str) and config.lr == "auto") and not (isinstance(config.lr, float) and config.lr > 0):
         raise UserError(f"learning rate must be a positive number or 'auto', got {config.lr!r}")
+    if config.keep_weights not in KEEP_WEIGHTS_CHOICES:
+        raise UserError(f"keep_weights must be one of {', '.join(KEEP_WEIGHTS_CHOICES)}, got {config.keep_weights!r}")
 
 
 def _datasets(config: TrainConfig, split: dict, input_config: InputConfig):
@@ -118,7 +124,7 @@ def train_model(config: TrainConfig) -> Path:
     }
     write_json_atomic(run_dir / CONFIG_FILE, run_config)
     module = ImitationModule(net, float(lr), config.weight_decay, config.plateau_factor, config.plateau_patience)
-    recorder = RunRecorder(run_dir)
+    recorder = RunRecorder(run_dir, config.keep_weights)
     stopper = EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stopping_patience)
     # the one "top" checkpoint without a monitor is the latest, written after every epoch (save_last
     # with save_top_k=0 would write it only when training ends, and a killed run would start over)
