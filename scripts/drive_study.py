@@ -60,6 +60,7 @@ ARMS = {
     "along": dict(demo=dict(steering="along", steer_gain=3.0, field_power=2.0, view_half_angle_deg=34.0, view_range_m=3.0)),
     "ep150": dict(episodes=150, max_epochs=12, early_stop=4, plateau=2, depth_encoding="nearness"),
     "fit60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
+    "fit150": dict(episodes=150, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
