@@ -47,10 +47,15 @@ class FrameDataset(Dataset):
     sample has one modality (chosen at random) zeroed, for robustness to a failed sensor;
     `mirror_probability` is the probability that a sample is mirrored left-right with its angular
     velocity negated (a left turn past a mirrored obstacle is the right turn past the original).
+
+    With `view_rays`, each sample also holds its frame's view rays (R,) as a fraction of their
+    range (an auxiliary training target, `fusionnav.data.episodes`), reversed when mirrored;
+    every episode must then have them, with the same rays.
     """
 
     def __init__(self, root: str | Path, episode_names: list[str], input_config: InputConfig,
-                 modality: str = "fused", modality_dropout: float = 0.0, mirror_probability: float = 0.0):
+                 modality: str = "fused", modality_dropout: float = 0.0, mirror_probability: float = 0.0,
+                 view_rays: bool = False):
         self.root = Path(root)
         self.episode_names = list(episode_names)
         self.input_config = input_config
@@ -69,6 +74,7 @@ class FrameDataset(Dataset):
         self._episode_index = np.repeat(np.arange(len(episodes)), lengths)
         self._frame_index = np.concatenate([np.arange(n) for n in lengths])
         self.angular_velocity_radps = np.concatenate([e.angular_velocity_radps for e in episodes]).astype(np.float32)
+        self.view_rays = _view_ray_fractions(episodes) if view_rays else None  # (N, R) float32 in [0, 1]
         self._episodes: list[Episode] | None = None  # opened lazily in each worker process
 
     def _open(self) -> list[Episode]:
@@ -108,9 +114,24 @@ class FrameDataset(Dataset):
         angular_velocity = torch.tensor(self.angular_velocity_radps[index])
         if self.modality_dropout and torch.rand(()) < self.modality_dropout:
             color_t, depth_t = apply_modality(color_t, depth_t, "color" if torch.rand(()) < 0.5 else "depth")
+        rays = torch.from_numpy(self.view_rays[index]) if self.view_rays is not None else None
         if self.mirror_probability and torch.rand(()) < self.mirror_probability:
             color_t, depth_t, angular_velocity = color_t.flip(-1), depth_t.flip(-1), -angular_velocity
-        return color_t, depth_t, angular_velocity
+            rays = rays.flip(-1) if rays is not None else None
+        return (color_t, depth_t, angular_velocity) if rays is None else (color_t, depth_t, angular_velocity, rays)
+
+
+def _view_ray_fractions(episodes: list[Episode]) -> np.ndarray:
+    """Every frame's view rays as a fraction of their range, (N, R) float32; all episodes must share one ray set."""
+    lacking = [e.name for e in episodes if e.view_rays_m is None]
+    if lacking:
+        raise DatasetError(f"{len(lacking)} episode(s) have no view rays (e.g. {lacking[0]}): the view-ray target needs "
+                           "episodes recorded in the simulator by this version ('fusionnav sim record')")
+    ray_sets = {tuple(sorted(e.meta.view_rays.items())) for e in episodes}
+    if len(ray_sets) > 1:
+        raise DatasetError(f"the episodes hold different view rays ({sorted(ray_sets)}); record them with one version")
+    range_m = episodes[0].meta.view_rays["range_m"]
+    return np.concatenate([np.asarray(e.view_rays_m, dtype=np.float32) / range_m for e in episodes])
 
 
 def load_split(root: str | Path, seed: int = 0, val_fraction: float = 0.15,

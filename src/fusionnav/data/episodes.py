@@ -10,6 +10,8 @@ A dataset directory looks like::
           color.u8                  # raw frames appended back to back, (H, W, 3) uint8 RGB
           depth.u16                 # raw frames appended back to back, (H, W) uint16, little endian
           frames.csv                # one committed row per frame: timestamp, angular, linear velocity
+          view_rays.f32             # optional (simulator): per frame, the free distance along each
+                                    # ray in view, float32 metres (meta.json's view_rays says which rays)
 
 Why raw append-only files: a frame is written as two appends plus one CSV row, flushed at once,
 so a recording killed at any moment keeps every frame whose row reached the disk (the row is
@@ -71,6 +73,9 @@ class EpisodeMeta:
     depth_scale_m: float = 0.001  # metres per depth unit (the D415 reports millimetres)
     intrinsics: CameraIntrinsics | None = None
     extra: dict = field(default_factory=dict)  # source-specific: world seed, bag path, ...
+    # simulator only: {"count": R, "half_angle_deg": a, "range_m": r}, R rays evenly across ±a deg of
+    # the heading (right to left), each holding how far the robot could drive along it (<= r m)
+    view_rays: dict | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -87,7 +92,17 @@ class EpisodeMeta:
             depth_scale_m=float(raw.get("depth_scale_m", 0.001)),
             intrinsics=CameraIntrinsics(**intr) if intr else None,
             extra=dict(raw.get("extra", {})),
+            view_rays=_view_rays(raw.get("view_rays")),
         )
+
+
+def _view_rays(raw) -> dict | None:
+    if raw is None:
+        return None
+    count, half_angle_deg, range_m = int(raw["count"]), float(raw["half_angle_deg"]), float(raw["range_m"])
+    if count < 1 or not (0 < half_angle_deg < 90) or not (math.isfinite(range_m) and range_m > 0):
+        raise ValueError(f"view_rays {raw} needs count >= 1, 0 < half_angle_deg < 90, range_m > 0")
+    return {"count": count, "half_angle_deg": half_angle_deg, "range_m": range_m}
 
 
 def _write_json_atomic(path: Path, payload: dict) -> None:
@@ -143,6 +158,8 @@ class EpisodeWriter:
         _write_json_atomic(self.path / "meta.json", meta.to_json())
         self._color = open(self.path / "color.u8", "ab", buffering=0)
         self._depth = open(self.path / "depth.u16", "ab", buffering=0)
+        self._ray_count = meta.view_rays["count"] if meta.view_rays else 0
+        self._rays = open(self.path / "view_rays.f32", "ab", buffering=0) if self._ray_count else None
         self._frames = open(self.path / "frames.csv", "a", newline="")
         self._frames.write(",".join(FRAMES_HEADER) + "\n")
         self._frames.flush()
@@ -150,8 +167,8 @@ class EpisodeWriter:
         self.num_frames = 0
 
     def append(self, color: np.ndarray, depth: np.ndarray, angular_velocity_radps: float,
-               linear_velocity_mps: float, timestamp_s: float) -> None:
-        """Write one synchronized frame and its command label."""
+               linear_velocity_mps: float, timestamp_s: float, view_rays_m: np.ndarray | None = None) -> None:
+        """Write one synchronized frame and its command label (and, when the episode has them, its view rays)."""
         if color.shape != self._color_shape or color.dtype != np.uint8:
             raise DatasetError(f"color frame is {color.shape} {color.dtype}; this episode takes {self._color_shape} uint8")
         if depth.shape != self._depth_shape or depth.dtype != np.uint16:
@@ -159,17 +176,28 @@ class EpisodeWriter:
         values = (float(timestamp_s), float(angular_velocity_radps), float(linear_velocity_mps))
         if not all(math.isfinite(v) for v in values):
             raise DatasetError(f"frame {self.num_frames} has a non-finite label {values}")
+        if self._rays is not None:
+            rays = np.asarray(view_rays_m, dtype="<f4") if view_rays_m is not None else None
+            if rays is None or rays.shape != (self._ray_count,) or not np.isfinite(rays).all():
+                raise DatasetError(f"frame {self.num_frames} needs {self._ray_count} finite view-ray distances")
+        elif view_rays_m is not None:
+            raise DatasetError("this episode's meta.json declares no view_rays; its frames take none")
         self._color.write(np.ascontiguousarray(color).tobytes())
         self._depth.write(np.ascontiguousarray(depth, dtype="<u2").tobytes())
+        if self._rays is not None:
+            self._rays.write(rays.tobytes())
         self._frames.write(f"{values[0]:.6f},{values[1]:.9g},{values[2]:.9g}\n")
         self._frames.flush()
         self.num_frames += 1
         if self._fsync_every and self.num_frames % self._fsync_every == 0:
-            for handle in (self._color, self._depth, self._frames):
+            for handle in self._handles():
                 os.fsync(handle.fileno())
 
+    def _handles(self) -> list:
+        return [h for h in (self._color, self._depth, self._rays, self._frames) if h is not None]
+
     def close(self) -> None:
-        for handle in (self._color, self._depth, self._frames):
+        for handle in self._handles():
             if not handle.closed:
                 handle.flush()
                 os.fsync(handle.fileno())
@@ -183,7 +211,8 @@ class EpisodeWriter:
 
 
 class Episode:
-    """A checked, memory-mapped episode. `color[i]` is (H, W, 3) uint8, `depth[i]` (H, W) uint16."""
+    """A checked, memory-mapped episode. `color[i]` is (H, W, 3) uint8, `depth[i]` (H, W) uint16;
+    `view_rays_m[i]` (R,) float32 metres where the episode has view rays, else `view_rays_m` is None."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -193,7 +222,7 @@ class Episode:
             raise DatasetError(f"episode {self.path}: meta.json is missing")
         try:
             self.meta = EpisodeMeta.from_json(json.loads(meta_path.read_text()))
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
             raise DatasetError(f"episode {self.path}: meta.json is invalid ({err})") from None
         labels = self._read_labels()
         self.timestamps_s = labels[:, 0]
@@ -202,6 +231,8 @@ class Episode:
         n = len(labels)
         self.color = self._map("color.u8", np.uint8, tuple(self.meta.color_shape), n)
         self.depth = self._map("depth.u16", np.dtype("<u2"), tuple(self.meta.depth_shape), n)
+        rays = self.meta.view_rays
+        self.view_rays_m = self._map("view_rays.f32", np.dtype("<f4"), (rays["count"],), n) if rays else None
 
     def __len__(self) -> int:
         return len(self.angular_velocity_radps)

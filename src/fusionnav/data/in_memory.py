@@ -103,14 +103,17 @@ class EpochBatches(Sampler[BatchPlan]):
 
 
 class PreprocessedFrames(Dataset):
-    """Preprocessed frames in memory: color (N, 3, h, w), depth (N, 1, h, w), angular velocity (N,) rad/s.
+    """Preprocessed frames in memory: color (N, 3, h, w), depth (N, 1, h, w), angular velocity (N,) rad/s,
+    and, when the dataset has them, view rays (N, R) as fractions of their range.
 
     Indexed by a BatchPlan, it returns the whole augmented batch, as a DataLoader collates it from
     FrameDataset samples; indexed by an int, one unaugmented sample.
     """
 
-    def __init__(self, color: torch.Tensor, depth: torch.Tensor, angular_velocity_radps: torch.Tensor):
+    def __init__(self, color: torch.Tensor, depth: torch.Tensor, angular_velocity_radps: torch.Tensor,
+                 view_rays: torch.Tensor | None = None):
         self.color, self.depth, self.angular_velocity_radps = color, depth, angular_velocity_radps
+        self.view_rays = view_rays
 
     @classmethod
     def from_dataset(cls, dataset: FrameDataset, progress: bool = False) -> PreprocessedFrames:
@@ -128,14 +131,17 @@ class PreprocessedFrames(Dataset):
                                                                   dataset.input_config, dataset.modality)
                 bar.update(stop - start)
                 start = stop
-        return cls(color, depth, torch.from_numpy(dataset.angular_velocity_radps.copy()))
+        rays = torch.from_numpy(dataset.view_rays.copy()) if dataset.view_rays is not None else None
+        return cls(color, depth, torch.from_numpy(dataset.angular_velocity_radps.copy()), rays)
 
     def __len__(self) -> int:
         return len(self.angular_velocity_radps)
 
     def __getitem__(self, plan: BatchPlan | int):
+        rays = self.view_rays
         if not isinstance(plan, BatchPlan):
-            return self.color[plan], self.depth[plan], self.angular_velocity_radps[plan]
+            sample = self.color[plan], self.depth[plan], self.angular_velocity_radps[plan]
+            return sample if rays is None else (*sample, rays[plan])
         color, depth, angular_velocity = (t.index_select(0, plan.indices)  # copies, safe to edit in place
                                           for t in (self.color, self.depth, self.angular_velocity_radps))
         color.index_fill_(0, plan.zero_color.nonzero().squeeze(1), 0.0)
@@ -143,4 +149,9 @@ class PreprocessedFrames(Dataset):
         mirrored = plan.mirrored.nonzero().squeeze(1)
         for images in (color, depth):
             images.index_copy_(0, mirrored, images.index_select(0, mirrored).flip(-1))
-        return color, depth, torch.where(plan.mirrored, -angular_velocity, angular_velocity)
+        angular_velocity = torch.where(plan.mirrored, -angular_velocity, angular_velocity)
+        if rays is None:
+            return color, depth, angular_velocity
+        rays = rays.index_select(0, plan.indices)
+        rays.index_copy_(0, mirrored, rays.index_select(0, mirrored).flip(-1))
+        return color, depth, angular_velocity, rays

@@ -102,8 +102,13 @@ class FusionNet(nn.Module):
 
     def forward(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """color (B, 3, H, W), depth (B, 1, H, W) -> angular velocity (B,) in rad/s."""
+        return self.head[-1](self.last_hidden(color, depth)).squeeze(-1)
+
+    def last_hidden(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """The activations that the 1-unit output layer reads, (B, head_dims[-1]) (an auxiliary
+        target can be trained on them; `fusionnav.train.loop`)."""
         fused = self.fuse(self.color_trunk(color), self.depth_trunk(depth))
-        return self.head(fused).squeeze(-1)
+        return self.head[:-1](fused)
 
 
 class NetEmb(FusionNet):

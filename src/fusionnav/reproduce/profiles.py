@@ -7,6 +7,7 @@ Every value can be overridden from the command line with `--set SECTION.FIELD=VA
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from fusionnav.errors import UserError
@@ -42,6 +43,7 @@ class TrainSettings:
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)
+    view_ray_weight: float = 0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
     workers: int = 1  # loader processes
@@ -108,6 +110,8 @@ class Profile:
         if self.train.keep_weights not in KEEP_WEIGHTS_CHOICES:
             raise UserError(f"train.keep_weights must be one of {', '.join(KEEP_WEIGHTS_CHOICES)}, "
                             f"got {self.train.keep_weights!r}")
+        if not (math.isfinite(self.train.view_ray_weight) and self.train.view_ray_weight >= 0):
+            raise UserError(f"train.view_ray_weight must be a finite number >= 0, got {self.train.view_ray_weight}")
         if self.dagger.net not in NETS:
             raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {self.dagger.net!r}")
         if self.dagger.rounds < 0 or (self.dagger.rounds and (self.dagger.episodes_per_round < 1 or self.dagger.trials < 1)):

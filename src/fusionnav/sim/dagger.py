@@ -33,7 +33,7 @@ from fusionnav.data.episodes import EpisodeMeta, EpisodeWriter, init_dataset
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
-from fusionnav.sim.record import _is_complete
+from fusionnav.sim.record import VIEW_RAYS, _is_complete, view_ray_eye
 from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.seeds import DAGGER_SEED_START, check_recording_seeds
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
@@ -96,7 +96,9 @@ def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int 
             color_shape=(camera.height, camera.width, 3), depth_shape=(camera.height, camera.width),
             depth_scale_m=DEPTH_SCALE_M, intrinsics=camera.intrinsics(),
             extra={"world_seed": seed, "family": family, "world": w.summary(), "control_hz": robot.control_hz,
-                   "settings": settings, "fusionnav_version": __version__})
+                   "settings": settings, "fusionnav_version": __version__},
+            view_rays=dict(VIEW_RAYS))
+        eye = view_ray_eye(w, robot)
         policy_steps, disagreement = 0, []
         with SceneRenderer(w, camera) as renderer, EpisodeWriter(root, name, meta) as writer:
             while sim.status == RUNNING:
@@ -107,7 +109,8 @@ def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int 
                 if not math.isfinite(command):
                     command = 0.0
                 disagreement.append(abs(command - label))
-                writer.append(color, depth, label, robot.linear_velocity_mps, sim.time_s)
+                writer.append(color, depth, label, robot.linear_velocity_mps, sim.time_s,
+                              eye.free_distances(sim.pose)[1])
                 if mix.random() < beta:
                     command = label
                 else:

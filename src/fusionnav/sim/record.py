@@ -61,6 +61,18 @@ class RecordSettings:
                 "demonstrator": self.demonstrator.to_json()}
 
 
+# the view rays stored with every recorded frame: across the camera's horizontal field of view (±34°),
+# how far the robot disc could drive straight along each before it touches something, up to 6 m
+VIEW_RAYS = {"count": 35, "half_angle_deg": 34.0, "range_m": 6.0}
+
+
+def view_ray_eye(world, robot: RobotParams) -> Demonstrator:
+    """A demonstrator used only for its `free_distances(pose)` along the VIEW_RAYS."""
+    params = DemonstratorParams(view_half_angle_deg=VIEW_RAYS["half_angle_deg"], view_rays=VIEW_RAYS["count"],
+                                view_range_m=VIEW_RAYS["range_m"])
+    return Demonstrator(world, params, robot)
+
+
 def episode_name(family: str, seed: int) -> str:
     return f"{family}-s{seed:06d}"
 
@@ -136,14 +148,16 @@ def record_episode(dataset_root: str | Path, seed: int, settings: RecordSettings
                "world": world.summary(), "frames": len(run.poses), "outcome": run.outcome,
                "perturbed_fraction": round(run.perturbed_fraction, 4),
                "control_hz": settings.robot.control_hz, "settings": settings_json,
-               "fusionnav_version": __version__})
+               "fusionnav_version": __version__},
+        view_rays=dict(VIEW_RAYS))
     sensor = SensorModel(settings.sensor, cam.width, cam.height,
                          np.random.default_rng([seed, FAMILIES.index(settings.family), 1]))
     v = settings.robot.linear_velocity_mps
+    eye = view_ray_eye(world, settings.robot)
     with SceneRenderer(world, cam) as renderer, EpisodeWriter(dataset_root, name, meta) as writer:
         for pose, t, label in zip(run.poses, run.times_s, run.labels_radps):
             rgb, depth_m = renderer.render(pose, t)
-            writer.append(sensor.color(rgb), sensor.depth(depth_m), label, v, t)
+            writer.append(sensor.color(rgb), sensor.depth(depth_m), label, v, t, eye.free_distances(pose)[1])
     return {"name": name, "seed": seed, "frames": len(run.poses), "outcome": run.outcome,
             "seconds": time.perf_counter() - started}
 

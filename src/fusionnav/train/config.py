@@ -32,6 +32,7 @@ class TrainConfig:
     plateau_factor: float = 0.2
     plateau_patience: int = 3
     early_stopping_patience: int = 5
+    view_ray_weight: float = 0.0  # > 0: also predict the view rays from the last hidden layer (beyond the paper; sim data)
     keep_weights: str = "best"  # "best": the epoch with the lowest validation loss (the paper); "last": the final epoch
     weight_decay: float = 0.0
     seed: int = 0

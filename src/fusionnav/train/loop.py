@@ -20,32 +20,57 @@ from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
 from torch.utils.data import DataLoader
 
 from fusionnav.data.dataset import FrameDataset
+from fusionnav.data.transforms import InputConfig
 from fusionnav.data.in_memory import EpochBatches, PreprocessedFrames, fits_in_memory, preprocessed_nbytes
 from fusionnav.errors import UserError
 from fusionnav.train.config import IN_MEMORY_CHOICES, TrainConfig
 
 
 class ImitationModule(L.LightningModule):
-    """The net plus its loss and optimizer; nothing else."""
+    """The net plus its loss and optimizer; nothing else.
+
+    The loss is the MSE on angular velocity. With `view_ray_weight` > 0 a linear layer on the net's
+    last hidden activations also predicts the frame's view rays (the free distance along each of
+    `view_ray_count` rays in view, as a fraction of its range), and `view_ray_weight` times that MSE
+    is added: the features the command is read from must then hold the geometry in view. The layer
+    is used only in training; the saved weights are the net's. `train_loss` and `val_loss` stay the
+    command's MSE (what the grid search, the LR schedule and early stopping compare); the rays' MSE
+    is logged as `train_ray_loss` and `val_ray_loss`.
+    """
 
     def __init__(self, net: torch.nn.Module, lr: float, weight_decay: float = 0.0,
-                 plateau_factor: float = 0.2, plateau_patience: int = 3):
+                 plateau_factor: float = 0.2, plateau_patience: int = 3,
+                 view_ray_weight: float = 0.0, view_ray_count: int = 0):
         super().__init__()
         self.net = net
         self.lr, self.weight_decay = lr, weight_decay
         self.plateau_factor, self.plateau_patience = plateau_factor, plateau_patience
+        self.view_ray_weight = view_ray_weight
+        self.view_ray_head = (torch.nn.Linear(net.head[-1].in_features, view_ray_count)
+                              if view_ray_weight > 0 else None)
 
-    def _loss(self, batch) -> torch.Tensor:
-        color, depth, angular_velocity = batch
-        return F.mse_loss(self.net(color, depth), angular_velocity)
+    def _losses(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(command MSE, view-ray MSE or None) of one batch."""
+        color, depth, angular_velocity = batch[:3]
+        if self.view_ray_head is None:
+            return F.mse_loss(self.net(color, depth), angular_velocity), None
+        hidden = self.net.last_hidden(color, depth)
+        command_loss = F.mse_loss(self.net.head[-1](hidden).squeeze(-1), angular_velocity)
+        return command_loss, F.mse_loss(self.view_ray_head(hidden), batch[3])
 
     def training_step(self, batch, batch_idx):
-        loss = self._loss(batch)
-        self.log("train_loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
-        return loss
+        command_loss, ray_loss = self._losses(batch)
+        self.log("train_loss", command_loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+        if ray_loss is None:
+            return command_loss
+        self.log("train_ray_loss", ray_loss, on_step=False, on_epoch=True, batch_size=len(batch[2]))
+        return command_loss + self.view_ray_weight * ray_loss
 
     def validation_step(self, batch, batch_idx):
-        self.log("val_loss", self._loss(batch), on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+        command_loss, ray_loss = self._losses(batch)
+        self.log("val_loss", command_loss, on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+        if ray_loss is not None:
+            self.log("val_ray_loss", ray_loss, on_epoch=True, batch_size=len(batch[2]))
 
     def configure_optimizers(self):
         optimizer = torch.optim.Adam(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
@@ -54,6 +79,25 @@ class ImitationModule(L.LightningModule):
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, mode="min", factor=self.plateau_factor, patience=self.plateau_patience)
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val_loss"}}
+
+
+def training_datasets(config: TrainConfig, split: dict, input_config: InputConfig) -> tuple[FrameDataset, FrameDataset]:
+    """The training split (with the config's augmentation) and the validation split (without).
+    Both hold the view rays when the config trains on them."""
+    view_rays = config.view_ray_weight > 0
+    train = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
+                         config.mirror_augment, view_rays)
+    val = FrameDataset(config.data_dir, split["val"], input_config, config.modality, view_rays=view_rays)
+    return train, val
+
+
+def imitation_module(net, config: TrainConfig, lr: float, train_set: FrameDataset,
+                     plateau_patience: int | None = None) -> ImitationModule:
+    """The Lightning module for `net` with the config's loss and optimizer settings."""
+    rays = train_set.view_rays
+    return ImitationModule(net, float(lr), config.weight_decay, config.plateau_factor,
+                           config.plateau_patience if plateau_patience is None else plateau_patience,
+                           config.view_ray_weight, rays.shape[1] if rays is not None else 0)
 
 
 def quiet_lightning() -> None:

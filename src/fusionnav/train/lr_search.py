@@ -14,14 +14,15 @@ from pathlib import Path
 
 import lightning as L
 
-from fusionnav.data.dataset import FrameDataset, load_split
+from fusionnav.data.dataset import load_split
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, make_config
 from fusionnav.parallel import run_side_by_side
 from fusionnav.train.checkpoint import write_json_atomic
 from fusionnav.train.config import TrainConfig
-from fusionnav.train.loop import ImitationModule, holds_in_memory, make_loader, make_trainer, torch_threads
+from fusionnav.train.loop import (holds_in_memory, imitation_module, make_loader, make_trainer, torch_threads,
+                                  training_datasets)
 
 
 @dataclass
@@ -68,11 +69,10 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     print(f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
           f"{config.lr_search_epochs} epochs", flush=True)
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
-    train_set = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
-                             config.mirror_augment)
+    train_set = training_datasets(config, split, input_config)[0]
     L.seed_everything(config.seed, verbose=False)
     net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides))
-    module = ImitationModule(net, lr, config.weight_decay, plateau_patience=-1)
+    module = imitation_module(net, config, lr, train_set, plateau_patience=-1)
     trainer = make_trainer(config, config.lr_search_epochs, [], out_dir)
     with torch_threads(config.threads):
         trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed,

@@ -9,6 +9,7 @@ preprocessed once and trained from RAM (`TrainConfig.in_memory`, `fusionnav.trai
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import asdict
@@ -17,14 +18,15 @@ from pathlib import Path
 import lightning as L
 from lightning.pytorch.callbacks import Callback, EarlyStopping, ModelCheckpoint
 
-from fusionnav.data.dataset import FrameDataset, load_split
+from fusionnav.data.dataset import load_split
 from fusionnav.data.transforms import InputConfig, check_modality
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, count_trainable_parameters, make_config
 from fusionnav.train.checkpoint import CONFIG_FILE, WEIGHTS_FILE, read_run_config, save_weights, write_json_atomic
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES, TrainConfig
 from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
-from fusionnav.train.loop import ImitationModule, holds_in_memory, make_loader, make_trainer, torch_threads
+from fusionnav.train.loop import (holds_in_memory, imitation_module, make_loader, make_trainer, torch_threads,
+                                  training_datasets)
 from fusionnav.train.lr_search import run_lr_search
 
 
@@ -71,15 +73,10 @@ def _validate(config: TrainConfig) -> None:
         raise UserError("batch size and epochs must be at least 1")
     if not (isinstance(config.lr, str) and config.lr == "auto") and not (isinstance(config.lr, float) and config.lr > 0):
         raise UserError(f"learning rate must be a positive number or 'auto', got {config.lr!r}")
+    if not (math.isfinite(config.view_ray_weight) and config.view_ray_weight >= 0):
+        raise UserError(f"--view-ray-weight must be a finite number >= 0, got {config.view_ray_weight}")
     if config.keep_weights not in KEEP_WEIGHTS_CHOICES:
         raise UserError(f"keep_weights must be one of {', '.join(KEEP_WEIGHTS_CHOICES)}, got {config.keep_weights!r}")
-
-
-def _datasets(config: TrainConfig, split: dict, input_config: InputConfig):
-    train = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
-                         config.mirror_augment)
-    val = FrameDataset(config.data_dir, split["val"], input_config, config.modality)
-    return train, val
 
 
 def train_model(config: TrainConfig) -> Path:
@@ -107,7 +104,7 @@ def train_model(config: TrainConfig) -> Path:
         print(f"grid search picked initial learning rate {lr:g}")
     L.seed_everything(config.seed, verbose=False)
     net = build_model(model_config)
-    train_set, val_set = _datasets(config, split, input_config)
+    train_set, val_set = training_datasets(config, split, input_config)
     in_memory = holds_in_memory(config.in_memory, [train_set, val_set])
     run_config = {
         "status": "training",
@@ -123,7 +120,7 @@ def train_model(config: TrainConfig) -> Path:
         "training": {**asdict(config), "lr": lr},
     }
     write_json_atomic(run_dir / CONFIG_FILE, run_config)
-    module = ImitationModule(net, float(lr), config.weight_decay, config.plateau_factor, config.plateau_patience)
+    module = imitation_module(net, config, lr, train_set)
     recorder = RunRecorder(run_dir, config.keep_weights)
     stopper = EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stopping_patience)
     # the one "top" checkpoint without a monitor is the latest, written after every epoch (save_last
@@ -147,6 +144,9 @@ def train_model(config: TrainConfig) -> Path:
         status="complete", best_epoch=recorder.best_epoch, best_val_loss=recorder.best_val_loss,
         epochs_run=len(recorder.history), stopped_early=bool(stopper.stopped_epoch),
         final_lr=recorder.history[-1]["lr"], train_seconds=round(time.perf_counter() - started, 1))
+    if config.view_ray_weight > 0:  # how well the last epoch's net predicts the rays (MSE of range fractions)
+        run_config["view_ray_loss"] = {split: round(float(trainer.callback_metrics[f"{split}_ray_loss"]), 6)
+                                       for split in ("train", "val")}
     plot_loss_curve(recorder.history, run_dir / "loss_curve.png", title=f"{config.model} ({config.modality})",
                     best_epoch=recorder.best_epoch)
     write_json_atomic(run_dir / CONFIG_FILE, run_config)
