@@ -151,18 +151,20 @@ def make_run(root: Path):
 
 def preprocessing_only_session(reference, path: Path, frame_hw: tuple[int, int]):
     """An ONNX Runtime session (the deployed policy's options) on the deployed graph's preprocessing nodes alone."""
-    from fusionnav.robot.onnx_policy import OnnxPolicy, RawFrameNet, _quiet_exporter, _save
+    from fusionnav.export.onnx_export import RawFrameNet, quiet_exporter, save_with_metadata
+    from fusionnav.policy.onnx_policy import OnnxPolicy
 
     class Inputs(torch.nn.Module):
         def forward(self, color, depth):
             return color, depth
 
     module = RawFrameNet(Inputs(), reference.input_config, frame_hw).eval()
-    with _quiet_exporter():
+    with quiet_exporter():
         program = torch.onnx.export(module, module.example_inputs(), input_names=["color_row_sums", "depth", "depth_scale_m"],
                                     dynamo=True, verbose=False)
-    _save(program.model_proto, {"model": "preprocessing", "modality": "fused", "input": reference.input_config.to_json(),
-                                "raw_frames": True, "frame_hw": list(frame_hw)}, path)
+    save_with_metadata(program.model_proto, {"model": "preprocessing", "modality": "fused",
+                                             "input": reference.input_config.to_json(), "raw_frames": True,
+                                             "frame_hw": list(frame_hw)}, path)
     return OnnxPolicy(path).session
 
 
@@ -192,15 +194,16 @@ def main(argv=None) -> int:
     torch.set_num_threads(2)
 
     from fusionnav.data.transforms import preprocess
-    from fusionnav.policy import Policy
+    from fusionnav.export.onnx_export import export_onnx
+    from fusionnav.policy.onnx_policy import OnnxPolicy, frame_step
+    from fusionnav.policy.torch_policy import TorchPolicy
     from fusionnav.robot.loop import ControlLoop
-    from fusionnav.robot.onnx_policy import OnnxPolicy, export_onnx, frame_step
     from fusionnav.ros.images import color_image_fields, color_to_rgb, depth_image_fields, depth_to_millimetres
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         run, frames = make_run(root)
-        reference = Policy.from_run(run)
+        reference = TorchPolicy.from_run(run)
         model = reference.model
         color_t, depth_t = (t[None] for t in preprocess(*frames[0], 0.001, reference.input_config))
         plain = export_onnx(run, root / "plain.onnx", quantize=False, preprocess_in_graph=False)

@@ -11,8 +11,10 @@ from fusionnav.data.episodes import list_episodes
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.data.transforms import InputConfig, preprocess
 from fusionnav.errors import UserError
+from fusionnav.export.onnx_export import RawFrameNet, export_onnx
 from fusionnav.policy import Policy, load_policy
-from fusionnav.robot.onnx_policy import OnnxPolicy, RawFrameNet, export_onnx, frame_step
+from fusionnav.policy.onnx_policy import OnnxPolicy, frame_step
+from fusionnav.policy.torch_policy import TorchPolicy
 from fusionnav.train.trainer import train_model
 
 
@@ -54,7 +56,7 @@ def frames_of(data):
 
 
 def max_error(run, onnx_path, data, modality=None):
-    torch_policy, onnx_policy = Policy.from_run(run, modality), OnnxPolicy(onnx_path, modality=modality)
+    torch_policy, onnx_policy = TorchPolicy.from_run(run, modality), OnnxPolicy(onnx_path, modality=modality)
     return max(abs(torch_policy(*f) - onnx_policy(*f)) for f in frames_of(data))
 
 
@@ -137,7 +139,7 @@ def test_int8_convolutions_are_kept_within_the_tolerance_and_run_as_qlinearconv(
 
 
 def test_int8_convolutions_are_chosen_least_harmful_first_within_the_budget():
-    from fusionnav.robot.quantize import choose_int8_convolutions
+    from fusionnav.export.quantize import choose_int8_convolutions
 
     alone = {"a": 4e-4, "b": 1e-4, "c": 9e-4, "d": 2e-4}
     chosen, measured = choose_int8_convolutions(list(alone), lambda names: sum(alone[n] for n in names), 7.5e-4)
@@ -152,6 +154,7 @@ def test_onnx_policy_masks_a_modality_like_torch(run_downscaling, exported_downs
 def test_load_policy_runs_onnx_files_on_onnx_runtime(exported):
     policy = load_policy(exported)
     assert isinstance(policy, OnnxPolicy) and policy.name == "netemb" and policy.modality == "fused"
+    assert isinstance(policy, Policy) and policy.input_config == InputConfig(input_hw=(45, 80))
 
 
 def test_onnx_policy_runs_on_the_providers_asked_for_and_refuses_missing_ones(exported, run_at_frame_size):
@@ -192,7 +195,7 @@ def test_onnx_policy_refuses_files_it_cannot_use(tmp_path):
 
 
 def test_parity_uses_the_runs_test_split_by_default(run_at_frame_size):
-    from fusionnav.robot.onnx_policy import parity_frames
+    from fusionnav.export.parity import parity_frames
     from fusionnav.train.checkpoint import read_run_config
 
     config = read_run_config(run_at_frame_size)
@@ -204,7 +207,7 @@ def test_parity_uses_the_runs_test_split_by_default(run_at_frame_size):
 
 
 def test_export_asks_for_a_dataset_when_the_runs_own_is_gone(run_at_frame_size, tmp_path):
-    from fusionnav.robot.onnx_policy import parity_frames
+    from fusionnav.export.parity import parity_frames
 
     with pytest.raises(UserError, match="pass --data DATA"):
         parity_frames({"data": {"root": str(tmp_path / "moved")}}, None, count=4)

@@ -91,7 +91,7 @@ def test_drive_with_a_missing_model_never_touches_the_base(tmp_path, emulator, c
 
 
 def test_drive_with_an_unavailable_onnx_provider_never_touches_the_base(robot_run, robot_data, tmp_path, emulator, capsys):
-    from fusionnav.robot.onnx_policy import export_onnx
+    from fusionnav.export.onnx_export import export_onnx
 
     onnx_file = export_onnx(robot_run, tmp_path / "model.onnx", data_dir=robot_data, quantize=False).path
     rc = main(["drive", str(onnx_file), "--replay", str(robot_data), "--port", emulator.port,

@@ -9,7 +9,7 @@ import torch
 from conftest import tiny_train_config
 from fusionnav.cli import main
 from fusionnav.evaluate.saliency import attributions, pick_frames
-from fusionnav.policy import Policy
+from fusionnav.policy.torch_policy import TorchPolicy
 from fusionnav.train.trainer import train_model
 
 
@@ -33,7 +33,7 @@ def test_saliency_writes_the_figure_and_each_frames_color_share(gated_run, tmp_p
 
 
 def test_a_net_blind_to_one_input_gets_no_attribution_there(gated_run):
-    policy = Policy.from_run(gated_run)
+    policy = TorchPolicy.from_run(gated_run)
     _, _, color, depth, scale, _ = pick_frames(policy, None, 1)[0]
     color_map, depth_map, predicted, _ = attributions(policy, color, depth, scale)
     assert color_map.sum() > 0 and depth_map.sum() > 0
@@ -42,7 +42,7 @@ def test_a_net_blind_to_one_input_gets_no_attribution_there(gated_run):
         policy.model.depth_trunk.layers[0].weight.zero_()  # the depth trunk's first convolution sees nothing
     _, depth_map, _, _ = attributions(policy, color, depth, scale)
     assert depth_map.sum() == 0
-    masked = Policy.from_run(gated_run, "depth")  # color zeroed at run time: a dead color camera
+    masked = TorchPolicy.from_run(gated_run, "depth")  # color zeroed at run time: a dead color camera
     color_map, depth_map, _, _ = attributions(masked, color, depth, scale)
     assert color_map.sum() == 0 and depth_map.sum() > 0
 

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from fusionnav.data.inputs import preprocess_numpy
 from fusionnav.data.transforms import InputConfig, preprocess
 from fusionnav.errors import UserError
 
@@ -36,3 +37,26 @@ def test_runs_saved_before_the_encoding_existed_keep_plain_depth():
 def test_an_unknown_encoding_is_refused():
     with pytest.raises(UserError, match="depth encoding"):
         InputConfig(depth_encoding="disparity")
+
+
+@pytest.mark.parametrize("encoding", ["depth", "nearness"])
+@pytest.mark.parametrize("frame_hw, input_hw", [((45, 80), (45, 80)), ((45, 80), (20, 32)), ((45, 80), (15, 20)),
+                                                ((37, 53), (20, 32)), ((360, 640), (90, 160)), ((20, 32), (45, 80))])
+def test_numpy_preprocessing_equals_the_torch_preprocessing(frame_hw, input_hw, encoding):
+    rng = np.random.default_rng(1)
+    color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)
+    depth = rng.integers(0, 9000, frame_hw, dtype=np.uint16)
+    depth[::5] = 0  # no readings
+    config = InputConfig(input_hw=input_hw, depth_encoding=encoding)
+    color_np, depth_np = preprocess_numpy(color, depth, 0.001, config)
+    color_t, depth_t = preprocess(color, depth, 0.001, config)
+    assert color_np.dtype == depth_np.dtype == np.float32
+    assert color_np.shape == (3, *input_hw) and depth_np.shape == (1, *input_hw)
+    np.testing.assert_allclose(color_np, color_t.numpy(), atol=1e-6)
+    np.testing.assert_array_equal(depth_np == 0, depth_t.numpy() == 0)  # the same pixels picked
+    np.testing.assert_allclose(depth_np, depth_t.numpy(), atol=1e-6)
+
+
+def test_numpy_preprocessing_refuses_unaligned_frames():
+    with pytest.raises(UserError, match="depth must be aligned to color"):
+        preprocess_numpy(np.zeros((45, 80, 3), np.uint8), np.zeros((44, 80), np.uint16), 0.001, InputConfig())

@@ -21,7 +21,8 @@ COMMAND_MODULES = [
     "fusionnav.evaluate.cli",  # evaluate, saliency
     "fusionnav.data.cli",  # data info, data show, import-bag
     "fusionnav.ros.cli",  # ros record, ros node
-    "fusionnav.robot.cli",  # drive, export
+    "fusionnav.robot.cli",  # drive
+    "fusionnav.export.cli",  # export
     "fusionnav.reproduce.cli",  # reproduce
 ]
 

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from fusionnav.data.dataset import FrameDataset
 from fusionnav.errors import UserError
-from fusionnav.policy import Policy
+from fusionnav.policy.torch_policy import TorchPolicy
 from fusionnav.train.checkpoint import write_json_atomic
 
 PAPER_TABLE2 = {  # MAE, RMSE, MedAE (x10^3 rad/s), VS on the authors' real-robot test set
@@ -42,7 +42,7 @@ def regression_metrics(true_radps: np.ndarray, predicted_radps: np.ndarray) -> d
     }
 
 
-def predict_split(policy: Policy, dataset: FrameDataset, batch_size: int = 64, progress: bool = True) -> np.ndarray:
+def predict_split(policy: TorchPolicy, dataset: FrameDataset, batch_size: int = 64, progress: bool = True) -> np.ndarray:
     """The policy's angular velocity for every frame of `dataset`, batched, in dataset order."""
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0)
     predictions = [policy.predict_tensors(color, depth).numpy()
@@ -54,7 +54,7 @@ def evaluate_run(run_dir: str | Path, data_dir: str | Path, split: str = "test",
                  batch_size: int = 64, progress: bool = True) -> dict:
     """Metrics of a finished run on one split of its dataset; written to RUN/metrics[-MODALITY].{json,md}."""
     run_dir = Path(run_dir)
-    policy = Policy.from_run(run_dir, modality)
+    policy = TorchPolicy.from_run(run_dir, modality)
     config = policy.run_config
     episodes = config["data"]["split"].get(split)
     if not episodes:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from fusionnav.errors import UserError
-from fusionnav.policy import Policy
+from fusionnav.policy.torch_policy import TorchPolicy
 
 
 @dataclass
@@ -30,7 +30,7 @@ class FrameSaliency:
     gate_color: float | None  # NetGated's weight of the color embedding; None for the other nets
 
 
-def attributions(policy: Policy, color: np.ndarray, depth: np.ndarray, depth_scale_m: float):
+def attributions(policy: TorchPolicy, color: np.ndarray, depth: np.ndarray, depth_scale_m: float):
     """(color map (h, w), depth map (h, w), predicted rad/s, gate weight of color or None) for one frame."""
     from fusionnav.data.transforms import preprocess
 
@@ -45,7 +45,7 @@ def attributions(policy: Policy, color: np.ndarray, depth: np.ndarray, depth_sca
     return color_map, depth_map, float(predicted.detach()[0]), None if gates is None else float(gates[0, 0])
 
 
-def pick_frames(policy: Policy, data_dir: str | Path | None, count: int) -> list[tuple]:
+def pick_frames(policy: TorchPolicy, data_dir: str | Path | None, count: int) -> list[tuple]:
     """`count` frames evenly spread over the run's test episodes: (episode, index, color, depth, scale, label)."""
     from fusionnav.data.episodes import list_episodes
 
@@ -68,7 +68,7 @@ def pick_frames(policy: Policy, data_dir: str | Path | None, count: int) -> list
 def saliency_report(run_dir: str | Path, out_dir: str | Path, data_dir: str | Path | None = None, frames: int = 6,
                     modality: str | None = None) -> dict:
     """Write OUT/saliency.png (one row per frame) and OUT/saliency.json; return the JSON's content."""
-    policy = Policy.from_run(run_dir, modality)
+    policy = TorchPolicy.from_run(run_dir, modality)
     picked = pick_frames(policy, data_dir, frames)
     rows, per_frame = [], []
     for episode, i, color, depth, scale, label in picked:

@@ -1,3 +1,3 @@
 """Running a policy on a robot: kinematics, the control loop and its watchdog, frame sources
-(RealSense camera, episode replay), the serial Arduino base (and its emulator), the ROS 1 node,
-and ONNX export with an ONNX Runtime policy."""
+(RealSense camera, episode replay), the serial Arduino base (and its emulator) and the ROS 1 node.
+The policy comes from `fusionnav.policy`; exporting one to ONNX is `fusionnav.export`."""

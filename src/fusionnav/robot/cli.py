@@ -1,4 +1,4 @@
-"""`fusionnav drive` (the policy on a robot without ROS) and `fusionnav export` (ONNX)."""
+"""`fusionnav drive` (the policy on a robot without ROS) and the options it shares with `fusionnav ros node`."""
 
 from __future__ import annotations
 
@@ -8,8 +8,6 @@ import logging
 import signal
 import sys
 import threading
-
-from fusionnav.errors import UserError
 
 EMULATOR_PORT = "emulator"
 
@@ -37,20 +35,6 @@ def register(subparsers, formatter_class) -> None:
                       help="seconds to wait for the base's acknowledgement")
     add_loop_arguments(drive)
     drive.set_defaults(func=run_drive)
-
-    export = subparsers.add_parser(
-        "export", help="export a trained run to ONNX and check it against torch",
-        description="Export RUN's net to ONNX (with preprocessing inside the graph when the frame size allows) "
-                    "and verify it against torch on real frames of a dataset; the file is written only if every "
-                    "output is within the tolerance.", formatter_class=formatter_class)
-    export.add_argument("run", metavar="RUN", help="run directory")
-    export.add_argument("--onnx", action="store_true", help="export to ONNX (the only format so far)")
-    export.add_argument("--out", metavar="FILE", help="output file; none: RUN/model.onnx")
-    export.add_argument("--data", metavar="DATA", help="dataset for the parity frames; none: the test split of the dataset the run was trained on")
-    export.add_argument("--frames", type=int, default=16, help="how many dataset frames to check")
-    export.add_argument("--no-quantize", action="store_true", help="keep float32 weights in every layer")
-    export.add_argument("--tolerance", type=float, default=1e-3, help="largest allowed |onnx - torch|, rad/s")
-    export.set_defaults(func=run_export)
 
 
 LOOP_DEFAULTS = {"rate": 5.0, "linear_velocity": 0.1, "max_angular_velocity": 1.0, "frame_timeout": 0.5,
@@ -119,25 +103,6 @@ def add_ros_node_parser(commands, formatter_class) -> None:
     node.set_defaults(func=run_ros_node, takes_ros_arguments=True)
 
 
-def onnx_providers(text: str | None) -> list[str] | None:
-    """The --onnx-providers list, or None for the default."""
-    names = [name.strip() for name in (text or "").split(",") if name.strip()]
-    return names or None
-
-
-def loop_parts_from(args):
-    """(LoopConfig, DiffDrive) from the shared options."""
-    from fusionnav.robot.kinematics import DiffDrive
-    from fusionnav.robot.loop import LoopConfig
-
-    try:
-        config = LoopConfig(rate_hz=args.rate, linear_velocity_mps=args.linear_velocity,
-                            max_angular_velocity_radps=args.max_angular_velocity, frame_timeout_s=args.frame_timeout)
-    except ValueError as err:
-        raise UserError(str(err)) from None
-    return config, DiffDrive(args.wheel_radius, args.half_track)
-
-
 class _StderrHandler(logging.StreamHandler):
     """Writes to whatever sys.stderr is at the time (rospy and test harnesses swap it)."""
 
@@ -187,12 +152,12 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def run_drive(args) -> int:
-    from fusionnav.policy import load_policy
-    from fusionnav.robot.loop import ControlLoop
+    from fusionnav.policy import load_policy, parse_onnx_providers
+    from fusionnav.robot.loop import ControlLoop, loop_parts_from
 
     log_to_stderr()
     config, drive = loop_parts_from(args)
-    policy = load_policy(args.run, args.modality, onnx_providers(args.onnx_providers))
+    policy = load_policy(args.run, args.modality, parse_onnx_providers(args.onnx_providers))
     with contextlib.ExitStack() as stack:
         source = stack.enter_context(contextlib.closing(_open_source(args)))
         port = args.port
@@ -236,15 +201,4 @@ def run_ros_node(args) -> int:
                          ros_arguments=getattr(args, "ros_arguments", []))
     if args.stats:
         print(stats.format())
-    return 0
-
-
-def run_export(args) -> int:
-    from fusionnav.robot.onnx_policy import export_onnx
-
-    if not args.onnx:
-        raise UserError("choose an export format: --onnx")
-    report = export_onnx(args.run, out_path=args.out, data_dir=args.data, frames=args.frames,
-                         quantize=not args.no_quantize, tolerance_radps=args.tolerance)
-    print(report.format())
     return 0

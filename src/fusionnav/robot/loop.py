@@ -21,6 +21,7 @@ from typing import Callable
 
 import numpy as np
 
+from fusionnav.errors import UserError
 from fusionnav.robot.base import STOP, Base, BaseLostError, DriveCommand
 from fusionnav.robot.frames import FrameSource
 from fusionnav.robot.kinematics import DiffDrive
@@ -47,6 +48,18 @@ class LoopConfig:
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
+
+
+def loop_parts_from(settings) -> tuple[LoopConfig, DiffDrive]:
+    """(LoopConfig, DiffDrive) from the options `drive` and `ros node` share (`rate`, `linear_velocity`,
+    `max_angular_velocity`, `frame_timeout`, `wheel_radius`, `half_track`: parsed flags or node settings)."""
+    try:
+        config = LoopConfig(rate_hz=settings.rate, linear_velocity_mps=settings.linear_velocity,
+                            max_angular_velocity_radps=settings.max_angular_velocity,
+                            frame_timeout_s=settings.frame_timeout)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    return config, DiffDrive(settings.wheel_radius, settings.half_track)
 
 
 @dataclass

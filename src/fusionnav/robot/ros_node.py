@@ -154,9 +154,8 @@ def run_node(run: str, flags: dict, node_name: str = "fusionnav_node", duration_
     """Run the control node until stopped; returns the loop's LoopStats. Raises UserError on failure.
 
     `ros_arguments` are remappings as roslaunch passes them (`__name:=NAME`, `/cmd_vel:=/base/cmd_vel`)."""
-    from fusionnav.policy import load_policy
-    from fusionnav.robot.cli import loop_parts_from, onnx_providers
-    from fusionnav.robot.loop import ControlLoop
+    from fusionnav.policy import load_policy, parse_onnx_providers
+    from fusionnav.robot.loop import ControlLoop, loop_parts_from
     from fusionnav.ros.env import import_ros, require_master
 
     rospy = import_ros("rospy")
@@ -165,7 +164,7 @@ def run_node(run: str, flags: dict, node_name: str = "fusionnav_node", duration_
     try:
         settings = NodeSettings.resolve(flags, rospy.get_param)
         config, drive = loop_parts_from(settings)
-        policy = load_policy(run, settings.modality or None, onnx_providers(settings.onnx_providers))
+        policy = load_policy(run, settings.modality or None, parse_onnx_providers(settings.onnx_providers))
         base = RosTwistBase(rospy, settings)
         try:
             source = RosFrameSource(rospy, settings)

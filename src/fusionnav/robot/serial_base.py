@@ -23,7 +23,7 @@ def _import_serial():
     try:
         import serial
     except ImportError:
-        raise UserError("pyserial is not installed; pip install 'fusionnav[deploy]'") from None
+        raise UserError("pyserial is not installed; pip install 'fusionnav[runtime]'") from None
     return serial
 
 

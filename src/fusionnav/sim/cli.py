@@ -219,7 +219,7 @@ def run_show(args) -> int:
 
 
 def run_dagger(args) -> int:
-    from fusionnav.policy import load_policy
+    from fusionnav.policy import load_policy, set_torch_threads
     from fusionnav.sim.dagger import aggregate, summarize
 
     params, camera, sensor = _settings(args)
@@ -228,10 +228,8 @@ def run_dagger(args) -> int:
         raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
-    policy = load_policy(run)
-    import torch
-
-    torch.set_num_threads(args.threads)
+    policy = load_policy(run, onnx_threads=args.threads)
+    set_torch_threads(args.threads)
     episodes = aggregate(policy, args.out, args.family, args.episodes, args.seed_start, args.beta, params, camera,
                          sensor, time_limit_factor=args.time_limit_factor, policy_name=str(run),
                          progress=not args.no_progress)
@@ -276,9 +274,9 @@ def run_navigate(args) -> int:
     common = dict(family=args.family, trials=args.trials, seed_start=args.seed_start, modality=args.modality,
                   out_dir=out, world=params, camera=camera, sensor=sensor, time_limit_factor=args.time_limit_factor,
                   plot_trials=args.plot_trials, progress=not args.no_progress)
-    import torch
+    from fusionnav.policy import set_torch_threads
 
-    torch.set_num_threads(args.threads)  # this process drives the trials, or with --workers the video replays
+    set_torch_threads(args.threads)  # this process drives the trials, or with --workers the video replays
     if args.workers > 1:
         summary = run_trials_in_processes(make_policy, args.workers, policy_name=policy.name, threads=args.threads,
                                           **common)

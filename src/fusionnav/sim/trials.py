@@ -247,10 +247,10 @@ _WORKER_POLICY = None  # the policy of a process running trials, made once by `_
 
 def _start_trial_worker(make_policy, threads: int) -> None:
     global _WORKER_POLICY
-    import torch
+    from fusionnav.policy import set_torch_threads
 
-    torch.set_num_threads(threads)
     _WORKER_POLICY = make_policy()
+    set_torch_threads(threads)
 
 
 def _one_trial(task: tuple) -> tuple[str, TrialResult]:

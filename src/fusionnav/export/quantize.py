@@ -27,9 +27,6 @@ from torch import nn
 QUANTIZE_MIN_WEIGHTS = 1 << 20  # fully connected layers at least this large get 8-bit weights
 QUANT_BLOCK = 32
 INT8_MIN_INPUT_CHANNELS = 16  # thinner convolutions (the first, on 1-3 channels) run slower in int8 here
-# ONNX Runtime would move the QuantizeLinear in front of a MaxPool that follows a float convolution,
-# and a uint8 MaxPool outside the int8 layout region runs ~20x slower than the float one it replaced
-DISABLED_OPTIMIZERS = ["QDQPropagationTransformer"]
 
 
 def fold_batch_norm(model: nn.Module) -> nn.Module:
@@ -136,7 +133,7 @@ def with_int8_convolutions(original, convolutions: dict[str, tuple[str, str]], m
     scaled to the measured maxima of these non-negative tensors; int8 weights per output channel;
     int32 bias. An input made by a MaxPool takes the scale of the pool's input, so that between two
     int8 convolutions the pool sees one scale and runs on uint8. Load it with
-    `DISABLED_OPTIMIZERS`."""
+    `fusionnav.policy.onnx_policy.DISABLED_OPTIMIZERS` (as every ONNX policy is)."""
     import onnx
     from onnx import helper, numpy_helper
 

@@ -1,10 +1,5 @@
-"""A policy maps raw sensor frames to an angular velocity: the one interface every consumer uses.
-
-The simulator's closed loop, the ROS node and the direct runtime all call
-`policy(color, depth, depth_scale_m)` with frames as the sensor delivers them (color (H, W, 3)
-uint8 RGB, depth (H, W) uint16 in units of `depth_scale_m` metres); the policy owns
-preprocessing, so what runs on the robot is what was evaluated offline.
-"""
+"""A trained run's net on torch behind the policy interface; offline evaluation also feeds it
+preprocessed batches (`predict_tensors`)."""
 
 from __future__ import annotations
 
@@ -17,7 +12,7 @@ from fusionnav.data.transforms import InputConfig, check_modality, preprocess
 from fusionnav.models import FusionNet
 
 
-class Policy:
+class TorchPolicy:
     """A trained net (torch backend) behind the sensor-frame interface."""
 
     def __init__(self, model: FusionNet, input_config: InputConfig, modality: str = "fused",
@@ -28,7 +23,7 @@ class Policy:
         self.run_config = run_config or {}
 
     @classmethod
-    def from_run(cls, run_dir: str | Path, modality: str | None = None) -> Policy:
+    def from_run(cls, run_dir: str | Path, modality: str | None = None) -> TorchPolicy:
         """Load a finished run; `modality` zeroes an input at run time (sensor failure), default the run's own."""
         from fusionnav.train.checkpoint import load_run
 
@@ -47,21 +42,3 @@ class Policy:
     def __call__(self, color: np.ndarray, depth: np.ndarray, depth_scale_m: float = 0.001) -> float:
         color_t, depth_t = preprocess(color, depth, depth_scale_m, self.input_config, self.modality)
         return float(self.predict_tensors(color_t[None], depth_t[None])[0])
-
-
-def load_policy(path: str | Path, modality: str | None = None, onnx_providers: list[str] | None = None,
-                onnx_threads: int = 2):
-    """A policy from a run directory (torch; its threads are torch's global setting) or an exported
-    `.onnx` file (ONNX Runtime with `onnx_threads` threads, on `onnx_providers` in order of
-    preference, default the CPU)."""
-    path = Path(path)
-    if path.suffix == ".onnx":
-        from fusionnav.robot.onnx_policy import OnnxPolicy
-
-        return OnnxPolicy(path, modality=modality, threads=onnx_threads, providers=onnx_providers)
-    if onnx_providers:
-        from fusionnav.errors import UserError
-
-        raise UserError(f"ONNX Runtime providers were given but {path} is a run directory (torch); "
-                        "pass the .onnx file that 'fusionnav export RUN --onnx' wrote")
-    return Policy.from_run(path, modality)

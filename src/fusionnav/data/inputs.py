@@ -1,0 +1,106 @@
+"""How raw frames become model inputs, torch-free: the settings a run saves (`InputConfig`), the
+depth encoding, the frame checks, and the NumPy preprocessing the ONNX runtime uses.
+
+Color: (H, W, 3) uint8 RGB -> (3, h, w) float in [0, 1], area-resized.
+Depth: (H, W) uint16 in sensor units -> (1, h, w) float in [0, 1], nearest-resized so that invalid
+pixels (0) stay 0 rather than smearing into their neighbours. Two encodings (`depth_encoding`):
+
+- "depth" (the default, and the encoding of runs made before `depth_encoding` existed):
+  metres / max_depth_m, 0 for none, so that no reading looks like a wall at the lens.
+- "nearness": 1 - metres / max_depth_m for a reading, 0 for none. Near things are large, and
+  "no reading" (beyond the sensor's range, or a hole beside an edge) reads like "far away", which
+  is what it almost always means. (In the quick lever study it drove within noise of "depth".)
+
+Training and the torch policy preprocess with torch (`fusionnav.data.transforms.preprocess`);
+`preprocess_numpy` does the same for one frame in NumPy, and a test holds the two equal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from fusionnav.errors import UserError
+
+DEPTH_ENCODINGS = ("nearness", "depth")
+
+
+@dataclass
+class InputConfig:
+    """How frames become model inputs; saved in every run directory."""
+
+    input_hw: tuple[int, int] = (90, 160)
+    max_depth_m: float = 6.0  # depth beyond this is clipped
+    depth_encoding: str = "depth"  # see the module docstring
+
+    def __post_init__(self):
+        check_depth_encoding(self.depth_encoding)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, raw: dict) -> InputConfig:
+        return cls(input_hw=tuple(raw["input_hw"]), max_depth_m=float(raw["max_depth_m"]),
+                   depth_encoding=raw.get("depth_encoding", "depth"))  # runs from before the field
+
+
+def check_depth_encoding(encoding: str) -> str:
+    if encoding not in DEPTH_ENCODINGS:
+        raise UserError(f"unknown depth encoding {encoding!r}; choose from {', '.join(DEPTH_ENCODINGS)}")
+    return encoding
+
+
+def encode_depth(depth_over_max, encoding: str):
+    """Depth in units of max_depth_m (0 = no reading) -> the net's depth input. Takes a NumPy
+    array or a torch tensor (also inside an exported graph) and returns the same kind."""
+    depth_over_max = depth_over_max.clip(0.0, 1.0)
+    if encoding == "nearness":
+        return (depth_over_max > 0) * (1.0 - depth_over_max)
+    return depth_over_max
+
+
+def check_frames(color: np.ndarray, depth: np.ndarray) -> None:
+    """Batches (B, H, W, 3) color and (B, H, W) depth that preprocessing can take, or a UserError."""
+    if color.ndim != 4 or color.shape[-1] != 3:
+        raise UserError(f"color must be (H, W, 3) RGB, got shape {tuple(color.shape[1:])}")
+    if depth.ndim != 3:
+        raise UserError(f"depth must be (H, W), got shape {tuple(depth.shape[1:])}")
+    if color.shape[1:3] != depth.shape[1:3]:
+        raise UserError(f"depth image is {depth.shape[1]}x{depth.shape[2]} but color is "
+                        f"{color.shape[1]}x{color.shape[2]}; depth must be aligned to color")
+
+
+def preprocess_numpy(color: np.ndarray, depth: np.ndarray, depth_scale_m: float,
+                     config: InputConfig) -> tuple[np.ndarray, np.ndarray]:
+    """One frame (H, W, 3) uint8 + (H, W) uint16 -> color (3, h, w) and depth (1, h, w) float32, as
+    `transforms.preprocess` makes them: torch's area resize (adaptive average pooling) and nearest
+    resize, index for index."""
+    check_frames(color[None], depth[None])
+    (h, w), (frame_h, frame_w) = config.input_hw, depth.shape
+    color_f = color.astype(np.float32) / 255.0
+    if (frame_h, frame_w) != (h, w):
+        color_f = _area_resize(_area_resize(color_f, h, axis=0), w, axis=1)
+        depth = depth[_nearest_index(frame_h, h)][:, _nearest_index(frame_w, w)]
+    depth_f = encode_depth(depth.astype(np.float32) * np.float32(depth_scale_m / config.max_depth_m),
+                           config.depth_encoding)
+    return np.ascontiguousarray(color_f.transpose(2, 0, 1)), depth_f[None]
+
+
+def _area_resize(image: np.ndarray, size: int, axis: int) -> np.ndarray:
+    """Means over the bins of torch's adaptive average pooling along `axis`: output i averages
+    input [floor(i n / size), ceil((i + 1) n / size))."""
+    n = image.shape[axis]
+    out = np.arange(size)
+    start, end = out * n // size, -(-(out + 1) * n // size)
+    sums = np.cumsum(image, axis=axis, dtype=np.float64)
+    sums = np.concatenate([np.zeros_like(np.take(sums, [0], axis=axis)), sums], axis=axis)
+    counts = np.expand_dims(end - start, tuple(a for a in range(image.ndim) if a != axis))
+    return ((np.take(sums, end, axis=axis) - np.take(sums, start, axis=axis)) / counts).astype(np.float32)
+
+
+def _nearest_index(n: int, size: int) -> np.ndarray:
+    """The input index torch's nearest resize takes for each of `size` outputs: floor(i * n / size) in float32."""
+    scale = np.float32(n) / np.float32(size)
+    return np.minimum(np.floor(np.arange(size, dtype=np.float32) * scale).astype(np.int64), n - 1)
