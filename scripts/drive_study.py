@@ -32,7 +32,7 @@ BASE = dict(
     record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
     batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
     modality_dropout=0.0, noise_duration_s=(0.4, 1.4), centring_weight=None, demo=None, depth_encoding="depth", weights="best",
-    view_ray_weight=0.0,
+    view_ray_weight=0.0, turn_weight=0.0,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -63,6 +63,10 @@ ARMS = {
     "fit150": dict(episodes=150, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
     "rays60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
                    view_ray_weight=1.0),
+    "rays150": dict(episodes=150, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
+                    view_ray_weight=1.0),
+    "turn60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
+                   turn_weight=10.0),
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
@@ -153,7 +157,7 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
     config = TrainConfig(model=spec["net"], data_dir=str(data), out_dir=str(run_dir), model_overrides=sizes,
                          input_hw=tuple(spec["input_hw"]), mirror_augment=spec["mirror"], lr=spec["lr"],
                          modality_dropout=spec["modality_dropout"], depth_encoding=spec["depth_encoding"], keep_weights=spec["weights"],
-                         view_ray_weight=spec["view_ray_weight"],
+                         view_ray_weight=spec["view_ray_weight"], turn_weight_per_radps=spec["turn_weight"],
                          batch_size=spec["batch_size"], max_epochs=spec["max_epochs"],
                          plateau_patience=spec["plateau"], early_stopping_patience=spec["early_stop"],
                          val_fraction=spec["val_fraction"], seed=spec["train_seed"], num_workers=0, threads=1,

@@ -44,6 +44,7 @@ class TrainSettings:
     early_stopping_patience: int = 5
     keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)
     view_ray_weight: float = 0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)
+    turn_weight_per_radps: float = 0.0  # > 0: samples weigh 1 + this x |label| (beyond the paper; train --turn-weight)
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
     workers: int = 1  # loader processes
@@ -112,6 +113,9 @@ class Profile:
                             f"got {self.train.keep_weights!r}")
         if not (math.isfinite(self.train.view_ray_weight) and self.train.view_ray_weight >= 0):
             raise UserError(f"train.view_ray_weight must be a finite number >= 0, got {self.train.view_ray_weight}")
+        if not (math.isfinite(self.train.turn_weight_per_radps) and self.train.turn_weight_per_radps >= 0):
+            raise UserError(f"train.turn_weight_per_radps must be a finite number >= 0, "
+                            f"got {self.train.turn_weight_per_radps}")
         if self.dagger.net not in NETS:
             raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {self.dagger.net!r}")
         if self.dagger.rounds < 0 or (self.dagger.rounds and (self.dagger.episodes_per_round < 1 or self.dagger.trials < 1)):

@@ -63,6 +63,9 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
                         help="auxiliary target (beyond the paper; simulator data): a linear layer on the net's last "
                              "hidden layer also predicts the free distance along 35 rays across the camera's view, "
                              "and W times that MSE joins the loss; 0 = off (the paper's training)")
+    parser.add_argument("--turn-weight", type=float, default=DEFAULTS.turn_weight_per_radps, metavar="K",
+                        help="weigh each training sample by 1 + K x |angular velocity label| in rad/s (beyond the "
+                             "paper: sharp turns are rare, and a plain MSE learns to under-steer); 0 = plain MSE")
     parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay)
     parser.add_argument("--lr-grid", type=float, nargs="+", default=PAPER_LR_GRID, help="rates the grid search tries")
     parser.add_argument("--lr-search-epochs", type=int, default=DEFAULTS.lr_search_epochs)
@@ -92,6 +95,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         batch_size=args.batch_size, max_epochs=args.epochs, plateau_factor=args.plateau_factor,
         plateau_patience=args.plateau_patience, early_stopping_patience=args.early_stopping_patience,
         keep_weights=args.keep_weights, view_ray_weight=args.view_ray_weight,
+        turn_weight_per_radps=args.turn_weight,
         weight_decay=args.weight_decay, seed=args.seed, split_seed=args.split_seed,
         val_fraction=args.val_fraction, test_fraction=args.test_fraction, num_workers=args.workers,
         in_memory=args.data_in_memory, threads=args.threads,

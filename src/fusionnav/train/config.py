@@ -33,6 +33,7 @@ class TrainConfig:
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     view_ray_weight: float = 0.0  # > 0: also predict the view rays from the last hidden layer (beyond the paper; sim data)
+    turn_weight_per_radps: float = 0.0  # > 0: training samples weigh 1 + this x |label| (sharp turns count more)
     keep_weights: str = "best"  # "best": the epoch with the lowest validation loss (the paper); "last": the final epoch
     weight_decay: float = 0.0
     seed: int = 0

@@ -36,35 +36,52 @@ class ImitationModule(L.LightningModule):
     is used only in training; the saved weights are the net's. `train_loss` and `val_loss` stay the
     command's MSE (what the grid search, the LR schedule and early stopping compare); the rays' MSE
     is logged as `train_ray_loss` and `val_ray_loss`.
+
+    With `turn_weight_per_radps` = k > 0 the training loss weighs each sample by 1 + k |label|
+    (label in rad/s), normalised by the batch's total weight, so that the rarer sharp turns count
+    more than driving straight; validation stays the plain MSE.
     """
 
     def __init__(self, net: torch.nn.Module, lr: float, weight_decay: float = 0.0,
                  plateau_factor: float = 0.2, plateau_patience: int = 3,
-                 view_ray_weight: float = 0.0, view_ray_count: int = 0):
+                 view_ray_weight: float = 0.0, view_ray_count: int = 0, turn_weight_per_radps: float = 0.0):
         super().__init__()
         self.net = net
         self.lr, self.weight_decay = lr, weight_decay
         self.plateau_factor, self.plateau_patience = plateau_factor, plateau_patience
         self.view_ray_weight = view_ray_weight
+        self.turn_weight_per_radps = turn_weight_per_radps
         self.view_ray_head = (torch.nn.Linear(net.head[-1].in_features, view_ray_count)
                               if view_ray_weight > 0 else None)
 
+    def _forward(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(predicted angular velocity (B,), view-ray MSE or None) of one batch."""
+        color, depth = batch[:2]
+        if self.view_ray_head is None:
+            return self.net(color, depth), None
+        hidden = self.net.last_hidden(color, depth)
+        return self.net.head[-1](hidden).squeeze(-1), F.mse_loss(self.view_ray_head(hidden), batch[3])
+
     def _losses(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(command MSE, view-ray MSE or None) of one batch."""
-        color, depth, angular_velocity = batch[:3]
-        if self.view_ray_head is None:
-            return F.mse_loss(self.net(color, depth), angular_velocity), None
-        hidden = self.net.last_hidden(color, depth)
-        command_loss = F.mse_loss(self.net.head[-1](hidden).squeeze(-1), angular_velocity)
-        return command_loss, F.mse_loss(self.view_ray_head(hidden), batch[3])
+        predicted, ray_loss = self._forward(batch)
+        return F.mse_loss(predicted, batch[2]), ray_loss
 
     def training_step(self, batch, batch_idx):
-        command_loss, ray_loss = self._losses(batch)
-        self.log("train_loss", command_loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+        predicted, ray_loss = self._forward(batch)
+        angular_velocity = batch[2]
+        squared_error = (predicted - angular_velocity) ** 2
+        self.log("train_loss", squared_error.mean(), on_step=False, on_epoch=True, prog_bar=True,
+                 batch_size=len(angular_velocity))
+        if self.turn_weight_per_radps > 0:
+            weights = 1.0 + self.turn_weight_per_radps * angular_velocity.abs()
+            loss = (weights * squared_error).sum() / weights.sum()
+        else:
+            loss = squared_error.mean()
         if ray_loss is None:
-            return command_loss
-        self.log("train_ray_loss", ray_loss, on_step=False, on_epoch=True, batch_size=len(batch[2]))
-        return command_loss + self.view_ray_weight * ray_loss
+            return loss
+        self.log("train_ray_loss", ray_loss, on_step=False, on_epoch=True, batch_size=len(angular_velocity))
+        return loss + self.view_ray_weight * ray_loss
 
     def validation_step(self, batch, batch_idx):
         command_loss, ray_loss = self._losses(batch)
@@ -97,7 +114,8 @@ def imitation_module(net, config: TrainConfig, lr: float, train_set: FrameDatase
     rays = train_set.view_rays
     return ImitationModule(net, float(lr), config.weight_decay, config.plateau_factor,
                            config.plateau_patience if plateau_patience is None else plateau_patience,
-                           config.view_ray_weight, rays.shape[1] if rays is not None else 0)
+                           config.view_ray_weight, rays.shape[1] if rays is not None else 0,
+                           config.turn_weight_per_radps)
 
 
 def quiet_lightning() -> None:

@@ -75,6 +75,8 @@ def _validate(config: TrainConfig) -> None:
         raise UserError(f"learning rate must be a positive number or 'auto', got {config.lr!r}")
     if not (math.isfinite(config.view_ray_weight) and config.view_ray_weight >= 0):
         raise UserError(f"--view-ray-weight must be a finite number >= 0, got {config.view_ray_weight}")
+    if not (math.isfinite(config.turn_weight_per_radps) and config.turn_weight_per_radps >= 0):
+        raise UserError(f"--turn-weight must be a finite number >= 0, got {config.turn_weight_per_radps}")
     if config.keep_weights not in KEEP_WEIGHTS_CHOICES:
         raise UserError(f"keep_weights must be one of {', '.join(KEEP_WEIGHTS_CHOICES)}, got {config.keep_weights!r}")
 
