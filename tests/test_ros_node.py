@@ -166,6 +166,26 @@ def test_node_takes_the_name_parameters_and_remappings_that_roslaunch_appends(ro
     assert "/base_brain:" in (tmp_path / "node.log").read_text()
 
 
+def test_node_on_an_exported_onnx_file_imports_no_torch(ros, node_run, tmp_path):
+    pytest.importorskip("onnxruntime", reason="needs onnxruntime (pip install 'fusionnav[runtime]')")
+    from fusionnav.export.onnx_export import export_onnx
+
+    onnx_file = export_onnx(node_run, tmp_path / "node.onnx", quantize=False).path
+    log_path = tmp_path / "node.log"
+    with open(log_path, "wb") as log:  # -X importtime: one stderr line per module the node imports
+        node = subprocess.Popen([CLI[0], "-X", "importtime", *CLI[1:], "ros", "node", str(onnx_file), "--node-name",
+                                 "fusionnav_node_onnx"], env=ros, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: " Hz" in log_path.read_text(), 60, "the node's start line (after it loaded the policy)")
+    finally:
+        assert stop_process(node) == 0
+    imported = [line.split("|")[-1].strip() for line in log_path.read_text().splitlines()
+                if line.startswith("import time:")]
+    assert "fusionnav.policy.onnx_policy" in imported and "onnxruntime" in imported
+    assert [name for name in imported if name.split(".")[0] == "torch"] == []
+
+
 def test_ros_remapping_arguments_are_refused_by_commands_that_are_not_ros_nodes(tmp_path):
     result = subprocess.run([*CLI, "data", "info", str(tmp_path), "__name:=x"], capture_output=True, text=True,
                             timeout=60)

@@ -26,6 +26,12 @@ COMMAND_MODULES = [
     "fusionnav.reproduce.cli",  # reproduce
 ]
 
+# The extra that installs each optional third-party module (pyproject.toml's optional-dependencies):
+# a command that needs one that is missing says which extra to install.
+EXTRA_OF_MODULE = {"torch": "train", "lightning": "train", "safetensors": "train", "sklearn": "train",
+                   "matplotlib": "train", "mujoco": "sim", "scipy": "sim", "onnx": "deploy", "onnxscript": "deploy",
+                   "onnxruntime": "runtime", "serial": "runtime", "rosbags": "bags", "imageio_ffmpeg": "bags"}
+
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
     """Shows defaults, except empty ones, and keeps descriptions' line breaks."""
@@ -75,6 +81,13 @@ def main(argv: list[str] | None = None) -> int:
         result = args.func(args)
     except UserError as err:
         print(f"fusionnav: error: {err}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as err:
+        missing = (err.name or "").split(".")[0]
+        if missing not in EXTRA_OF_MODULE:
+            raise
+        print(f"fusionnav: error: '{args.command}' needs {missing}, which is not installed; "
+              f"pip install 'fusionnav[{EXTRA_OF_MODULE[missing]}]'", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("fusionnav: interrupted", file=sys.stderr)
