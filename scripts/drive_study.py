@@ -32,7 +32,7 @@ BASE = dict(
     record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
     batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
     modality_dropout=0.0, noise_duration_s=(0.4, 1.4), centring_weight=None, demo=None, depth_encoding="depth", weights="best",
-    view_ray_weight=0.0, turn_weight=0.0,
+    view_ray_weight=0.0, turn_weight=0.0, dagger_worlds="short",
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -67,6 +67,8 @@ ARMS = {
                     view_ray_weight=1.0),
     "turn60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
                    turn_weight=10.0),
+    "daggerfit": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
+                      dagger_rounds=2, dagger_worlds="mixed"),
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
@@ -138,9 +140,12 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
         if not (round_data / "complete").exists():
             shutil.rmtree(round_data, ignore_errors=True)
             shutil.copytree(data, round_data)
-            aggregate(load_policy(run), round_data, "known", spec["dagger_episodes"],
-                      500_000 + (k - 1) * spec["dagger_episodes"], 0.3, SHORT_WORLDS["known"],
+            n = spec["dagger_episodes"]
+            aggregate(load_policy(run), round_data, "known", n, 500_000 + (k - 1) * n, 0.3, SHORT_WORLDS["known"],
                       CameraParams(width=160, height=90), progress=False)
+            if spec["dagger_worlds"] == "mixed":  # as many again in the family's full-length worlds
+                aggregate(load_policy(run), round_data, "known", n, 700_000 + (k - 1) * n, 0.3, None,
+                          CameraParams(width=160, height=90), progress=False)
             (round_data / "complete").write_text("")
         data = round_data
         run = _train_one(out / (f"run-{arm}" if k == spec["dagger_rounds"] else f"run-{arm}-round{k}"), spec, data)
