@@ -32,7 +32,7 @@ BASE = dict(
     record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
     batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
     modality_dropout=0.0, noise_duration_s=(0.4, 1.4), centring_weight=None, demo=None, depth_encoding="depth", weights="best",
-    view_ray_weight=0.0, turn_weight=0.0, dagger_worlds="short",
+    view_ray_weight=0.0, turn_weight=0.0, dagger_worlds="short", command_gain=1.0, run_of=None,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -75,6 +75,10 @@ ARMS = {
                         depth_encoding="nearness", lr=1e-3),
     "fit60_e40": dict(episodes=60, max_epochs=40, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
     "fit20": dict(max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
+    # the fit60 net, its command multiplied by a gain (no retraining): is it under-steering?
+    "fit60_gain13": dict(run_of="fit60", command_gain=1.3),
+    "fit60_gain16": dict(run_of="fit60", command_gain=1.6),
+    "fit60_gain20": dict(run_of="fit60", command_gain=2.0),
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
@@ -176,7 +180,29 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
     return train_model(config)
 
 
-def drive(out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: int) -> dict[int, bool]:
+class GainedPolicy:
+    """A policy whose angular velocity is multiplied by `gain` (before the robot's clip)."""
+
+    def __init__(self, policy, gain: float):
+        self.policy, self.gain = policy, gain
+
+    def __getattr__(self, name):  # name, modality, input_config, ... of the wrapped policy
+        if name == "policy":
+            raise AttributeError(name)
+        return getattr(self.policy, name)
+
+    def __call__(self, color, depth, depth_scale_m: float = 0.001) -> float:
+        return self.gain * float(self.policy(color, depth, depth_scale_m=depth_scale_m))
+
+
+def gained_policy(run: str, gain: float) -> GainedPolicy:
+    from fusionnav.policy import load_policy
+
+    return GainedPolicy(load_policy(run), gain)
+
+
+def drive(out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: int,
+          gain: float = 1.0) -> dict[int, bool]:
     from fusionnav.policy import load_policy
     from fusionnav.sim.camera import CameraParams
     from fusionnav.sim.trials import run_trials_in_processes, successes_by_seed
@@ -185,7 +211,8 @@ def drive(out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: in
     target = out / f"trials-{arm}" / cell
     if not (target / "trials.json").exists():
         world = SHORT_WORLDS[family] if worlds == "short" else None
-        run_trials_in_processes(partial(load_policy, str(run)), 2, family, trials, seed_start, out_dir=target,
+        make_policy = partial(load_policy, str(run)) if gain == 1.0 else partial(gained_policy, str(run), gain)
+        run_trials_in_processes(make_policy, 2, family, trials, seed_start, out_dir=target,
                                 world=world, camera=CameraParams(width=160, height=90), progress=False)
     return successes_by_seed(json.loads((target / "trials.json").read_text()))
 
@@ -227,14 +254,18 @@ def main(argv=None) -> int:
         name = arm + args.suffix
         spec = arm_settings(arm, extra)
         started = time.perf_counter()
-        data = record(args.out, spec)
-        run = train(args.out, name, spec, data)
+        if spec["run_of"]:  # another arm's net, driven differently
+            run = args.out / f"run-{spec['run_of']}{args.suffix}"
+            if not (run / "config.json").exists():
+                parser.error(f"arm {arm} drives the net of arm {spec['run_of']}{args.suffix}; run that arm first")
+        else:
+            run = train(args.out, name, spec, record(args.out, spec))
         config = json.loads((run / "config.json").read_text())
         entry = {"spec": spec, "epochs_run": config["epochs_run"], "best_epoch": config["best_epoch"],
                  "best_val_loss": config["best_val_loss"], "cells": {}}
         for cell in args.cells:
             n = args.full_trials if cell.endswith("full") else args.trials
-            by_seed = drive(args.out, name, run, cell, n, args.seed_start)
+            by_seed = drive(args.out, name, run, cell, n, args.seed_start, spec["command_gain"])
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)
         results[name] = entry
