@@ -19,3 +19,12 @@ def tiny_train_config(data_dir, out_dir, **overrides) -> TrainConfig:
 @pytest.fixture(scope="session")
 def toy_data(tmp_path_factory):
     return write_synthetic_dataset(tmp_path_factory.mktemp("toy") / "data", episodes=8, frames_per_episode=50)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(toy_data, tmp_path_factory):
+    """One tiny NetEmb trained for one epoch on `toy_data`, shared by every test that only needs a trained net."""
+    pytest.importorskip("torch")
+    from fusionnav.train.trainer import train_model
+
+    return train_model(tiny_train_config(toy_data, tmp_path_factory.mktemp("tiny-run") / "run", max_epochs=1))

@@ -5,7 +5,6 @@ import json
 import numpy as np
 import pytest
 
-from conftest import tiny_train_config
 from fusionnav.cli import main
 from fusionnav.data.episodes import Episode, list_episodes
 from fusionnav.errors import UserError
@@ -54,10 +53,8 @@ def test_rerunning_keeps_finished_episodes_and_a_new_policy_needs_new_seeds(tmp_
         aggregate(always_left, tmp_path / "d", "known", 2, seed_start=999_999, **kwargs)
 
 
-def test_sim_dagger_adds_trainable_episodes_with_a_trained_net(toy_data, tmp_path, capsys):
-    from fusionnav.train.trainer import train_model
-
-    run = train_model(tiny_train_config(toy_data, tmp_path / "run", max_epochs=1))
+def test_sim_dagger_adds_trainable_episodes_with_a_trained_net(tiny_run, tmp_path, capsys):
+    run = tiny_run
     data = tmp_path / "aggregated"
     assert main(["sim", "dagger", str(run), "--family", "known", "--episodes", "1", "--out", str(data),
                  "--width", "48", "--height", "27", "--world-param", "length_m=4.5", "--no-progress"]) == 0

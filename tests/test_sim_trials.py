@@ -77,15 +77,16 @@ def test_modality_zeroes_the_other_input_at_run_time(modality, zeroed):
         assert (max(maxima) == 0) is (name == zeroed)
 
 
-def test_non_finite_commands_are_counted_and_driven_as_straight():
+def test_non_finite_commands_are_counted_and_stop_the_base_as_on_the_robot():
     summary = run_trials(lambda c, d, depth_scale_m=0.001: float("nan"), "known", 1,
                          world={**SHORT, "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0"},
                          camera=TINY_CAMERA,
                          sensor=SensorParams.ideal(), progress=False)
     result = summary.results[0]
-    assert result.nonfinite_commands == len(result.path) - 1
+    assert result.nonfinite_commands == result.stopped_ticks == len(result.path) - 1
+    assert result.faults == {"bad_output": result.stopped_ticks} and result.failure == "nonfinite_command"
     path = np.array(result.path)
-    assert np.ptp(path[:, 1]) < 0.2  # straight ahead
+    assert np.ptp(path, axis=0).max() == 0  # the watchdog held it at the start
 
 
 def test_trial_seeds_must_not_overlap_recording_seeds_and_bad_options_are_refused():

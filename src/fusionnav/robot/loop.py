@@ -8,6 +8,10 @@ queued), asks the watchdog whether it may drive, runs the policy on a new pair, 
 angular velocity, turns the twist into wheel velocities (Eq. 9) and sends them. Whatever ends
 the run (duration over, replay finished, Ctrl-C, a dead camera or serial port, a policy error),
 the last thing the loop does is command zero velocity.
+
+The simulator runs this same loop (`fusionnav.sim.parts`): a simulated camera and base, and a
+clock whose `sleep` runs the simulation instead of waiting, so a trial is faster than real time
+and the same seed drives the same run.
 """
 
 from __future__ import annotations
@@ -111,15 +115,22 @@ class LoopStats:
 
 
 class ControlLoop:
+    """The loop over its parts. `clock()` gives the time in seconds; `sleep(seconds)`, when given,
+    waits for the next period instead of waiting on `run`'s stop event (the simulator's clock runs
+    the simulation there); `logger` takes the watchdog's lines."""
+
     def __init__(self, source: FrameSource, policy: Policy, base: Base, drive: DiffDrive | None = None,
-                 config: LoopConfig | None = None, clock: Callable[[], float] = time.monotonic):
+                 config: LoopConfig | None = None, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] | None = None, logger: logging.Logger = log):
         self.source = source
         self.policy = policy
         self.base = base
         self.drive = drive or DiffDrive()
         self.config = config or LoopConfig()
         self.clock = clock
-        self.watchdog = Watchdog(self.config.frame_timeout_s)
+        self.sleep = sleep
+        self.log = logger
+        self.watchdog = Watchdog(self.config.frame_timeout_s, logger)
         self.stats = LoopStats(self.config.period_s)
         self._last_sequence: int | None = None
         self._policy_output = math.nan
@@ -180,7 +191,10 @@ class ControlLoop:
                 scheduled += period
                 wait = scheduled - self.clock()
                 if wait > 0:
-                    stop.wait(wait)
+                    if self.sleep is None:
+                        stop.wait(wait)
+                    else:
+                        self.sleep(wait)
                 else:
                     scheduled = self.clock()
         finally:
@@ -191,6 +205,6 @@ class ControlLoop:
         """Command zero velocity; a base that is already gone is left to its own timeout."""
         try:
             if not self.base.send(STOP):
-                log.warning("the base did not acknowledge the final stop command")
+                self.log.warning("the base did not acknowledge the final stop command")
         except BaseLostError:
             pass

@@ -22,10 +22,11 @@ BASE_SILENT = "base_silent"
 
 
 class Watchdog:
-    def __init__(self, frame_timeout_s: float = 0.5):
+    def __init__(self, frame_timeout_s: float = 0.5, logger: logging.Logger = log):
         if frame_timeout_s <= 0:
             raise ValueError(f"frame timeout must be positive, got {frame_timeout_s}")
         self.frame_timeout_s = frame_timeout_s
+        self.log = logger
         self.fault: str | None = NO_FRAMES  # the kind of fault in force, None while the base may move
         self.stops = 0  # how many times the watchdog stopped a moving base
 
@@ -50,8 +51,8 @@ class Watchdog:
         if kind == self.fault:
             return
         if kind is None:
-            log.info("watchdog: driving (frames fresh, output finite, base answering)")
+            self.log.info("watchdog: driving (frames fresh, output finite, base answering)")
         else:
             self.stops += self.fault is None
-            log.warning("watchdog: base stopped, %s", fault[1])
+            self.log.warning("watchdog: base stopped, %s", fault[1])
         self.fault = kind

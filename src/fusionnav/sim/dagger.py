@@ -34,7 +34,8 @@ from fusionnav.errors import UserError
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.record import VIEW_RAYS, _is_complete, view_ray_eye
-from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.parts import simulated_loop
+from fusionnav.sim.robot import RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.seeds import DAGGER_SEED_START, check_recording_seeds
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
 
@@ -99,30 +100,48 @@ def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int 
                    "settings": settings, "fusionnav_version": __version__},
             view_rays=dict(VIEW_RAYS))
         eye = view_ray_eye(w, robot)
-        policy_steps, disagreement = 0, []
         with SceneRenderer(w, camera) as renderer, EpisodeWriter(root, name, meta) as writer:
-            while sim.status == RUNNING:
-                rgb, depth_m = renderer.render(sim.pose, sim.time_s)
-                color, depth = sensor_model.color(rgb), sensor_model.depth(depth_m)
-                label = expert.decide(sim.pose)
-                command = float(policy(color, depth, depth_scale_m=DEPTH_SCALE_M))
-                if not math.isfinite(command):
-                    command = 0.0
-                disagreement.append(abs(command - label))
-                writer.append(color, depth, label, robot.linear_velocity_mps, sim.time_s,
-                              eye.free_distances(sim.pose)[1])
-                if mix.random() < beta:
-                    command = label
-                else:
-                    policy_steps += 1
-                sim.step(command)
-            frames = len(disagreement)
+            def images(pose, time_s):
+                rgb, depth_m = renderer.render(pose, time_s)
+                return sensor_model.color(rgb), sensor_model.depth(depth_m)
+
+            loop = simulated_loop(sim, policy, images)
+            loop.policy = mixture = _LabelledMixture(policy, expert, loop.source, mix, beta)
+
+            def store(tick) -> None:  # every frame the loop took, with the expert's label in that state
+                frame = loop.source.latest()
+                writer.append(frame.color, frame.depth, mixture.label, robot.linear_velocity_mps, frame.timestamp_s,
+                              eye.free_distances(loop.source.pose)[1])
+
+            loop.run(stop=loop.base.ended, on_tick=store)
+            frames, policy_steps, disagreement = writer.num_frames, mixture.policy_steps, mixture.disagreement
         _finish(path, frames, sim.status)
         done.append(DaggerEpisode(name, seed, frames, sim.status, policy_steps,
                                   float(np.mean(disagreement)) if disagreement else 0.0))
         bar.set_postfix(collisions=sum(e.outcome == "collision" for e in done), refresh=False)
     bar.close()
     return done
+
+
+class _LabelledMixture:
+    """The loop's policy during aggregation: labels the frame's state with the expert's decision and
+    returns, with probability `beta`, that decision, else the policy's output (a non-finite one
+    stops the base through the watchdog, and counts as 0 in the disagreement)."""
+
+    def __init__(self, policy, expert: Demonstrator, camera, mix: np.random.Generator, beta: float):
+        self.policy, self.expert, self.camera, self.mix, self.beta = policy, expert, camera, mix, beta
+        self.label = math.nan
+        self.policy_steps = 0
+        self.disagreement: list[float] = []
+
+    def __call__(self, color, depth, depth_scale_m) -> float:
+        self.label = self.expert.decide(self.camera.pose)
+        command = float(self.policy(color, depth, depth_scale_m))
+        self.disagreement.append(abs((command if math.isfinite(command) else 0.0) - self.label))
+        if self.mix.random() < self.beta:
+            return self.label
+        self.policy_steps += 1
+        return command
 
 
 def _finish(path: Path, frames: int, outcome: str) -> None:

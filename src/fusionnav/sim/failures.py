@@ -2,8 +2,9 @@
 
 `classify_failure` gives one class per failed trial (None for a success), checked in this order:
 
-- `nonfinite_command`: the policy output NaN or ±inf at least once (such steps are driven
-  straight); a broken output explains whatever came after it, so it is checked first.
+- `nonfinite_command`: the policy output NaN or ±inf at least once (the watchdog stopped the
+  base for each such step, as on the robot); a broken output explains whatever came after it, so
+  it is checked first.
 - A collision is put down to whatever is nearest the robot's centre at the pose and moment of
   the collision, by the signed distances the collision check itself uses
   (`fusionnav.sim.geometry`):

@@ -4,8 +4,9 @@ Each episode is the demonstrator driving one world from its start to its goal li
 robot's control rate (5 Hz) and fixed linear velocity (0.1 m/s), with noise injection on by
 default. Every frame holds the camera's colour and depth at that moment and, as its label, the
 demonstrator's angular velocity command in effect (what a teleoperated recording over ROS
-would hold). The demonstrator needs no images, so the run is driven first and rendered after:
-the metadata can then say how many frames the episode has and how it ended.
+would hold). The demonstrator drives through the robot's control loop (`fusionnav.sim.parts`), as
+trials and DAgger do; it needs no images, so the run is driven first and rendered after: the
+metadata can then say how many frames the episode has and how it ended.
 
 Seeds: recording uses world seeds below `TRIAL_SEED_START` (1,000,000); closed-loop trials use
 seeds from it upwards, so a policy is never tested in a world it was trained in.
@@ -35,7 +36,8 @@ from fusionnav.errors import UserError
 from fusionnav.parallel import child_environment
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
-from fusionnav.sim.robot import RUNNING, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.parts import simulated_loop
+from fusionnav.sim.robot import RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.seeds import TRIAL_SEED_START, check_recording_seeds  # noqa: F401  (TRIAL_SEED_START re-exported)
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
 
@@ -95,18 +97,24 @@ class Demonstration:
 
 
 def drive_demonstrator(world, settings: RecordSettings, seed: int) -> Demonstration:
-    """Drive the demonstrator (with its noise injection) through `world` until the run ends."""
+    """Drive the demonstrator (with its noise injection) through `world` until the run ends, through
+    the robot's control loop with a camera that takes no images (`fusionnav.sim.parts`)."""
     robot = SimulatedRobot(world, settings.robot, time_limit_s(world, settings.robot))
     rng = np.random.default_rng([seed, FAMILIES.index(settings.family), 2])  # streams: 0 world, 1 sensor, 2 noise
     demonstrator = Demonstrator(world, settings.demonstrator, settings.robot, rng)
+    loop = simulated_loop(robot, None)
     poses, times, labels, sent = [], [], [], []
-    while robot.status == RUNNING:
-        label, executed = demonstrator.step(robot.pose, robot.time_s)
-        poses.append(robot.pose)
-        times.append(robot.time_s)
+
+    def teleoperator(color, depth, depth_scale_m) -> float:  # what the demonstrator does at the frame's pose
+        label, executed = demonstrator.step(loop.source.pose, loop.source.time_s)
+        poses.append(loop.source.pose)
+        times.append(loop.source.time_s)
         labels.append(label)
         sent.append(executed)
-        robot.step(executed)
+        return executed
+
+    loop.policy = teleoperator
+    loop.run(stop=loop.base.ended)
     return Demonstration(world, poses, times, labels, sent, robot.status)
 
 

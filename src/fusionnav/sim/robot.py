@@ -74,7 +74,9 @@ class SimulatedRobot:
             raise UserError(f"the robot (radius {params.radius_m} m) does not fit at the start of this world")
 
     def step(self, angular_velocity_radps: float) -> str:
-        """Drive one control period with this command; returns the status afterwards."""
+        """Drive one control period with this angular velocity (clipped to the robot's bound, a
+        non-finite one driven as 0) at the fixed linear velocity; returns the status afterwards.
+        The control loop drives through `drive_wheels` instead (`fusionnav.sim.parts`)."""
         if self.status != RUNNING:
             return self.status
         p = self.params
@@ -84,10 +86,19 @@ class SimulatedRobot:
         if abs(command) > p.max_angular_velocity_radps:
             command = math.copysign(p.max_angular_velocity_radps, command)
             self.clipped_commands += 1
+        return self.drive_wheels(*p.drive.wheel_velocities(p.linear_velocity_mps, command))
+
+    def drive_wheels(self, right_wheel_radps: float, left_wheel_radps: float) -> str:
+        """Turn the wheels at these velocities for one control period (Eq. 8, checked against the
+        world `CHECKS_PER_STEP` times); returns the status afterwards. Zero velocities stand still
+        while time (and the walkers) move on."""
+        if self.status != RUNNING:
+            return self.status
+        p = self.params
         sub_dt = p.dt_s / CHECKS_PER_STEP
         for _ in range(CHECKS_PER_STEP):
             before = self.pose
-            self.pose = p.drive.step_twist(self.pose, p.linear_velocity_mps, command, sub_dt)
+            self.pose = p.drive.integrate(self.pose, right_wheel_radps, left_wheel_radps, sub_dt)
             self.time_s += sub_dt
             self.distance_m += math.hypot(self.pose.x_m - before.x_m, self.pose.y_m - before.y_m)
             if not self.world.is_clear(self.pose.x_m, self.pose.y_m, self.time_s, p.radius_m):

@@ -1,9 +1,12 @@
 """Closed-loop trials: a policy drives the simulated robot from images, as it would the real one.
 
-Each trial is one world (`family`, seed); the robot starts at the world's start pose, and at
-every control step (5 Hz) the camera's colour and depth go to the policy, whose angular
-velocity drives the wheels through the paper's kinematics at the fixed linear velocity. A trial
-succeeds when the robot crosses the goal line without touching anything before its time limit
+Each trial is one world (`family`, seed); the robot starts at the world's start pose and drives
+through the robot's own control loop (`fusionnav.robot.loop.ControlLoop`, wired to the
+simulator's camera, base and clock in `fusionnav.sim.parts`): at every control step (5 Hz) the
+camera's colour and depth go to the policy, whose angular velocity (clipped to the robot's
+bound) drives the wheels through the paper's kinematics at the fixed linear velocity. The
+robot's watchdog guards it as on the robot: a non-finite output stops the base for that period,
+and the trial records every such stop (`stopped_ticks`, `faults`). A trial succeeds when the robot crosses the goal line without touching anything before its time limit
 (1.5 times the demonstrator route's duration, plus 10 s).
 
 A policy is any callable `policy(color, depth, depth_scale_m=0.001) -> angular velocity (rad/s)`
@@ -26,6 +29,7 @@ import json
 import math
 import os
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -36,13 +40,14 @@ from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (MODALITIES re-exported by fusionnav.sim)
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.failures import FAILURE_CLASSES, classify_failure, corridor_progress
+from fusionnav.sim.parts import simulated_loop
 from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds
 from fusionnav.sim.robot import COLLISION, GOAL, RUNNING, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.worlds import FAMILIES, World, WorldParams, check_family, generate_world, world_params
 
 CSV_FIELDS = ["seed", "outcome", "success", "collision", "time_s", "time_limit_s", "path_length_m",
               "route_length_m", "mean_abs_angular_velocity_radps", "nonfinite_commands", "clipped_commands", "failure",
-              "progress"]
+              "progress", "stopped_ticks"]
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
@@ -65,12 +70,14 @@ class TrialResult:
     path_length_m: float
     route_length_m: float  # the demonstrator route's length in this world, for scale
     mean_abs_angular_velocity_radps: float
-    nonfinite_commands: int  # NaN/inf outputs, driven as 0 rad/s
+    nonfinite_commands: int  # NaN/inf outputs: the watchdog stopped the base for that period
     clipped_commands: int  # outputs beyond the robot's angular velocity limit
     world: dict
     path: list = field(repr=False)  # [[x, y], ...] metres, one point per control step
     failure: str | None = None  # one of FAILURE_CLASSES for a failed trial (fusionnav.sim.failures), None for a success
     progress: float = 0.0  # the furthest it got, as a fraction of the corridor from the start to the goal line
+    stopped_ticks: int = 0  # control periods the watchdog held the base still (robot/watchdog.py)
+    faults: dict = field(default_factory=dict)  # those periods by the watchdog's reason: {"bad_output": 3, ...}
 
     @property
     def success(self) -> bool:
@@ -180,46 +187,65 @@ def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_ST
 def drive_trial(policy, family: str, seed: int, params: WorldParams, camera: CameraParams, sensor: SensorParams,
                 robot: RobotParams, modality: str = "fused", time_limit_factor: float = 1.5,
                 on_step=None) -> tuple[World, TrialResult]:
-    """One trial: `policy` drives world `seed` of `family` (settings checked by `trial_settings`).
+    """One trial: `policy` drives world `seed` of `family` (settings checked by `trial_settings`)
+    through the robot's control loop, with the simulator's camera, base and clock
+    (`fusionnav.sim.parts`).
 
-    `on_step(pose, time_s, color, depth, command)`, when given, sees every step: the pose and time
-    the frames were taken at, the colour and depth exactly as the policy got them (after modality
-    masking) and the policy's raw output (before non-finite outputs are driven as 0)."""
+    `on_step(pose, time_s, color, depth, command)`, when given, sees every control period: the pose
+    and time the frames were taken at, the colour and depth exactly as the policy got them (after
+    modality masking) and the policy's raw output (NaN when the policy was not asked)."""
     from fusionnav.sim.scene import SceneRenderer
 
     w = generate_world(family, seed, params, robot.radius_m)
     sim = SimulatedRobot(w, robot, time_limit_s(w, robot, time_limit_factor))
     sensor_model = SensorModel(sensor, camera.width, camera.height,
                                np.random.default_rng([seed, FAMILIES.index(family), 1]))
-    reset, observe = getattr(policy, "sim_reset", None), getattr(policy, "sim_observe", None)
+    reset = getattr(policy, "sim_reset", None)
     if reset:
         reset(w, robot)
     blank_color = np.zeros((camera.height, camera.width, 3), dtype=np.uint8)
     blank_depth = np.zeros((camera.height, camera.width), dtype=np.uint16)
-    commands, nonfinite = [], 0
+    commands, nonfinite, clipped, faults = [], 0, 0, Counter()
     with SceneRenderer(w, camera) as renderer:
-        while sim.status == RUNNING:
-            rgb, depth_m = renderer.render(sim.pose, sim.time_s)
+        def images(pose, time_s):
+            rgb, depth_m = renderer.render(pose, time_s)
             color = blank_color if modality == "depth" else sensor_model.color(rgb)
             depth = blank_depth if modality == "color" else sensor_model.depth(depth_m)
-            if observe:
-                observe(sim.pose, sim.time_s)
-            command = float(policy(color, depth, depth_scale_m=DEPTH_SCALE_M))
-            if on_step:
-                on_step(sim.pose, sim.time_s, color, depth, command)
-            if not math.isfinite(command):
+            return color, depth
+
+        loop = simulated_loop(sim, policy, images)
+        observe = getattr(policy, "sim_observe", None)
+        if observe:
+            def observing_policy(color, depth, depth_scale_m):  # the oracle's view: the frame's true pose and time
+                observe(loop.source.pose, loop.source.time_s)
+                return policy(color, depth, depth_scale_m)
+
+            loop.policy = observing_policy
+
+        def count(tick) -> None:
+            nonlocal nonfinite, clipped
+            output = tick.policy_output_radps
+            if tick.fault is not None:
+                faults[tick.fault] += 1
+            if output is not None and not math.isfinite(output):
                 nonfinite += 1
-                command = 0.0
-            commands.append(command)
-            sim.step(command)
+            elif output is not None and abs(output) > robot.max_angular_velocity_radps:
+                clipped += 1
+            commands.append(output if tick.fault is None else 0.0)
+            if on_step:
+                frame = loop.source.latest()
+                on_step(loop.source.pose, loop.source.time_s, frame.color, frame.depth,
+                        math.nan if output is None else output)
+
+        loop.run(stop=loop.base.ended, on_tick=count)
     path = sim.path_array()
     return w, TrialResult(
         seed=seed, outcome=sim.status, time_s=round(sim.time_s, 3), time_limit_s=round(sim.time_limit_s, 3),
         path_length_m=round(sim.distance_m, 4), route_length_m=round(w.plan(robot.radius_m).route_length_m, 4),
         mean_abs_angular_velocity_radps=round(float(np.mean(np.abs(commands))) if commands else 0.0, 5),
-        nonfinite_commands=nonfinite, clipped_commands=sim.clipped_commands, world=w.summary(),
+        nonfinite_commands=nonfinite, clipped_commands=clipped, world=w.summary(),
         path=np.round(path, 4).tolist(), failure=classify_failure(w, sim.status, path, sim.time_s, nonfinite, robot),
-        progress=round(corridor_progress(w, path), 3))
+        progress=round(corridor_progress(w, path), 3), stopped_ticks=sum(faults.values()), faults=dict(faults))
 
 
 def trial_settings(family, trials, seed_start, modality, world, camera, sensor, robot, time_limit_factor):
