@@ -117,7 +117,8 @@ def make_run(root: Path):
     from fusionnav.data.synthetic import write_synthetic_dataset
     from fusionnav.data.transforms import InputConfig, preprocess
     from fusionnav.models import build_model, make_config
-    from fusionnav.train.checkpoint import save_weights, write_json_atomic
+    from fusionnav.atomic import write_json_atomic
+    from fusionnav.train.checkpoint import save_weights
 
     data = write_synthetic_dataset(root / "data", episodes=2, frames_per_episode=16, height=FRAME_HW[0],
                                    width=FRAME_HW[1])

@@ -1,13 +1,14 @@
 import pytest
 import torch
 
+from fusionnav import paper
 from fusionnav.cli import main
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, count_trainable_parameters, make_config
 
 
 def test_netemb_has_21_040_049_parameters():
-    assert count_trainable_parameters(build_model("netemb")) == 21_040_049
+    assert count_trainable_parameters(build_model("netemb")) == 21_040_049 == paper.NETEMB_PARAMETERS
 
 
 def test_netconemb_has_28_229_233_parameters_and_netemb_about_25_percent_fewer():
@@ -48,7 +49,7 @@ def test_models_command_lists_each_net_with_its_count(capsys):
 
 
 def test_registry_holds_exactly_the_names_the_cli_offers():
-    from fusionnav.models import MODELS
-    from fusionnav.train.config import MODEL_NAMES
+    from fusionnav.models import MODEL_NAMES, MODELS
+    from fusionnav.models.registry import DISPLAY_NAMES
 
-    assert tuple(MODELS) == MODEL_NAMES
+    assert tuple(MODELS) == MODEL_NAMES == tuple(DISPLAY_NAMES)

@@ -17,7 +17,8 @@ from fusionnav.sim.failures import (FAILURE_CLASSES, STUCK_WINDOW_S, check_failu
                                     corridor_progress)
 from fusionnav.sim.geometry import Box
 from fusionnav.sim.robot import RobotParams
-from fusionnav.sim.trials import TRIAL_SEED_START, run_trials
+from fusionnav.sim.seeds import TRIAL_SEED_START
+from fusionnav.sim.trials import run_trials
 from fusionnav.sim.worlds import Obstacle, Walker, generate_world, world_params
 
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")

@@ -9,7 +9,8 @@ from fusionnav.data.episodes import Episode, list_episodes
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import CameraParams
 from fusionnav.sim.demonstrator import DemonstratorParams
-from fusionnav.sim.record import TRIAL_SEED_START, record_dataset
+from fusionnav.sim.record import record_dataset
+from fusionnav.sim.seeds import TRIAL_SEED_START
 
 SHORT = {"length_m": "4.5"}
 TINY_CAMERA = CameraParams(width=48, height=27)

@@ -11,7 +11,8 @@ import pytest
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import CameraParams, SensorParams
 from fusionnav.sim.demonstrator import DemonstratorPolicy
-from fusionnav.sim.trials import TRIAL_SEED_START, run_trials, run_trials_in_processes, wilson_interval
+from fusionnav.sim.seeds import TRIAL_SEED_START
+from fusionnav.sim.trials import run_trials, run_trials_in_processes, wilson_interval
 
 SHORT = {"length_m": "5"}
 TINY_CAMERA = CameraParams(width=48, height=27)

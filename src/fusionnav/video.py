@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import contextlib
-import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 
+from fusionnav.atomic import atomic_path
 from fusionnav.errors import UserError
 
 
@@ -29,15 +29,11 @@ def mp4_writer(out_path: str | Path, size_px: tuple[int, int], fps: float) -> It
 
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    partial = out_path.with_name(f"{out_path.stem}.partial{out_path.suffix}")
-    writer = imageio_ffmpeg.write_frames(str(partial), size_px, fps=fps, codec="libx264", pix_fmt_out="yuv420p",
-                                         macro_block_size=16, quality=7)
-    writer.send(None)
-    try:
-        yield lambda frame: writer.send(np.ascontiguousarray(frame))
-    except BaseException:
-        writer.close()
-        partial.unlink(missing_ok=True)
-        raise
-    writer.close()
-    os.replace(partial, out_path)
+    with atomic_path(out_path, f"{out_path.stem}.partial{out_path.suffix}") as partial:  # ffmpeg picks the container by suffix
+        writer = imageio_ffmpeg.write_frames(str(partial), size_px, fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+                                             macro_block_size=16, quality=7)
+        writer.send(None)
+        try:
+            yield lambda frame: writer.send(np.ascontiguousarray(frame))
+        finally:
+            writer.close()

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fusionnav.atomic import write_json_atomic
 from fusionnav.errors import UserError
 
 FORMAT_NAME = "fusionnav-episodes"
@@ -105,12 +106,6 @@ def _view_rays(raw) -> dict | None:
     return {"count": count, "half_angle_deg": half_angle_deg, "range_m": range_m}
 
 
-def _write_json_atomic(path: Path, payload: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
 def init_dataset(root: str | Path) -> Path:
     """Create (or accept) a dataset directory and return its path."""
     root = Path(root)
@@ -121,7 +116,7 @@ def init_dataset(root: str | Path) -> Path:
         if root.exists() and any(p.name != "episodes" for p in root.iterdir()):
             raise DatasetError(f"{root} exists and is not a fusionnav dataset; choose an empty or new directory")
         (root / "episodes").mkdir(parents=True, exist_ok=True)
-        _write_json_atomic(marker, {"format": FORMAT_NAME, "version": FORMAT_VERSION})
+        write_json_atomic(marker, {"format": FORMAT_NAME, "version": FORMAT_VERSION})
     (root / "episodes").mkdir(exist_ok=True)
     return root
 
@@ -155,7 +150,7 @@ class EpisodeWriter:
         self.meta = meta
         self._color_shape = tuple(meta.color_shape)
         self._depth_shape = tuple(meta.depth_shape)
-        _write_json_atomic(self.path / "meta.json", meta.to_json())
+        write_json_atomic(self.path / "meta.json", meta.to_json())
         self._color = open(self.path / "color.u8", "ab", buffering=0)
         self._depth = open(self.path / "depth.u16", "ab", buffering=0)
         self._ray_count = meta.view_rays["count"] if meta.view_rays else 0

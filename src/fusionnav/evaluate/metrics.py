@@ -15,21 +15,12 @@ from sklearn.metrics import explained_variance_score, mean_absolute_error, media
 from tqdm import tqdm
 
 from fusionnav.data.dataset import FrameDataset
+from fusionnav import paper
+from fusionnav.models.registry import DISPLAY_NAMES
 from fusionnav.errors import UserError
 from fusionnav.policy.torch_policy import TorchPolicy
-from fusionnav.train.checkpoint import write_json_atomic
+from fusionnav.atomic import write_json_atomic
 
-PAPER_TABLE2 = {  # MAE, RMSE, MedAE (x10^3 rad/s), VS on the authors' real-robot test set
-    "netemb": (6.58, 21.68, 1.19, 0.94),
-    "netconemb": (6.04, 21.42, 0.58, 0.94),
-    "netgated": (9.51, 22.88, 3.49, 0.93),
-}
-PAPER_TABLE3 = {
-    ("netemb", "color"): (6.05, 18.76, 1.60, 0.96), ("netemb", "depth"): (9.38, 28.94, 1.89, 0.90),
-    ("netconemb", "color"): (4.81, 19.90, 0.32, 0.95), ("netconemb", "depth"): (9.71, 32.18, 0.98, 0.87),
-    ("netgated", "color"): (6.47, 20.90, 1.36, 0.95), ("netgated", "depth"): (10.38, 30.61, 2.20, 0.89),
-}
-DISPLAY_NAMES = {"netemb": "NetEmb", "netconemb": "NetConEmb", "netgated": "NetGated"}
 
 
 def regression_metrics(true_radps: np.ndarray, predicted_radps: np.ndarray) -> dict:
@@ -91,8 +82,8 @@ def _metrics_table(rows: list[dict], lead_columns: list[str], lead_cells, paper_
     for metrics in rows:
         cells = [*lead_cells(metrics), *_cells(metrics)]
         if paper_numbers is not None:
-            paper = paper_numbers(metrics)
-            cells += [f"{v:.2f}" for v in paper] if paper else ["–"] * 4
+            reported = paper_numbers(metrics)
+            cells += [f"{v:.2f}" for v in reported] if reported else ["–"] * 4
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -103,15 +94,15 @@ def _network(metrics: dict) -> str:
 
 def table2_markdown(rows: list[dict], with_paper: bool = False) -> str:
     """Table 2's layout: one row per network, MAE/RMSE/MedAE x10^3 and VS."""
-    paper = (lambda m: PAPER_TABLE2.get(m["model"])) if with_paper else None
-    return _metrics_table(rows, ["Network"], lambda m: [_network(m)], paper)
+    reported = (lambda m: paper.TABLE2.get(m["model"])) if with_paper else None
+    return _metrics_table(rows, ["Network"], lambda m: [_network(m)], reported)
 
 
 def table3_markdown(rows: list[dict], with_paper: bool = False) -> str:
     """Table 3's layout: network x input type (color-only / depth-only training)."""
-    paper = (lambda m: PAPER_TABLE3.get((m["model"], m["trained_modality"]))) if with_paper else None
+    reported = (lambda m: paper.TABLE3.get((m["model"], m["trained_modality"]))) if with_paper else None
     return _metrics_table(rows, ["Network", "Input Type"],
-                          lambda m: [_network(m), INPUT_TYPES[m["trained_modality"]]], paper)
+                          lambda m: [_network(m), INPUT_TYPES[m["trained_modality"]]], reported)
 
 
 def write_table(rows: list[dict], out_dir: Path, stem: str, markdown: str) -> None:

@@ -24,7 +24,6 @@ import contextlib
 import io
 import json
 import logging
-import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from fusionnav.atomic import atomic_path
 from fusionnav.data.inputs import InputConfig, encode_depth
 from fusionnav.errors import UserError
 from fusionnav.export.parity import max_abs_error_radps, parity_frames
@@ -124,7 +124,6 @@ def export_onnx(run_dir: str | Path, out_path: str | Path | None = None, data_di
     h, w = reference.input_config.input_hw
     raw_frames = preprocess_in_graph and frame_hw[0] % h == 0 and frame_hw[1] % w == 0
     out_path = Path(out_path) if out_path else Path(run_dir) / "model.onnx"
-    tmp = out_path.with_name(out_path.name + ".tmp")
     graph = _export_graph(reference, frame_hw, raw_frames)
     metadata = {"model": reference.name, "modality": reference.modality, "input": reference.input_config.to_json(),
                 "raw_frames": raw_frames, "frame_hw": list(frame_hw)}
@@ -137,7 +136,7 @@ def export_onnx(run_dir: str | Path, out_path: str | Path | None = None, data_di
         save_with_metadata(model_proto, {**metadata, "quantized": quantized, "int8_convolutions": len(convolutions)}, tmp)
         return max_abs_error_radps(OnnxPolicy(tmp, modality=reference.modality), checked, expected, frames)
 
-    try:
+    with atomic_path(out_path) as tmp:
         fp32_error = error_of(graph)
         if not fp32_error <= tolerance_radps:
             raise UserError(f"the ONNX export differs from torch by {fp32_error:.2e} rad/s "
@@ -170,9 +169,6 @@ def export_onnx(run_dir: str | Path, out_path: str | Path | None = None, data_di
                     break
                 chosen = chosen[:-1]
         save_with_metadata(best, {**metadata, "quantized": quantized, "int8_convolutions": len(convolutions)}, tmp)
-        os.replace(tmp, out_path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return ExportReport(out_path, len(checked), error, raw_frames, tuple(frame_hw), quantized, quantized_error,
                         convolutions, len(candidates))
 

@@ -1,45 +1,23 @@
-"""The three sensor-fusion networks and a registry by name."""
+"""The three sensor-fusion networks and a registry by name.
+
+`fusionnav.models.registry` (names, display names, summaries) is torch-free; the nets and the
+functions that build them (`build_model`, `make_config`, ...) load torch on first use.
+"""
 
 from __future__ import annotations
 
-from fusionnav.errors import UserError
-from fusionnav.models.nets import MODELS, FusionNet, ModelConfig, NetConEmb, NetEmb, NetGated
+import importlib
 
-__all__ = ["MODELS", "FusionNet", "ModelConfig", "NetConEmb", "NetEmb", "NetGated",
-           "build_model", "make_config", "config_from_json", "count_trainable_parameters"]
+from fusionnav.models.registry import DISPLAY_NAMES, MODEL_NAMES, SUMMARIES, check_model
 
+_LAZY = {"MODELS": "nets", "FusionNet": "nets", "ModelConfig": "nets", "NetConEmb": "nets", "NetEmb": "nets",
+         "NetGated": "nets", "build_model": "build", "make_config": "build", "config_from_json": "build",
+         "count_trainable_parameters": "build"}
 
-def _spec(name: str):
-    if name not in MODELS:
-        raise UserError(f"unknown model {name!r}; choose one of {', '.join(MODELS)}")
-    return MODELS[name]
+__all__ = ["DISPLAY_NAMES", "MODEL_NAMES", "SUMMARIES", "check_model", *_LAZY]
 
 
-def make_config(name: str, **overrides) -> ModelConfig:
-    """The reference config of net `name`, with any field overridden."""
-    config_class = _spec(name).config_class
-    known = set(config_class.__dataclass_fields__)
-    unknown = set(overrides) - known
-    if unknown:
-        raise UserError(f"{name} has no setting {', '.join(sorted(unknown))}; it has {', '.join(sorted(known))}")
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
-    return config_class(**overrides)
-
-
-def config_from_json(raw: dict) -> ModelConfig:
-    raw = dict(raw)
-    return make_config(raw.pop("name"), **raw)
-
-
-def build_model(config: ModelConfig | str) -> FusionNet:
-    """A fresh net from a config or a registry name (reference sizes)."""
-    if isinstance(config, str):
-        config = make_config(config)
-    try:
-        return _spec(config.name).model_class(config)
-    except ValueError as err:
-        raise UserError(str(err)) from None
-
-
-def count_trainable_parameters(model) -> int:
-    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"fusionnav.models.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'fusionnav.models' has no attribute {name!r}")

@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
+from fusionnav.models.registry import MODEL_NAMES, SUMMARIES
+
 
 @dataclass
 class ModelConfig:
@@ -169,8 +171,6 @@ class ModelSpec:
     summary: str = field(default="")
 
 
-MODELS: dict[str, ModelSpec] = {
-    "netemb": ModelSpec(NetEmbConfig, NetEmb, "per-modality FC embedding, then concat (the paper's net)"),
-    "netconemb": ModelSpec(NetConEmbConfig, NetConEmb, "concat right after the trunks, then FC"),
-    "netgated": ModelSpec(NetGatedConfig, NetGated, "gated fusion of the two embeddings"),
-}
+_CLASSES = {"netemb": (NetEmbConfig, NetEmb), "netconemb": (NetConEmbConfig, NetConEmb),
+            "netgated": (NetGatedConfig, NetGated)}
+MODELS: dict[str, ModelSpec] = {name: ModelSpec(*_CLASSES[name], SUMMARIES[name]) for name in MODEL_NAMES}

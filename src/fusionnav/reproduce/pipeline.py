@@ -28,7 +28,7 @@ from tqdm import tqdm
 from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, table3_markdown, write_table
 from fusionnav.reproduce.profiles import NETS, Profile
-from fusionnav.train.checkpoint import write_json_atomic
+from fusionnav.atomic import atomic_path, write_json_atomic
 from fusionnav.parallel import child_environment, run_side_by_side
 from fusionnav.train.trainer import TrainConfig, train_model
 
@@ -288,10 +288,9 @@ def _link_dataset(source: Path, target: Path) -> None:
         except OSError:
             shutil.copy2(src, dst)
 
-    tmp = target.with_name(target.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copytree(source, tmp, copy_function=link)
-    os.replace(tmp, target)
+    with atomic_path(target) as tmp:
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(source, tmp, copy_function=link)
 
 
 def stage_latency(study: Study) -> dict:

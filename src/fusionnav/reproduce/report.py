@@ -15,28 +15,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from fusionnav.evaluate.metrics import DISPLAY_NAMES, table2_markdown, table3_markdown  # noqa: E402
+from fusionnav import paper  # noqa: E402
+from fusionnav.evaluate.metrics import table2_markdown, table3_markdown  # noqa: E402
+from fusionnav.models.registry import DISPLAY_NAMES  # noqa: E402
 from fusionnav.reproduce.profiles import NETS  # noqa: E402
 from fusionnav.sim.failures import FAILURE_CLASSES, STUCK_PROGRESS_M, STUCK_WINDOW_S  # noqa: E402
 from fusionnav.sim.seeds import HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START  # noqa: E402
 from fusionnav.sim.worlds import world_params  # noqa: E402
 from fusionnav.train.curves import read_loss_curve_csv  # noqa: E402
 
-PAPER_TABLE1 = {
-    "netemb": {1e-6: 0.004212, 3e-6: 0.003807, 3e-5: 0.002483, 1e-4: 0.002042, 3e-4: 0.002245},
-    "netconemb": {1e-6: 0.004170, 3e-6: 0.004128, 3e-5: 0.001919, 1e-4: 0.001897, 3e-4: 0.001543},
-    "netgated": {1e-6: 0.004328, 3e-6: 0.004327, 3e-5: 0.002787, 1e-4: 0.004444, 3e-4: 0.004257},
-}
-# Real-robot closed loop (3 trials per environment per net); sensor-failure trials are pooled over both.
-PAPER_SUCCESS = {
-    ("netemb", "fused"): {"known": "3/3", "unknown": "0/3", "pooled": "3/6"},
-    ("netconemb", "fused"): {"known": "3/3", "unknown": "3/3", "pooled": "6/6"},
-    ("netgated", "fused"): {"known": "3/3", "unknown": "0/3", "pooled": "3/6"},
-    ("netemb", "color"): {"pooled": "0/6"}, ("netconemb", "color"): {"pooled": "0/6"},
-    ("netgated", "color"): {"pooled": "3/6"},
-    ("netemb", "depth"): {"pooled": "6/6"}, ("netconemb", "depth"): {"pooled": "6/6"},
-    ("netgated", "depth"): {"pooled": "5/6"},
-}
 QUICK_TARGET = 0.95  # the quick profile's best net, known family, fused input
 # The quick profile's closed-loop targets: (what, which cells, least success rate of each cell).
 TARGETS = (
@@ -60,11 +47,11 @@ def _display(label: str) -> str:
 
 
 def table1_markdown(rows: dict) -> str:
-    rates = sorted({float(lr) for row in rows.values() for lr in row["train_loss_by_lr"]} | set(PAPER_TABLE1["netemb"]))
+    rates = sorted({float(lr) for row in rows.values() for lr in row["train_loss_by_lr"]} | set(paper.TABLE1["netemb"]))
     lines = ["| Network / LR | " + " | ".join(f"{lr:.0e}" for lr in rates) + " |",
              "|" + "---|" * (len(rates) + 1)]
     for source, table in (("ours (sim)", {n: {float(k): v for k, v in r["train_loss_by_lr"].items()} for n, r in rows.items()}),
-                          ("paper (real robot)", PAPER_TABLE1)):
+                          ("paper (real robot)", paper.TABLE1)):
         for net in NETS:
             losses = table.get(net, {})
             best = min(losses, key=losses.get) if losses else None
@@ -129,8 +116,8 @@ def success_markdown(cells: list[dict], with_paper: bool) -> str:
                f"{100 * c['success_rate']:.0f}%", f"{100 * c['ci95'][0]:.0f}–{100 * c['ci95'][1]:.0f}%",
                str(c.get("collisions", "–"))]
         if with_paper:
-            paper = PAPER_SUCCESS.get((c["net"], c["modality"]), {})
-            row.append(paper.get(c["family"], f"{paper['pooled']} (both environments)" if paper else "–"))
+            reported = paper.SUCCESS.get((c["net"], c["modality"]), {})
+            row.append(reported.get(c["family"], f"{reported['pooled']} (both environments)" if reported else "–"))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 

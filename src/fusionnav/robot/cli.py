@@ -9,6 +9,8 @@ import signal
 import sys
 import threading
 
+from fusionnav.robot.spec import PAPER_ROBOT
+
 EMULATOR_PORT = "emulator"
 
 
@@ -37,8 +39,10 @@ def register(subparsers, formatter_class) -> None:
     drive.set_defaults(func=run_drive)
 
 
-LOOP_DEFAULTS = {"rate": 5.0, "linear_velocity": 0.1, "max_angular_velocity": 1.0, "frame_timeout": 0.5,
-                 "wheel_radius": 0.035, "half_track": 0.115}
+LOOP_DEFAULTS = {"rate": PAPER_ROBOT.control_hz, "linear_velocity": PAPER_ROBOT.linear_velocity_mps,
+                 "max_angular_velocity": PAPER_ROBOT.max_angular_velocity_radps,
+                 "frame_timeout": PAPER_ROBOT.frame_timeout_s, "wheel_radius": PAPER_ROBOT.wheel_radius_m,
+                 "half_track": PAPER_ROBOT.half_track_m}
 
 
 def add_loop_arguments(parser, ros_params: bool = False) -> None:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from fusionnav.errors import UserError
+from fusionnav.robot.spec import PAPER_ROBOT
 
 
 class Pose(NamedTuple):
@@ -37,8 +38,8 @@ def wrap_angle(angle_rad: float) -> float:
 class DiffDrive:
     """Wheel geometry of a differential-drive base; defaults are the paper's TurtleBot2-like robot."""
 
-    wheel_radius_m: float = 0.035
-    half_track_m: float = 0.115
+    wheel_radius_m: float = PAPER_ROBOT.wheel_radius_m
+    half_track_m: float = PAPER_ROBOT.half_track_m
 
     def __post_init__(self):
         if not (self.wheel_radius_m > 0 and math.isfinite(self.wheel_radius_m)):

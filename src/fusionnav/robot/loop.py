@@ -29,6 +29,7 @@ from fusionnav.errors import UserError
 from fusionnav.robot.base import STOP, Base, BaseLostError, DriveCommand
 from fusionnav.robot.frames import FrameSource
 from fusionnav.robot.kinematics import DiffDrive
+from fusionnav.robot.spec import PAPER_ROBOT
 from fusionnav.robot.watchdog import BASE_SILENT, Watchdog
 
 log = logging.getLogger("fusionnav.robot")
@@ -38,10 +39,10 @@ Policy = Callable[..., float]  # policy(color_hwc_uint8, depth_hw_uint16, depth_
 
 @dataclass
 class LoopConfig:
-    rate_hz: float = 5.0  # the paper's robot got a new command about every 0.2 s
-    linear_velocity_mps: float = 0.1  # fixed, as in the paper
-    max_angular_velocity_radps: float = 1.0  # the policy's output is clamped to +-this
-    frame_timeout_s: float = 0.5  # older frames stop the base
+    rate_hz: float = PAPER_ROBOT.control_hz
+    linear_velocity_mps: float = PAPER_ROBOT.linear_velocity_mps  # fixed, as in the paper
+    max_angular_velocity_radps: float = PAPER_ROBOT.max_angular_velocity_radps  # the output is clamped to +-this
+    frame_timeout_s: float = PAPER_ROBOT.frame_timeout_s  # older frames stop the base
 
     def __post_init__(self):
         if not self.rate_hz > 0:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, fields
 
 from fusionnav.robot.base import STOP, DriveCommand
 from fusionnav.robot.frames import Frame, FrameSourceError
+from fusionnav.robot.spec import PAPER_ROBOT
 from fusionnav.ros.topics import DEFAULT_COLOR_TOPIC, DEFAULT_COMMAND_TOPIC, DEFAULT_DEPTH_TOPIC
 
 log = logging.getLogger("fusionnav.robot")
@@ -31,12 +32,12 @@ FINAL_STOP_FLUSH_S = 0.3  # time for the last zero Twist to leave before the nod
 class NodeSettings:
     """What the node can be told; each field is also the private ROS parameter `~<name>`."""
 
-    rate: float = 5.0  # Hz
-    linear_velocity: float = 0.1  # m/s
-    max_angular_velocity: float = 1.0  # rad/s
-    frame_timeout: float = 0.5  # s
-    wheel_radius: float = 0.035  # m
-    half_track: float = 0.115  # m
+    rate: float = PAPER_ROBOT.control_hz  # Hz
+    linear_velocity: float = PAPER_ROBOT.linear_velocity_mps  # m/s
+    max_angular_velocity: float = PAPER_ROBOT.max_angular_velocity_radps  # rad/s
+    frame_timeout: float = PAPER_ROBOT.frame_timeout_s  # s
+    wheel_radius: float = PAPER_ROBOT.wheel_radius_m  # m
+    half_track: float = PAPER_ROBOT.half_track_m  # m
     modality: str = ""  # '' = the run's own
     onnx_providers: str = ""  # comma-separated ONNX Runtime providers; '' = the CPU
     color_topic: str = DEFAULT_COLOR_TOPIC

@@ -5,6 +5,8 @@ Modules, in the order data flows through them:
 - `worlds`: procedural corridors (`known`) and lab lanes (`unknown`), `generate_world(family, seed)`
 - `planning`: clearance map, passability check, cost-to-go field of a world
 - `robot`: the robot disc moved by `fusionnav.robot.kinematics`, collisions, goal line
+- `parts`: the simulated camera, base and clock that `fusionnav.robot.loop.ControlLoop` runs here
+- `seeds`: which world seeds record and which test
 - `camera`, `scene`: the D415's mounting and sensor traits; MuJoCo rendering of a world
 - `demonstrator`: the teleoperator-like expert (and `DemonstratorPolicy`, the oracle)
 - `record`: `record_dataset(...)`, demonstrations into episodes
@@ -25,7 +27,7 @@ _EXPORTS = {
     "generate_world": "worlds", "world_params": "worlds", "WorldParams": "worlds", "FAMILIES": "worlds",
     "CameraParams": "camera", "SensorParams": "camera", "RobotParams": "robot",
     "DemonstratorParams": "demonstrator", "DemonstratorPolicy": "demonstrator",
-    "record_dataset": "record", "TRIAL_SEED_START": "record",
+    "record_dataset": "record", "TRIAL_SEED_START": "seeds",
     "run_trials": "trials", "wilson_interval": "trials", "MODALITIES": "trials",
     "classify_failure": "failures", "FAILURE_CLASSES": "failures", "write_failure_videos": "failure_videos",
 }

@@ -7,8 +7,9 @@ import textwrap
 from pathlib import Path
 
 from fusionnav.errors import UserError
+from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START
 
-WORLD_HELP = """\
+WORLD_HELP = f"""\
 worlds:
   known     office corridors: 1.4-2.2 m wide, 90-degree turns, boxes, bins, chairs,
             people standing or walking across
@@ -19,7 +20,7 @@ worlds:
   obstacle_density_per_m, obstacle_spacing_m, obstacle_kinds, walker_fraction,
   walker_speed_mps, min_gap_m, start_clear_m, goal_clear_m, wall_height_m,
   light_intensity, start_heading_jitter_deg, start_lateral_jitter_m.
-  Seeds below 1,000,000 are for recording, seeds from 1,000,000 up for trials."""
+  Seeds below {TRIAL_SEED_START:,} are for recording, seeds from {TRIAL_SEED_START:,} up for trials."""
 
 
 def _failure_help() -> str:
@@ -105,7 +106,7 @@ def register(subparsers, formatter_class) -> None:
     dagger.add_argument("run", metavar="RUN", help="run directory of a trained net, or an exported .onnx")
     dagger.add_argument("--episodes", type=int, required=True, help="how many episodes (one world each)")
     dagger.add_argument("--out", required=True, help="dataset directory to create or add to")
-    dagger.add_argument("--seed-start", type=int, default=500_000,
+    dagger.add_argument("--seed-start", type=int, default=DAGGER_SEED_START,
                         help="world seed of the first episode; use new seeds for every round")
     dagger.add_argument("--beta", type=float, default=0.3,
                         help="chance per step that the demonstrator's command is executed instead of the policy's")
@@ -131,7 +132,8 @@ def register(subparsers, formatter_class) -> None:
     navigate = subparsers.add_parser(
         "navigate", help="closed-loop trials of a trained policy in simulated worlds",
         description=_describe(
-            "Drive a trained policy in --trials seeded worlds (seeds from 1,000,000 up, never used for recording) "
+            f"Drive a trained policy in --trials seeded worlds (seeds from {TRIAL_SEED_START:,} up, never used for "
+            "recording) "
             "at 5 Hz through the robot's kinematics. A trial succeeds when the robot crosses the goal line "
             "without touching anything before its time limit. Writes trials.json (success rate with a 95% Wilson "
             "interval, every trial with its path and, when it failed, why), trials.csv and paths.png (paths over "
@@ -150,9 +152,10 @@ def register(subparsers, formatter_class) -> None:
     navigate.add_argument("--modality", default="fused",
                           help="fused, or color / depth to zero the other input at run time (a failed sensor)")
     navigate.add_argument("--out", metavar="DIR", help="results directory; without it, RUN/navigate/FAMILY-MODALITY")
-    navigate.add_argument("--seed-start", type=int, default=1_000_000,
-                          help="world seed of the first trial: 1,000,000-1,999,999 is the block for tuning "
-                               "recipes, 2,000,000 up the block for figures you report")
+    navigate.add_argument("--seed-start", type=int, default=TRIAL_SEED_START,
+                          help=f"world seed of the first trial: {TUNING_SEED_START:,}-{HEADLINE_SEED_START - 1:,} is "
+                               f"the block for tuning recipes, {HEADLINE_SEED_START:,} up the block for figures "
+                               "you report")
     navigate.add_argument("--time-limit-factor", type=float, default=1.5,
                           help="time limit = this x the demonstrator route's duration + 10 s")
     navigate.add_argument("--plot-trials", type=int, default=12, help="how many trials paths.png draws")
@@ -240,7 +243,9 @@ def run_dagger(args) -> int:
 def run_navigate(args) -> int:
     from fusionnav.sim.demonstrator import DemonstratorParams, DemonstratorPolicy
     from fusionnav.sim.failures import check_failure_class
-    from fusionnav.sim.trials import check_modality, check_trial_seeds, run_trials, run_trials_in_processes
+    from fusionnav.modalities import check_modality
+    from fusionnav.sim.seeds import check_trial_seeds
+    from fusionnav.sim.trials import run_trials, run_trials_in_processes
     from fusionnav.video import check_mp4_writer
 
     params, camera, sensor = _settings(args)

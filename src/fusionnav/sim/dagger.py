@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from fusionnav.atomic import write_json_atomic
 from fusionnav import __version__
 from fusionnav.data.episodes import EpisodeMeta, EpisodeWriter, init_dataset
 from fusionnav.errors import UserError
@@ -149,9 +149,7 @@ def _finish(path: Path, frames: int, outcome: str) -> None:
     meta_path = path / "meta.json"
     meta = json.loads(meta_path.read_text())
     meta["extra"].update({"frames": frames, "outcome": outcome})
-    tmp = meta_path.with_name("meta.json.tmp")
-    tmp.write_text(json.dumps(meta, indent=1) + "\n")
-    os.replace(tmp, meta_path)
+    write_json_atomic(meta_path, meta, indent=1)
 
 
 def summarize(episodes: list[DaggerEpisode]) -> str:

@@ -38,7 +38,7 @@ from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, Senso
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.parts import simulated_loop
 from fusionnav.sim.robot import RobotParams, SimulatedRobot, time_limit_s
-from fusionnav.sim.seeds import TRIAL_SEED_START, check_recording_seeds  # noqa: F401  (TRIAL_SEED_START re-exported)
+from fusionnav.sim.seeds import check_recording_seeds
 from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
 
 

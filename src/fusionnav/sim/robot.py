@@ -16,6 +16,7 @@ import numpy as np
 
 from fusionnav.errors import UserError
 from fusionnav.robot.kinematics import DiffDrive
+from fusionnav.robot.spec import PAPER_ROBOT
 from fusionnav.sim.geometry import segments_cross
 
 RUNNING, GOAL, COLLISION, TIMEOUT = "running", "goal", "collision", "timeout"
@@ -24,12 +25,12 @@ CHECKS_PER_STEP = 2  # collision checks along each control step (walkers move to
 
 @dataclass(frozen=True)
 class RobotParams:
-    """The paper's robot: TurtleBot2-like disc, fixed linear velocity, 5 Hz control."""
+    """The simulated robot; defaults are the paper's (`fusionnav.robot.spec.PAPER_ROBOT`)."""
 
-    radius_m: float = 0.18
-    linear_velocity_mps: float = 0.1
-    control_hz: float = 5.0
-    max_angular_velocity_radps: float = 1.0  # commands are clipped to ± this
+    radius_m: float = PAPER_ROBOT.body_radius_m
+    linear_velocity_mps: float = PAPER_ROBOT.linear_velocity_mps
+    control_hz: float = PAPER_ROBOT.control_hz
+    max_angular_velocity_radps: float = PAPER_ROBOT.max_angular_velocity_radps  # commands are clipped to ± this
     drive: DiffDrive = field(default_factory=DiffDrive)
 
     def __post_init__(self):

@@ -25,9 +25,7 @@ trial world was ever recorded for training (`fusionnav.sim.seeds` holds every ra
 from __future__ import annotations
 
 import csv
-import json
 import math
-import os
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -36,13 +34,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from fusionnav.atomic import atomic_path, write_json_atomic
 from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (MODALITIES re-exported by fusionnav.sim)
-from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
+from fusionnav.sim.camera import CameraParams, SensorModel, SensorParams
 from fusionnav.sim.failures import FAILURE_CLASSES, classify_failure, corridor_progress
 from fusionnav.sim.parts import simulated_loop
 from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds
-from fusionnav.sim.robot import COLLISION, GOAL, RUNNING, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.robot import COLLISION, GOAL, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.worlds import FAMILIES, World, WorldParams, check_family, generate_world, world_params
 
 CSV_FIELDS = ["seed", "outcome", "success", "collision", "time_s", "time_limit_s", "path_length_m",
@@ -340,12 +339,6 @@ def successes_by_seed(trials_json: dict) -> dict[int, bool]:
     return {r["seed"]: r["outcome"] == GOAL for r in trials_json["results"]}
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_trials(summary: TrialSummary, out_dir: str | Path, plotted: list[tuple]) -> dict:
     """trials.json, trials.csv and paths.png in `out_dir`; returns their paths."""
     from fusionnav.sim.plots import save_trial_paths
@@ -353,14 +346,12 @@ def write_trials(summary: TrialSummary, out_dir: str | Path, plotted: list[tuple
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {"json": out_dir / "trials.json", "csv": out_dir / "trials.csv", "paths": out_dir / "paths.png"}
-    _write_atomic(files["json"], json.dumps(summary.to_json(), indent=1) + "\n")
-    tmp = files["csv"].with_name("trials.csv.tmp")
-    with open(tmp, "w", newline="") as handle:
+    write_json_atomic(files["json"], summary.to_json(), indent=1)
+    with atomic_path(files["csv"]) as tmp, open(tmp, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
         writer.writeheader()
         for r in summary.results:
             writer.writerow(r.row())
-    os.replace(tmp, files["csv"])
     if plotted:
         save_trial_paths(plotted, files["paths"], summary.line())
     else:

@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, MODEL_NAMES, PAPER_LR_GRID, TrainConfig
+from fusionnav import paper
+from fusionnav.models.registry import MODEL_NAMES
+from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, TrainConfig
 
 DEFAULTS = TrainConfig()
 
@@ -67,7 +69,7 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
                         help="weigh each training sample by 1 + K x |angular velocity label| in rad/s (beyond the "
                              "paper: sharp turns are rare, and a plain MSE learns to under-steer); 0 = plain MSE")
     parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay)
-    parser.add_argument("--lr-grid", type=float, nargs="+", default=PAPER_LR_GRID, help="rates the grid search tries")
+    parser.add_argument("--lr-grid", type=float, nargs="+", default=paper.LR_GRID, help="rates the grid search tries")
     parser.add_argument("--lr-search-epochs", type=int, default=DEFAULTS.lr_search_epochs)
     parser.add_argument("--seed", type=int, default=DEFAULTS.seed, help="weight init and shuffling")
     parser.add_argument("--split-seed", type=int, default=DEFAULTS.split_seed, help="train/val/test split by episode")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-MODEL_NAMES = ("netemb", "netconemb", "netgated")  # the registry in fusionnav.models, in table order
-PAPER_LR_GRID = (1e-6, 3e-6, 3e-5, 1e-4, 3e-4)
+from fusionnav import paper
+
 IN_MEMORY_CHOICES = ("auto", "on", "off")
 KEEP_WEIGHTS_CHOICES = ("best", "last")
 
@@ -25,7 +25,7 @@ class TrainConfig:
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
     mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)
     lr: float | str = 1e-4  # a number, or "auto" for the paper's grid search first
-    lr_grid: tuple[float, ...] = PAPER_LR_GRID
+    lr_grid: tuple[float, ...] = paper.LR_GRID
     lr_search_epochs: int = 5
     batch_size: int = 32
     max_epochs: int = 50

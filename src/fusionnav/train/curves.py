@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 
 import matplotlib
@@ -11,16 +10,16 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from fusionnav.atomic import atomic_path
+
 CURVE_COLUMNS = ["epoch", "train_loss", "val_loss", "lr"]
 
 
 def write_loss_curve_csv(history: list[dict], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as handle:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=CURVE_COLUMNS)
         writer.writeheader()
         writer.writerows(history)
-    os.replace(tmp, path)
 
 
 def read_loss_curve_csv(path: Path) -> list[dict]:

@@ -19,7 +19,7 @@ from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, make_config
 from fusionnav.parallel import run_side_by_side
-from fusionnav.train.checkpoint import write_json_atomic
+from fusionnav.atomic import write_json_atomic
 from fusionnav.train.config import TrainConfig
 from fusionnav.train.loop import (holds_in_memory, imitation_module, make_loader, make_trainer, torch_threads,
                                   training_datasets)

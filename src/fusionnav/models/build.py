@@ -1,0 +1,41 @@
+"""Making nets from the registry: a config by name with overrides, a fresh net, parameter counts."""
+
+from __future__ import annotations
+
+from fusionnav.errors import UserError
+from fusionnav.models.nets import MODELS, FusionNet, ModelConfig
+from fusionnav.models.registry import check_model
+
+
+def _spec(name: str):
+    return MODELS[check_model(name)]
+
+
+def make_config(name: str, **overrides) -> ModelConfig:
+    """The reference config of net `name`, with any field overridden."""
+    config_class = _spec(name).config_class
+    known = set(config_class.__dataclass_fields__)
+    unknown = set(overrides) - known
+    if unknown:
+        raise UserError(f"{name} has no setting {', '.join(sorted(unknown))}; it has {', '.join(sorted(known))}")
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
+    return config_class(**overrides)
+
+
+def config_from_json(raw: dict) -> ModelConfig:
+    raw = dict(raw)
+    return make_config(raw.pop("name"), **raw)
+
+
+def build_model(config: ModelConfig | str) -> FusionNet:
+    """A fresh net from a config or a registry name (reference sizes)."""
+    if isinstance(config, str):
+        config = make_config(config)
+    try:
+        return _spec(config.name).model_class(config)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+
+
+def count_trainable_parameters(model) -> int:
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
