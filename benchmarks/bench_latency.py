@@ -117,7 +117,7 @@ def make_run(root: Path):
     from fusionnav.data.synthetic import write_synthetic_dataset
     from fusionnav.data.transforms import InputConfig, preprocess
     from fusionnav.models import build_model, make_config
-    from fusionnav.atomic import write_json_atomic
+    from fusionnav.train.run_config import RunConfig
     from fusionnav.train.checkpoint import save_weights
 
     data = write_synthetic_dataset(root / "data", episodes=2, frames_per_episode=16, height=FRAME_HW[0],
@@ -144,9 +144,8 @@ def make_run(root: Path):
     run = root / "run"
     run.mkdir()
     save_weights(model, run / "model.safetensors")
-    write_json_atomic(run / "config.json", {
-        "status": "complete", "model": config.to_json(), "input": input_config.to_json(), "modality": "fused",
-        "data": {"root": str(data), "split": {"test": [e.name for e in episodes]}}})
+    RunConfig.from_json({"status": "complete", "model": config.to_json(), "input": input_config.to_json(),
+                         "data": {"root": str(data), "split": {"test": [e.name for e in episodes]}}}).write(run)
     return run, frames
 
 

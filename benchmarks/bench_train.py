@@ -37,7 +37,7 @@ from lightning.pytorch.callbacks import Callback
 from fusionnav.data.in_memory import PreprocessedFrames
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.models import build_model, count_trainable_parameters, make_config
-from fusionnav.train.checkpoint import read_run_config
+from fusionnav.train.run_config import RunConfig
 from fusionnav.train.config import TrainConfig
 from fusionnav.train.loop import ImitationModule, make_trainer, memory_loader, torch_threads
 from fusionnav.train.trainer import train_model
@@ -66,8 +66,8 @@ def train_model_speed(config: TrainConfig) -> tuple[float, float]:
     started, cpu_started = time.perf_counter(), cpu_seconds()
     run = train_model(config)
     seconds, cpu = time.perf_counter() - started, cpu_seconds() - cpu_started
-    run_config = read_run_config(run)
-    samples = run_config["data"]["frames"]["train"] * run_config["epochs_run"]
+    run_config = RunConfig.read(run)
+    samples = run_config.data.frames["train"] * run_config.epochs_run
     return samples / seconds, 1e3 * cpu / samples
 
 

@@ -30,7 +30,7 @@ def test_metrics_match_hand_computed_values():
 def test_policy_on_raw_frames_equals_the_evaluation_path(gated_run, toy_data):
     policy = load_policy(gated_run)
     config = policy.run_config
-    dataset = FrameDataset(toy_data, config["data"]["split"]["test"], policy.input_config)
+    dataset = FrameDataset(toy_data, config.data.episodes("test"), policy.input_config)
     batched = predict_split(policy, dataset, batch_size=16, progress=False)
     for index in (0, 7, len(dataset) - 1):
         color, depth, scale = dataset.raw_frame(index)
@@ -39,7 +39,7 @@ def test_policy_on_raw_frames_equals_the_evaluation_path(gated_run, toy_data):
 
 def test_policy_with_a_failed_sensor_differs_from_fused(gated_run, toy_data):
     fused, depth_only = load_policy(gated_run), load_policy(gated_run, modality="depth")
-    dataset = FrameDataset(toy_data, fused.run_config["data"]["split"]["test"], fused.input_config)
+    dataset = FrameDataset(toy_data, fused.run_config.data.episodes("test"), fused.input_config)
     color, depth, scale = dataset.raw_frame(0)
     assert fused(color, depth, scale) != depth_only(color, depth, scale)
     assert depth_only(color, depth, scale) == depth_only(np.zeros_like(color), depth, scale)

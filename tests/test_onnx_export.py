@@ -196,18 +196,22 @@ def test_onnx_policy_refuses_files_it_cannot_use(tmp_path):
 
 def test_parity_uses_the_runs_test_split_by_default(run_at_frame_size):
     from fusionnav.export.parity import parity_frames
-    from fusionnav.train.checkpoint import read_run_config
+    from fusionnav.train.run_config import RunConfig
 
-    config = read_run_config(run_at_frame_size)
-    test_episode = list_episodes(config["data"]["root"])
-    test_names = config["data"]["split"]["test"]
+    config = RunConfig.read(run_at_frame_size)
+    test_episode = list_episodes(config.data.root)
+    test_names = config.data.episodes("test")
     frames = parity_frames(config, None, count=100)
     expected = sum(len(e) for e in test_episode if e.name in test_names)
     assert len(frames) == expected
 
 
 def test_export_asks_for_a_dataset_when_the_runs_own_is_gone(run_at_frame_size, tmp_path):
-    from fusionnav.export.parity import parity_frames
+    from dataclasses import replace
 
+    from fusionnav.export.parity import parity_frames
+    from fusionnav.train.run_config import RunConfig
+
+    config = RunConfig.read(run_at_frame_size)
     with pytest.raises(UserError, match="pass --data DATA"):
-        parity_frames({"data": {"root": str(tmp_path / "moved")}}, None, count=4)
+        parity_frames(replace(config, data=replace(config.data, root=str(tmp_path / "moved"))), None, count=4)

@@ -47,17 +47,17 @@ def evaluate_run(run_dir: str | Path, data_dir: str | Path, split: str = "test",
     run_dir = Path(run_dir)
     policy = TorchPolicy.from_run(run_dir, modality)
     config = policy.run_config
-    episodes = config["data"]["split"].get(split)
+    episodes = config.data.episodes(split)
     if not episodes:
         raise UserError(f"{run_dir} has no {split!r} split; choose train, val or test")
     dataset = FrameDataset(data_dir, episodes, policy.input_config, policy.modality)
     predicted = predict_split(policy, dataset, batch_size, progress)
     if not np.isfinite(predicted).all():
         raise UserError(f"{run_dir} predicts non-finite angular velocities; the run is broken, retrain it")
-    metrics = {"model": config["model"]["name"], "trained_modality": config["modality"],
+    metrics = {"model": config.model_name, "trained_modality": config.modality,
                "input_modality": policy.modality, "split": split,
                **regression_metrics(dataset.angular_velocity_radps, predicted)}
-    suffix = "" if policy.modality == config["modality"] and split == "test" else f"-{split}-{policy.modality}"
+    suffix = "" if policy.modality == config.modality and split == "test" else f"-{split}-{policy.modality}"
     write_json_atomic(run_dir / f"metrics{suffix}.json", metrics)
     (run_dir / f"metrics{suffix}.md").write_text(table2_markdown([metrics]))
     return metrics

@@ -49,14 +49,14 @@ def pick_frames(policy: TorchPolicy, data_dir: str | Path | None, count: int) ->
     """`count` frames evenly spread over the run's test episodes: (episode, index, color, depth, scale, label)."""
     from fusionnav.data.episodes import list_episodes
 
-    data = policy.run_config.get("data", {})
-    root = data_dir or data.get("root")
+    data = policy.run_config.data if policy.run_config else None
+    root = data_dir or (data.root if data else None)
     if data_dir is None and not (root and Path(root).exists()):
         raise UserError(f"the run's dataset ({root}) is not at hand; pass --data DATA")
     if count < 1:
         raise UserError(f"--frames must be >= 1, got {count}")
     episodes = list_episodes(root)
-    test = set(data.get("split", {}).get("test", []))
+    test = set(data.episodes("test")) if data else set()
     chosen = [e for e in episodes if e.name in test] or episodes
     index = [(e, i) for e in chosen for i in range(len(e))]
     picks = np.linspace(0, len(index) - 1, num=min(count, len(index))).round().astype(int)

@@ -12,16 +12,17 @@ from fusionnav.errors import UserError
 Frame = tuple[np.ndarray, np.ndarray, float]  # color (H, W, 3) uint8, depth (H, W) uint16, depth_scale_m
 
 
-def parity_frames(run_config: dict, data_dir: str | Path | None, count: int) -> list[Frame]:
-    """Up to `count` frames spread over the run's test episodes (or any episodes of `data_dir`)."""
+def parity_frames(run_config, data_dir: str | Path | None, count: int) -> list[Frame]:
+    """Up to `count` frames spread over the test episodes of `run_config` (a RunConfig, or None), or over
+    any episodes of `data_dir`."""
     from fusionnav.data.episodes import list_episodes
 
-    data = run_config.get("data", {})
-    root = data_dir or data.get("root")
+    data = run_config.data if run_config else None
+    root = data_dir or (data.root if data else None)
     if data_dir is None and not (root and Path(root).exists()):
         raise UserError("the parity check needs real frames and the run's dataset is not at hand; pass --data DATA")
     episodes = list_episodes(root)
-    test_names = set(data.get("split", {}).get("test", [])) if data_dir is None else set()
+    test_names = set(data.episodes("test")) if data and data_dir is None else set()
     chosen = [e for e in episodes if e.name in test_names] or episodes
     index = [(e, i) for e in chosen for i in range(len(e))]
     picks = np.linspace(0, len(index) - 1, num=min(count, len(index))).round().astype(int)

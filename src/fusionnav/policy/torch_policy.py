@@ -10,17 +10,18 @@ import torch
 
 from fusionnav.data.transforms import InputConfig, check_modality, preprocess
 from fusionnav.models import FusionNet
+from fusionnav.train.run_config import RunConfig
 
 
 class TorchPolicy:
     """A trained net (torch backend) behind the sensor-frame interface."""
 
     def __init__(self, model: FusionNet, input_config: InputConfig, modality: str = "fused",
-                 run_config: dict | None = None):
+                 run_config: RunConfig | None = None):
         self.model = model.eval()
         self.input_config = input_config
         self.modality = check_modality(modality)
-        self.run_config = run_config or {}
+        self.run_config = run_config  # None for a net that no run directory holds
 
     @classmethod
     def from_run(cls, run_dir: str | Path, modality: str | None = None) -> TorchPolicy:
@@ -28,11 +29,11 @@ class TorchPolicy:
         from fusionnav.train.checkpoint import load_run
 
         model, input_config, config = load_run(run_dir)
-        return cls(model, input_config, modality or config.get("modality", "fused"), config)
+        return cls(model, input_config, modality or config.modality, config)
 
     @property
     def name(self) -> str:
-        return self.run_config.get("model", {}).get("name", type(self.model).__name__)
+        return self.run_config.model_name if self.run_config else type(self.model).__name__
 
     @torch.inference_mode()
     def predict_tensors(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:

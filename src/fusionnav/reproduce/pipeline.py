@@ -29,6 +29,7 @@ from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, table3_markdown, write_table
 from fusionnav.reproduce.profiles import NETS, Profile
 from fusionnav.atomic import atomic_path, write_json_atomic
+from fusionnav.train.run_config import RunConfig
 from fusionnav.parallel import child_environment, run_side_by_side
 from fusionnav.train.trainer import TrainConfig, train_model
 
@@ -67,9 +68,9 @@ class Study:
         parallel = self.profile.train.parallel
         bar = tqdm(total=len(configs), unit="run", desc=what, disable=not self.progress or parallel <= 1)
         for config, run in run_side_by_side(train_model, configs, parallel):
-            summary = json.loads((run / "config.json").read_text())
-            bar.write(f"{run.name}: best val loss {summary['best_val_loss']:.6g} at epoch {summary['best_epoch']} "
-                      f"of {summary['epochs_run']}")
+            summary = RunConfig.read(run)
+            bar.write(f"{run.name}: best val loss {summary.best_val_loss:.6g} at epoch {summary.best_epoch} "
+                      f"of {summary.epochs_run}")
             bar.update()
         bar.close()
 
@@ -266,10 +267,10 @@ def stage_dagger(study: Study) -> dict:
                                     d.trials, p.trials.seed_start, "fused", out, p.worlds.get("known"), _camera(study),
                                     policy_name=f"{d.net} ({label})", progress=study.progress)
         trials = json.loads((out / "trials.json").read_text())
-        config = json.loads((run / "config.json").read_text())
+        config = RunConfig.read(run)
         rows.append({"label": label, "run": str(run.relative_to(study.out_dir)), "successes": trials["successes"],
                      "trials": trials["trials"], "ci95": trials["ci95"], "collisions": trials["collisions"],
-                     "frames": sum(config["data"]["frames"].values()),
+                     "frames": sum(config.data.frames.values()),
                      "plot": str((out / "paths.png").relative_to(study.out_dir))})
         by_seed.append(successes_by_seed(trials))
     for row, successes in zip(rows[1:], by_seed[1:]):
@@ -303,7 +304,7 @@ def stage_latency(study: Study) -> dict:
     results = {}
     for net in NETS:
         policy = load_policy(study.run_dir(net))
-        dataset = FrameDataset(study.data_dir, policy.run_config["data"]["split"]["test"], policy.input_config)
+        dataset = FrameDataset(study.data_dir, policy.run_config.data.episodes("test"), policy.input_config)
         frames = [dataset.raw_frame(i) for i in np.linspace(0, len(dataset) - 1, study.profile.latency_frames, dtype=int)]
         policy(*frames[0])  # warm-up
         times_ms = []
@@ -313,7 +314,7 @@ def stage_latency(study: Study) -> dict:
             times_ms.append(1e3 * (time.perf_counter() - started))
         results[net] = {"p50_ms": float(np.percentile(times_ms, 50)), "p99_ms": float(np.percentile(times_ms, 99)),
                         "frames": len(times_ms), "torch_threads": torch.get_num_threads(),
-                        "parameters": policy.run_config["trainable_parameters"]}
+                        "parameters": policy.run_config.trainable_parameters}
     write_json_atomic(study.out_dir / "latency.json", results)
     return results
 
@@ -326,7 +327,7 @@ def stage_report(study: Study) -> dict:
 
 
 def _run_summary(run: Path) -> dict:
-    config = json.loads((run / "config.json").read_text())
+    config = RunConfig.read(run).to_json()
     return {key: config[key] for key in ("best_epoch", "best_val_loss", "epochs_run", "stopped_early",
                                           "final_lr", "train_seconds", "trainable_parameters")}
 

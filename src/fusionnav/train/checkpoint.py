@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
@@ -18,9 +17,9 @@ from safetensors.torch import load_file, save_file
 from fusionnav.atomic import atomic_path
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
+from fusionnav.train.run_config import CONFIG_FILE, RunConfig
 from fusionnav.models import FusionNet, build_model, config_from_json
 
-CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 
 
@@ -29,32 +28,19 @@ def save_weights(model: torch.nn.Module, path: Path) -> None:
         save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp))
 
 
-def read_run_config(run_dir: str | Path) -> dict:
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise UserError(f"run directory {run_dir} does not exist; train one with 'fusionnav train'")
-    path = run_dir / CONFIG_FILE
-    if not path.is_file():
-        raise UserError(f"{run_dir} is not a fusionnav run (no {CONFIG_FILE}); train one with 'fusionnav train'")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise UserError(f"{path} is not valid JSON ({err})") from None
-
-
-def load_run(run_dir: str | Path, expect_model: str | None = None) -> tuple[FusionNet, InputConfig, dict]:
+def load_run(run_dir: str | Path, expect_model: str | None = None) -> tuple[FusionNet, InputConfig, RunConfig]:
     """Rebuild the trained net of a run directory (eval mode, CPU), its input config and run config."""
     run_dir = Path(run_dir)
-    config = read_run_config(run_dir)
-    name = config["model"]["name"]
+    config = RunConfig.read(run_dir)
+    name = config.model_name
     if expect_model is not None and name != expect_model:
         raise UserError(f"{run_dir} holds a {name} run, not {expect_model}")
-    if config.get("status") != "complete":
+    if not config.complete:
         raise UserError(f"training of {run_dir} has not finished; rerun 'fusionnav train' with the same --out to resume it")
     weights = run_dir / WEIGHTS_FILE
     if not weights.is_file():
         raise UserError(f"{run_dir} has no trained weights ({WEIGHTS_FILE}); its training has not finished an epoch")
-    model = build_model(config_from_json(config["model"]))
+    model = build_model(config_from_json(config.model_json()))
     try:
         state = load_file(str(weights))
     except Exception as err:  # safetensors raises its own error types for corrupt files
@@ -65,4 +51,4 @@ def load_run(run_dir: str | Path, expect_model: str | None = None) -> tuple[Fusi
         first = str(err).splitlines()[1].strip() if len(str(err).splitlines()) > 1 else str(err)
         raise UserError(f"{weights} does not fit the {name} net in {CONFIG_FILE} ({first})") from None
     model.eval()
-    return model, InputConfig.from_json(config["input"]), config
+    return model, config.input, config

@@ -174,9 +174,11 @@ def run_train_command(args) -> int:
     from fusionnav.train.trainer import train_model
 
     run_dir = train_model(config_from_args(args))
-    summary = json.loads((run_dir / "config.json").read_text())
-    print(f"{run_dir}: best val loss {summary['best_val_loss']:.6g} at epoch {summary['best_epoch']} "
-          f"of {summary['epochs_run']}; weights in {run_dir / 'model.safetensors'}")
+    from fusionnav.train.run_config import RunConfig
+
+    summary = RunConfig.read(run_dir)
+    print(f"{run_dir}: best val loss {summary.best_val_loss:.6g} at epoch {summary.best_epoch} "
+          f"of {summary.epochs_run}; weights in {run_dir / 'model.safetensors'}")
     return 0
 
 

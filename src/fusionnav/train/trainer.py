@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import lightning as L
@@ -22,13 +22,13 @@ from fusionnav.data.dataset import load_split
 from fusionnav.data.transforms import InputConfig, check_modality
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, count_trainable_parameters, make_config
-from fusionnav.atomic import write_json_atomic
-from fusionnav.train.checkpoint import CONFIG_FILE, WEIGHTS_FILE, read_run_config, save_weights
+from fusionnav.train.checkpoint import WEIGHTS_FILE, save_weights
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES, TrainConfig
 from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
 from fusionnav.train.loop import (holds_in_memory, imitation_module, make_loader, make_trainer, torch_threads,
                                   training_datasets)
 from fusionnav.train.lr_search import run_lr_search
+from fusionnav.train.run_config import CONFIG_FILE, RunConfig
 
 
 class RunRecorder(Callback):
@@ -88,16 +88,16 @@ def train_model(config: TrainConfig) -> Path:
     run_dir = Path(config.out_dir)
     model_config = make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides)
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
-    previous = read_run_config(run_dir) if (run_dir / CONFIG_FILE).exists() else None
+    previous = RunConfig.read(run_dir) if (run_dir / CONFIG_FILE).exists() else None
     if previous is not None:
-        if previous["model"]["name"] != config.model:
-            raise UserError(f"{run_dir} already holds a {previous['model']['name']} run; "
+        if previous.model_name != config.model:
+            raise UserError(f"{run_dir} already holds a {previous.model_name} run; "
                             f"use another --out for {config.model}")
-        if previous.get("status") == "complete":
-            print(f"{run_dir}: training already finished (best val loss {previous['best_val_loss']:.6g}); skipping")
+        if previous.complete:
+            print(f"{run_dir}: training already finished (best val loss {previous.best_val_loss:.6g}); skipping")
             return run_dir
-        split = previous["data"]["split"]
-        lr = previous["training"]["lr"]
+        split = previous.data.split
+        lr = previous.lr
     else:
         split = load_split(config.data_dir, config.split_seed, config.val_fraction, config.test_fraction)
         lr = config.lr
@@ -109,20 +109,14 @@ def train_model(config: TrainConfig) -> Path:
     net = build_model(model_config)
     train_set, val_set = training_datasets(config, split, input_config)
     in_memory = holds_in_memory(config.in_memory, [train_set, val_set])
-    run_config = {
-        "status": "training",
-        "model": model_config.to_json(),
-        "trainable_parameters": count_trainable_parameters(net),
-        "input": input_config.to_json(),
-        "modality": config.modality,
-        "modality_dropout": config.modality_dropout,
+    run_config = RunConfig.from_json({
+        "model": model_config.to_json(), "trainable_parameters": count_trainable_parameters(net),
+        "input": input_config.to_json(), "modality": config.modality, "modality_dropout": config.modality_dropout,
         "mirror_augment": config.mirror_augment,
-        "data": {"root": str(Path(config.data_dir).resolve()), "split": split,
-                 "split_seed": config.split_seed, "frames": {"train": len(train_set), "val": len(val_set)},
-                 "in_memory": in_memory},
-        "training": {**asdict(config), "lr": lr},
-    }
-    write_json_atomic(run_dir / CONFIG_FILE, run_config)
+        "data": {"root": str(Path(config.data_dir).resolve()), "split": split, "split_seed": config.split_seed,
+                 "frames": {"train": len(train_set), "val": len(val_set)}, "in_memory": in_memory},
+        "training": {**asdict(config), "lr": lr}})
+    run_config.write(run_dir)
     module = imitation_module(net, config, lr, train_set)
     recorder = RunRecorder(run_dir, config.keep_weights)
     stopper = EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stopping_patience)
@@ -143,15 +137,15 @@ def train_model(config: TrainConfig) -> Path:
         raise KeyboardInterrupt
     if recorder.best_epoch < 0:
         raise UserError("training ran no full epoch; nothing was saved")
-    run_config.update(
-        status="complete", best_epoch=recorder.best_epoch, best_val_loss=recorder.best_val_loss,
+    run_config = replace(
+        run_config, status="complete", best_epoch=recorder.best_epoch, best_val_loss=recorder.best_val_loss,
         epochs_run=len(recorder.history), stopped_early=bool(stopper.stopped_epoch),
         final_lr=recorder.history[-1]["lr"], train_seconds=round(time.perf_counter() - started, 1))
     if config.view_ray_weight > 0:  # how well the last epoch's net predicts the rays (MSE of range fractions)
-        run_config["view_ray_loss"] = {split: round(float(trainer.callback_metrics[f"{split}_ray_loss"]), 6)
-                                       for split in ("train", "val")}
+        run_config.view_ray_loss = {split: round(float(trainer.callback_metrics[f"{split}_ray_loss"]), 6)
+                                    for split in ("train", "val")}
     plot_loss_curve(recorder.history, run_dir / "loss_curve.png", title=f"{config.model} ({config.modality})",
                     best_epoch=recorder.best_epoch)
-    write_json_atomic(run_dir / CONFIG_FILE, run_config)
+    run_config.write(run_dir)
     os.environ.pop("PL_GLOBAL_SEED", None)
     return run_dir
