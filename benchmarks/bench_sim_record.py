@@ -33,7 +33,8 @@ import numpy as np  # noqa: E402
 from fusionnav.sim.camera import CameraParams  # noqa: E402
 from fusionnav.sim.record import RecordSettings, drive_demonstrator, record_dataset  # noqa: E402
 from fusionnav.sim.scene import SceneRenderer  # noqa: E402
-from fusionnav.sim.worlds import generate_world, world_params  # noqa: E402
+from fusionnav.sim.world_params import world_params  # noqa: E402
+from fusionnav.sim.worlds import generate_world  # noqa: E402
 
 
 def raw_render_frames_per_s(family: str, seeds: list[int], camera: CameraParams, overrides: dict) -> tuple[float, float]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fusionnav.data import bags as bags_module
-from fusionnav.data.bags import ImportOptions, episode_name_for, import_bags, scan_bag
+from fusionnav.ros import bags as bags_module
+from fusionnav.ros.bags import ImportOptions, episode_name_for, import_bags, scan_bag
 from fusionnav.data.episodes import DatasetError, EpisodeWriter, list_episodes
 from fusionnav.errors import UserError
 from fusionnav.ros.topics import CameraTopics

@@ -8,7 +8,8 @@ import pytest
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import CameraParams, SensorModel, SensorParams
 from fusionnav.sim.scene import SceneRenderer
-from fusionnav.sim.worlds import START_OFFSET_M, generate_world, world_params
+from fusionnav.sim.world_params import START_OFFSET_M, world_params
+from fusionnav.sim.worlds import generate_world
 
 EMPTY_CORRIDOR = {"length_m": "6", "width_m": "1.6", "turns": "0", "obstacle_density_per_m": "0",
                   "start_heading_jitter_deg": "0", "start_lateral_jitter_m": "0"}

@@ -19,7 +19,10 @@ from fusionnav.sim.geometry import Box
 from fusionnav.sim.robot import RobotParams
 from fusionnav.sim.seeds import TRIAL_SEED_START
 from fusionnav.sim.trials import run_trials
-from fusionnav.sim.worlds import Obstacle, Walker, generate_world, world_params
+from fusionnav.sim.obstacles import Obstacle
+from fusionnav.sim.world import Walker
+from fusionnav.sim.world_params import world_params
+from fusionnav.sim.worlds import generate_world
 
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
 

@@ -23,7 +23,8 @@ from fusionnav.sim.record import record_dataset
 from fusionnav.sim.robot import RUNNING, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.seeds import TRIAL_SEED_START
 from fusionnav.sim.trials import drive_trial, run_trials, trial_settings
-from fusionnav.sim.worlds import FAMILIES, generate_world
+from fusionnav.sim.world_params import FAMILIES
+from fusionnav.sim.worlds import generate_world
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "loop_golden.json").read_text())
 TINY_CAMERA = CameraParams(width=48, height=27)

@@ -90,7 +90,7 @@ def test_a_worker_records_seeds_until_none_are_left_and_reports_its_error(record
     import multiprocessing
 
     from fusionnav.sim.record import RecordSettings, _worker
-    from fusionnav.sim.worlds import world_params
+    from fusionnav.sim.world_params import world_params
 
     root, _ = recorded
     context = multiprocessing.get_context("spawn")

@@ -7,9 +7,11 @@ import pytest
 
 from fusionnav.errors import UserError
 from fusionnav.sim import worlds
-from fusionnav.sim.geometry import Box, Circle, ShapeSet, segments_cross
+from fusionnav.sim.geometry import Box, Capsule, Circle, ShapeSet, segments_cross
 from fusionnav.sim.planning import plan_world
-from fusionnav.sim.worlds import FAMILY_DEFAULTS, Obstacle, generate_world, parse_overrides, world_params
+from fusionnav.sim.obstacles import Obstacle
+from fusionnav.sim.world_params import FAMILY_DEFAULTS, parse_overrides, world_params
+from fusionnav.sim.worlds import generate_world
 
 ROBOT_RADIUS = 0.18
 
@@ -123,7 +125,7 @@ def test_walkers_move_to_and_fro_inside_their_sweep():
     world = next(w for w in (generate_world("known", s, params) for s in range(10)) if w.walkers)
     walker = world.walkers[0]
     positions = np.array([walker.position(t) for t in np.linspace(0, 30, 301)])
-    sweep = ShapeSet([worlds.Capsule(*walker.a, *walker.b, 0.0)])
+    sweep = ShapeSet([Capsule(*walker.a, *walker.b, 0.0)])
     assert np.all(sweep.distance(positions) < 1e-9)
     assert np.ptp(positions, axis=0).max() > 0.2
 

@@ -84,7 +84,7 @@ def test_the_ros_nodes_code_path_with_an_onnx_file_imports_no_torch(exported):
         "from fusionnav.cli import build_parser\n"
         "from fusionnav.data.episodes import list_episodes\n"
         "from fusionnav.policy import load_policy, parse_onnx_providers\n"
-        "from fusionnav.robot import ros_node\n"
+        "from fusionnav.ros import node as ros_node\n"
         "from fusionnav.robot.loop import ControlLoop, loop_parts_from\n"
         f"args = build_parser().parse_args(['ros', 'node', {str(onnx_file)!r}])\n"
         "settings = ros_node.NodeSettings.resolve(vars(args), lambda name, default: default)\n"

@@ -19,8 +19,8 @@ COMMAND_MODULES = [
     "fusionnav.sim.cli",  # sim record, sim show, navigate
     "fusionnav.train.cli",  # models, lr-search, train, ablate
     "fusionnav.evaluate.cli",  # evaluate, saliency
-    "fusionnav.data.cli",  # data info, data show, import-bag
-    "fusionnav.ros.cli",  # ros record, ros node
+    "fusionnav.data.cli",  # data info, data show
+    "fusionnav.ros.cli",  # import-bag, ros record, ros node
     "fusionnav.robot.cli",  # drive
     "fusionnav.export.cli",  # export
     "fusionnav.reproduce.cli",  # reproduce

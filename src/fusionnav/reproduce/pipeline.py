@@ -26,7 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fusionnav.errors import UserError
-from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, table3_markdown, write_table
+from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
 from fusionnav.reproduce.profiles import NETS, Profile
 from fusionnav.atomic import atomic_path, write_json_atomic
 from fusionnav.train.run_config import RunConfig
@@ -134,11 +134,12 @@ def stage_evaluate(study: Study) -> dict:
 
 
 def stage_ablate(study: Study) -> dict:
-    cells = [(net, modality) for net in NETS for modality in ("color", "depth")]
-    study.train_runs([study.train_config(net, study.run_dir(net, modality), lr=study.best_lr(net), modality=modality)
-                      for net, modality in cells], "single-modality training")
-    rows = [evaluate_run(study.run_dir(net, modality), study.data_dir, progress=study.progress) for net, modality in cells]
-    write_table(rows, study.out_dir / "tables", "table3", table3_markdown(rows, with_paper=True))
+    from fusionnav.evaluate.ablation import ABLATION_MODALITIES, ablate
+
+    configs = [study.train_config(net, study.run_dir(net, modality), lr=study.best_lr(net), modality=modality)
+               for net in NETS for modality in ABLATION_MODALITIES]
+    rows = ablate(configs, study.out_dir / "tables", lambda todo: study.train_runs(todo, "single-modality training"),
+                  with_paper=True, progress=study.progress)
     return {"rows": rows}
 
 

@@ -21,7 +21,7 @@ from fusionnav.models.registry import DISPLAY_NAMES  # noqa: E402
 from fusionnav.reproduce.profiles import NETS  # noqa: E402
 from fusionnav.sim.failures import FAILURE_CLASSES, STUCK_PROGRESS_M, STUCK_WINDOW_S  # noqa: E402
 from fusionnav.sim.seeds import HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START  # noqa: E402
-from fusionnav.sim.worlds import world_params  # noqa: E402
+from fusionnav.sim.world_params import world_params  # noqa: E402
 from fusionnav.train.curves import read_loss_curve_csv  # noqa: E402
 
 QUICK_TARGET = 0.95  # the quick profile's best net, known family, fused input

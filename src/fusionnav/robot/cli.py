@@ -75,38 +75,6 @@ def add_loop_arguments(parser, ros_params: bool = False) -> None:
     option("--stats", "print frame->command latency p50/p99 and missed deadlines at the end", action="store_true")
 
 
-def add_ros_node_parser(commands, formatter_class) -> None:
-    """`fusionnav ros node RUN`, added to the `ros` command group by fusionnav.ros.cli."""
-    from fusionnav.ros.topics import DEFAULT_COLOR_TOPIC, DEFAULT_COMMAND_TOPIC, DEFAULT_DEPTH_TOPIC
-
-    node = commands.add_parser(
-        "node", help="run a policy on a robot over ROS 1: camera topics in, /cmd_vel out",
-        description="A ROS 1 node running the control loop of 'fusionnav drive': it synchronizes the color and "
-                    "aligned depth topics, runs the policy on the newest pair at a fixed rate and publishes "
-                    "geometry_msgs/Twist on the command topic (and, if asked, [left, right] wheel velocities in "
-                    "rad/s as std_msgs/Float32MultiArray). Options not given fall back to the node's private ROS "
-                    "parameters of the same name (e.g. 'rosparam set /fusionnav_node/rate 5'). A zero Twist "
-                    "goes out when frames go stale, the output is not finite, and on every exit. ROS remapping "
-                    "arguments (__name:=NAME, /cmd_vel:=/base/cmd_vel), as roslaunch and rosrun pass them, go to rospy.",
-        formatter_class=formatter_class)
-    node.add_argument("run", metavar="RUN", help="run directory (torch) or an exported .onnx file (ONNX Runtime)")
-    topics = node.add_argument_group("topics")
-    for flag, default, what in (("--color-topic", DEFAULT_COLOR_TOPIC, "sensor_msgs/Image rgb8 or bgr8"),
-                                ("--depth-topic", DEFAULT_DEPTH_TOPIC, "sensor_msgs/Image 16UC1 mm or 32FC1 m, aligned to color"),
-                                ("--cmd-vel-topic", DEFAULT_COMMAND_TOPIC, "geometry_msgs/Twist out"),
-                                ("--wheel-velocities-topic", "", "std_msgs/Float32MultiArray [left, right] rad/s out; '' for none")):
-        name = flag[2:].replace("-", "_")
-        topics.add_argument(flag, default=argparse.SUPPRESS, metavar="TOPIC",
-                            help=f"{what} (default {default!r}, or the ROS param ~{name})")
-    topics.add_argument("--slop", type=float, default=argparse.SUPPRESS,
-                        help="largest color/depth stamp difference of a pair, s (default 0.02, or ~slop)")
-    topics.add_argument("--queue-size", type=int, default=argparse.SUPPRESS,
-                        help="messages per topic the synchronizer holds (default 10, or ~queue_size)")
-    topics.add_argument("--node-name", default="fusionnav_node", help="ROS node name")
-    add_loop_arguments(node, ros_params=True)
-    node.set_defaults(func=run_ros_node, takes_ros_arguments=True)
-
-
 class _StderrHandler(logging.StreamHandler):
     """Writes to whatever sys.stderr is at the time (rospy and test harnesses swap it)."""
 
@@ -192,17 +160,3 @@ def _open_source(args):
 
     height, width = args.camera_size
     return RealSenseSource(width=width, height=height, fps=args.fps, serial_number=args.camera_serial)
-
-
-def run_ros_node(args) -> int:
-    from fusionnav.robot.ros_node import run_node
-
-    log_to_stderr()
-    internal = ("run", "node_name", "duration", "stats", "func", "takes_ros_arguments", "ros_arguments")
-    flags = {k: v for k, v in vars(args).items() if k not in internal}
-    with stop_on_sigterm() as stop:
-        stats = run_node(args.run, flags, node_name=args.node_name, duration_s=args.duration, stop=stop,
-                         ros_arguments=getattr(args, "ros_arguments", []))
-    if args.stats:
-        print(stats.format())
-    return 0

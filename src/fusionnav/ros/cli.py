@@ -1,8 +1,9 @@
-"""`fusionnav ros ...`: the ROS 1 commands. `record` lives here; the control node joins as `ros node`.
+"""The ROS commands: `fusionnav ros record`, `fusionnav ros node` and `fusionnav import-bag`.
 
 Each subcommand has an `_add_<name>` function that adds its parser, and a `_run_<name>` handler
-that turns options into a config for the library function that does the work.
-`add_pairing_arguments` is shared with `fusionnav import-bag`, which follows the same rule.
+that turns options into a config for the library function that does the work (`ros.recorder`,
+`ros.node`, `ros.bags`). `add_pairing_arguments` is shared by `ros record` and `import-bag`, which
+follow the same rule; `ros node` takes the control-loop options of `fusionnav drive`.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fusionnav.robot.cli import add_ros_node_parser
+from fusionnav.robot.cli import add_loop_arguments, log_to_stderr, stop_on_sigterm
 from fusionnav.ros.pairing import DEFAULT_MAX_COMMAND_AGE_S, DEFAULT_SLOP_S
 from fusionnav.ros.topics import DEFAULT_COLOR_TOPIC, DEFAULT_COMMAND_TOPIC, DEFAULT_DEPTH_TOPIC, CameraTopics
 
@@ -38,15 +39,43 @@ python3-geometry-msgs python3-std-srvs python3-message-filters) and a reachable 
 """
 
 
+IMPORT_DESCRIPTION = """\
+Turn ROS bags into episodes in DATA, one episode per bag, with the pairing rule of
+'fusionnav ros record': each color image is matched to the depth image with the nearest
+header stamp (within --slop) and labelled with the most recent command on the command
+topic at most --max-command-age old; the rest are dropped and counted.
+
+BAG is a ROS 1 .bag file, a ROS 2 bag directory (sqlite3 or mcap), or a .db3 / .mcap file.
+No ROS install is needed (the rosbags library reads them all). Every bag is checked before
+any is written, and an episode appears in DATA only once complete.
+
+  fusionnav import-bag runs/*.bag --out data/lab
+  fusionnav import-bag rosbag2_2024_05_01 --out data/lab --color-topic /camera/camera/color/image_raw
+  fusionnav import-bag run.bag --out data/lab --dry-run     # report what the bag holds, write nothing
+"""
+
+
 def register(subparsers, formatter_class) -> None:
-    """Add the `ros` command group and its subcommands."""
+    """Add `import-bag`, and the `ros` command group with its subcommands."""
+    bags = subparsers.add_parser("import-bag", help="ROS 1 / ROS 2 bags -> episodes", description=IMPORT_DESCRIPTION,
+                                 formatter_class=formatter_class)
+    bags.add_argument("bags", nargs="+", type=Path, metavar="BAG", help="bag files or ROS 2 bag directories")
+    bags.add_argument("--out", required=True, type=Path, metavar="DATA",
+                      help="dataset directory (created if new; an existing fusionnav dataset gains episodes)")
+    bags.add_argument("--prefix", default="", help="put this before each episode name (the bag's name)")
+    bags.add_argument("--environment", default=None, help="free text stored with each episode; default: the bag's name")
+    bags.add_argument("--family", default="real", help="environment family stored with each episode")
+    bags.add_argument("--dry-run", action="store_true", help="check the bags and report what they hold; write nothing")
+    add_pairing_arguments(bags)
+    bags.set_defaults(func=_run_import)
+
     ros = subparsers.add_parser(
         "ros", help="ROS 1: record teleoperation on a robot, or drive it with a policy", formatter_class=formatter_class,
         description="ROS 1 commands for a real robot. See 'fusionnav ros SUBCOMMAND --help'.")
     commands = ros.add_subparsers(dest="ros_command", metavar="SUBCOMMAND")
     commands.required = True
     _add_record(commands, formatter_class)
-    add_ros_node_parser(commands, formatter_class)
+    _add_node(commands, formatter_class)
 
 
 def positive_float(text: str) -> float:
@@ -109,4 +138,66 @@ def _run_record(args: argparse.Namespace) -> int:
     frames = sum(s.counts.written for s in written)
     dropped = sum(s.counts.dropped for s in summaries)
     print(f"recorded {len(written)} episodes, {frames} frames ({dropped} dropped) into {args.out}")
+    return 0
+
+
+def _add_node(commands, formatter_class) -> None:
+    """`fusionnav ros node RUN`: the control loop of `fusionnav drive` as a ROS 1 node."""
+    node = commands.add_parser(
+        "node", help="run a policy on a robot over ROS 1: camera topics in, /cmd_vel out",
+        description="A ROS 1 node running the control loop of 'fusionnav drive': it synchronizes the color and "
+                    "aligned depth topics, runs the policy on the newest pair at a fixed rate and publishes "
+                    "geometry_msgs/Twist on the command topic (and, if asked, [left, right] wheel velocities in "
+                    "rad/s as std_msgs/Float32MultiArray). Options not given fall back to the node's private ROS "
+                    "parameters of the same name (e.g. 'rosparam set /fusionnav_node/rate 5'). A zero Twist "
+                    "goes out when frames go stale, the output is not finite, and on every exit. ROS remapping "
+                    "arguments (__name:=NAME, /cmd_vel:=/base/cmd_vel), as roslaunch and rosrun pass them, go to rospy.",
+        formatter_class=formatter_class)
+    node.add_argument("run", metavar="RUN", help="run directory (torch) or an exported .onnx file (ONNX Runtime)")
+    topics = node.add_argument_group("topics")
+    for flag, default, what in (("--color-topic", DEFAULT_COLOR_TOPIC, "sensor_msgs/Image rgb8 or bgr8"),
+                                ("--depth-topic", DEFAULT_DEPTH_TOPIC, "sensor_msgs/Image 16UC1 mm or 32FC1 m, aligned to color"),
+                                ("--cmd-vel-topic", DEFAULT_COMMAND_TOPIC, "geometry_msgs/Twist out"),
+                                ("--wheel-velocities-topic", "", "std_msgs/Float32MultiArray [left, right] rad/s out; '' for none")):
+        name = flag[2:].replace("-", "_")
+        topics.add_argument(flag, default=argparse.SUPPRESS, metavar="TOPIC",
+                            help=f"{what} (default {default!r}, or the ROS param ~{name})")
+    topics.add_argument("--slop", type=float, default=argparse.SUPPRESS,
+                        help="largest color/depth stamp difference of a pair, s (default 0.02, or ~slop)")
+    topics.add_argument("--queue-size", type=int, default=argparse.SUPPRESS,
+                        help="messages per topic the synchronizer holds (default 10, or ~queue_size)")
+    topics.add_argument("--node-name", default="fusionnav_node", help="ROS node name")
+    add_loop_arguments(node, ros_params=True)
+    node.set_defaults(func=_run_node, takes_ros_arguments=True)
+
+
+def _run_node(args) -> int:
+    from fusionnav.ros.node import run_node
+
+    log_to_stderr()
+    internal = ("run", "node_name", "duration", "stats", "func", "takes_ros_arguments", "ros_arguments")
+    flags = {k: v for k, v in vars(args).items() if k not in internal}
+    with stop_on_sigterm() as stop:
+        stats = run_node(args.run, flags, node_name=args.node_name, duration_s=args.duration, stop=stop,
+                         ros_arguments=getattr(args, "ros_arguments", []))
+    if args.stats:
+        print(stats.format())
+    return 0
+
+
+def _run_import(args: argparse.Namespace) -> int:
+    from fusionnav.ros.bags import ImportOptions, import_bags, scan_bag
+
+    options = ImportOptions(topics=topics_from_args(args), max_command_age_s=args.max_command_age,
+                            slop_s=args.slop, environment=args.environment, family=args.family)
+    if args.dry_run:
+        for bag in args.bags:
+            print(scan_bag(bag, options).describe())
+        return 0
+    results = import_bags(args.bags, args.out, options, prefix=args.prefix,
+                          on_scanned=lambda scan: print(f"checked {scan.describe()}"))
+    for scan, name, counts in results:
+        print(f"{scan.path} -> episode {name}: {counts.describe(options.max_command_age_s)}")
+    total = sum(counts.written for _, _, counts in results)
+    print(f"imported {len(results)} bags, {total} frames into {args.out}")
     return 0

@@ -2,7 +2,9 @@
 
 Modules, in the order data flows through them:
 
-- `worlds`: procedural corridors (`known`) and lab lanes (`unknown`), `generate_world(family, seed)`
+- `worlds`: procedural corridors (`known`) and lab lanes (`unknown`), `generate_world(family, seed)`;
+  `world_params` (the ranges, the families' defaults), `world` (what a world holds), `obstacles`
+  (the obstacle catalogue)
 - `planning`: clearance map, passability check, cost-to-go field of a world
 - `robot`: the robot disc moved by `fusionnav.robot.kinematics`, collisions, goal line
 - `parts`: the simulated camera, base and clock that `fusionnav.robot.loop.ControlLoop` runs here
@@ -24,7 +26,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 _EXPORTS = {
-    "generate_world": "worlds", "world_params": "worlds", "WorldParams": "worlds", "FAMILIES": "worlds",
+    "generate_world": "worlds", "world_params": "world_params", "WorldParams": "world_params", "FAMILIES": "world_params",
     "CameraParams": "camera", "SensorParams": "camera", "RobotParams": "robot",
     "DemonstratorParams": "demonstrator", "DemonstratorPolicy": "demonstrator",
     "record_dataset": "record", "TRIAL_SEED_START": "seeds",

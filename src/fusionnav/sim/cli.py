@@ -53,7 +53,7 @@ def _add_world_flags(parser, default_width: int = 424, default_height: int = 240
 
 def _settings(args):
     from fusionnav.sim.camera import CameraParams, SensorParams
-    from fusionnav.sim.worlds import check_family, parse_overrides, world_params
+    from fusionnav.sim.world_params import check_family, parse_overrides, world_params
 
     check_family(args.family)
     params = world_params(args.family, parse_overrides(args.world_param))

@@ -34,7 +34,8 @@ from fusionnav.sim.failures import check_failure_class  # noqa: E402
 from fusionnav.sim.plots import OUTCOME_COLOURS, draw_world  # noqa: E402
 from fusionnav.sim.robot import COLLISION, RobotParams  # noqa: E402
 from fusionnav.sim.trials import TrialResult, TrialSummary, drive_trial, trial_settings  # noqa: E402
-from fusionnav.sim.worlds import WorldParams, generate_world  # noqa: E402
+from fusionnav.sim.world_params import WorldParams  # noqa: E402
+from fusionnav.sim.worlds import generate_world  # noqa: E402
 from fusionnav.video import mp4_writer  # noqa: E402
 
 FRAME_SIZE_PX = (1280, 720)  # multiples of 16, as H.264 wants

@@ -29,7 +29,7 @@ import numpy as np
 from fusionnav.errors import UserError
 from fusionnav.sim.geometry import ShapeSet
 from fusionnav.sim.robot import COLLISION, GOAL, TIMEOUT, RobotParams
-from fusionnav.sim.worlds import GOAL_OFFSET_M
+from fusionnav.sim.world_params import GOAL_OFFSET_M
 
 FAILURE_CLASSES = ("wall_straight", "wall_corner", "obstacle", "walker", "timeout", "stuck", "nonfinite_command")
 STUCK_WINDOW_S = 30.0

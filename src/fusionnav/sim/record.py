@@ -39,7 +39,8 @@ from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.parts import simulated_loop
 from fusionnav.sim.robot import RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.seeds import check_recording_seeds
-from fusionnav.sim.worlds import FAMILIES, WorldParams, check_family, generate_world, world_params
+from fusionnav.sim.world_params import FAMILIES, WorldParams, check_family, world_params
+from fusionnav.sim.worlds import generate_world
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,9 @@ from fusionnav.sim.failures import FAILURE_CLASSES, classify_failure, corridor_p
 from fusionnav.sim.parts import simulated_loop
 from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds
 from fusionnav.sim.robot import COLLISION, GOAL, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
-from fusionnav.sim.worlds import FAMILIES, World, WorldParams, check_family, generate_world, world_params
+from fusionnav.sim.world import World
+from fusionnav.sim.world_params import FAMILIES, WorldParams, check_family, world_params
+from fusionnav.sim.worlds import generate_world
 
 CSV_FIELDS = ["seed", "outcome", "success", "collision", "time_s", "time_limit_s", "path_length_m",
               "route_length_m", "mean_abs_angular_velocity_radps", "nonfinite_commands", "clipped_commands", "failure",
