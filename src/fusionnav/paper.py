@@ -1,4 +1,5 @@
-"""The paper's reported numbers, in one place (Zain & Shalaby, NILES 2025; `paper/` in this repository).
+"""The paper's reported numbers, in one place (Zain & Shalaby, "Real-Time Obstacle Avoidance for a
+Mobile Robot Using CNN-Based Sensor Fusion", NILES 2025).
 
 They come from the authors' private real-robot dataset, so our simulated numbers are not expected
 to equal them: the report and `fusionnav evaluate --paper` put them side by side as anchors.

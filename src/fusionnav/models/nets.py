@@ -1,7 +1,7 @@
 """NetEmb, NetConEmb and NetGated: two per-modality CNN trunks and three ways to fuse them.
 
 The three nets share one trunk class and one head class; they differ only at the fusion point,
-as in the paper. Layer sizes are the reconstruction in DESIGN.md section 3 (the paper gives the
+as in the paper. Layer sizes are the reconstruction in docs/networks.md (the paper gives the
 topology, the FC-1440 embedding and NetEmb's parameter count, not every layer), and every size
 is a config field.
 """

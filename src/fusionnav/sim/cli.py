@@ -65,7 +65,7 @@ def _settings(args):
 def register(subparsers, formatter_class) -> None:
     sim = subparsers.add_parser(
         "sim", help="simulator: record demonstrations, aggregate DAgger data, look at a world",
-        description=_describe("The simulated robot, D415 camera and worlds (DESIGN.md section 6).", WORLD_HELP),
+        description=_describe("The simulated robot, D415 camera and worlds (docs/simulator.md in the repository).", WORLD_HELP),
         formatter_class=formatter_class)
     sim_commands = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
     sim_commands.required = True

@@ -142,7 +142,7 @@ def register(subparsers, formatter_class) -> None:
 def _add_models_command(subparsers, formatter_class) -> None:
     parser = subparsers.add_parser(
         "models", help="list the networks with input shapes and parameter counts",
-        description="List NetEmb, NetConEmb and NetGated at the reference sizes (DESIGN.md section 3) "
+        description="List NetEmb, NetConEmb and NetGated at the reference sizes (docs/networks.md in the repository) "
                     "or at another input size.", formatter_class=formatter_class)
     parser.add_argument("--input-hw", type=int, nargs=2, default=(90, 160), metavar=("H", "W"),
                         help="input height and width in pixels")
