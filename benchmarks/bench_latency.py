@@ -117,8 +117,8 @@ def make_run(root: Path):
     from fusionnav.data.synthetic import write_synthetic_dataset
     from fusionnav.data.transforms import InputConfig, preprocess
     from fusionnav.models import build_model, make_config
-    from fusionnav.train.run_config import RunConfig
     from fusionnav.train.checkpoint import save_weights
+    from fusionnav.train.run_config import RunConfig
 
     data = write_synthetic_dataset(root / "data", episodes=2, frames_per_episode=16, height=FRAME_HW[0],
                                    width=FRAME_HW[1])
@@ -261,7 +261,10 @@ def main(argv=None) -> int:
     bound = np.maximum(flops / peak, weight_bytes / bandwidth)
     preprocess_s = times["frame_step"] + times["graph_preprocess"]
     overhead_s = times["decode"] + preprocess_s + times["publish"]
-    median = lambda per_round: float(np.median(per_round))
+
+    def median(per_round) -> float:
+        return float(np.median(per_round))
+
     figures = {
         "bound_ratio": median(times["deployed"] / bound),
         "speedup_vs_eager": median(times["eager_policy"] / times["deployed"]),

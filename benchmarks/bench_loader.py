@@ -16,14 +16,13 @@ import time
 
 import torch
 
+from bench_train import plain_step_samples_per_s  # noqa: E402  (the same training step; benchmarks/ is on sys.path)
 from fusionnav.data.dataset import FrameDataset
 from fusionnav.data.episodes import list_episodes
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.data.transforms import InputConfig
 from fusionnav.models import make_config
 from fusionnav.train.loop import make_loader
-
-from bench_train import plain_step_samples_per_s  # noqa: E402  (the same training step; benchmarks/ is on sys.path)
 
 
 def loader_samples_per_s(dataset: FrameDataset, workers: int, batch_size: int) -> float:

@@ -23,7 +23,6 @@ NETS = ("netemb", "netconemb", "netgated")
 def measure(net: str, steps: int, threads: int, batch_size: int) -> dict:
     sys.path.insert(0, __file__.rsplit("/", 1)[0])
     from bench_train import plain_step_samples_per_s, training_flop_per_sample  # noqa: E402  (bench_train's step and FLOP count)
-
     from fusionnav.models import build_model, count_trainable_parameters, make_config
 
     config = make_config(net, input_hw=(90, 160))

@@ -37,9 +37,9 @@ from lightning.pytorch.callbacks import Callback
 from fusionnav.data.in_memory import PreprocessedFrames
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.models import build_model, count_trainable_parameters, make_config
-from fusionnav.train.run_config import RunConfig
 from fusionnav.train.config import TrainConfig
 from fusionnav.train.loop import ImitationModule, make_trainer, memory_loader, torch_threads
+from fusionnav.train.run_config import RunConfig
 from fusionnav.train.trainer import train_model
 
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}

@@ -1,4 +1,6 @@
-"""Shared fixtures: a small learnable dataset and a tiny net config that trains in seconds."""
+"""Shared fixtures: a small learnable dataset, a tiny net config that trains in seconds, one tiny trained run.
+
+Tests take them as fixtures; no test module imports another (or this one)."""
 
 import pytest
 
@@ -14,6 +16,18 @@ def tiny_train_config(data_dir, out_dir, **overrides) -> TrainConfig:
                   num_workers=0, threads=1, progress=False)
     values.update(overrides)
     return TrainConfig(**values)
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    """`tiny_config(data_dir, out_dir, **overrides)`: a TrainConfig of a tiny net that trains in seconds."""
+    return tiny_train_config
+
+
+@pytest.fixture(scope="session")
+def tiny_net():
+    """The tiny net's sizes, as `--model-config` takes them."""
+    return dict(TINY_NET)
 
 
 @pytest.fixture(scope="session")

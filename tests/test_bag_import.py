@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fusionnav.ros import bags as bags_module
-from fusionnav.ros.bags import ImportOptions, episode_name_for, import_bags, scan_bag
 from fusionnav.data.episodes import DatasetError, EpisodeWriter, list_episodes
 from fusionnav.errors import UserError
+from fusionnav.ros import bags as bags_module
+from fusionnav.ros.bags import ImportOptions, episode_name_for, import_bags, scan_bag
 from fusionnav.ros.topics import CameraTopics
+
 from ros_helpers import command_for, index_from_color, index_from_depth, write_bag
 
 

@@ -8,6 +8,7 @@ import subprocess
 import pytest
 
 from fusionnav.data.episodes import list_episodes
+
 from ros_helpers import Publisher, cli_main, command_for, index_from_color, index_from_depth, running_roscore
 
 pytestmark = pytest.mark.skipif(shutil.which("rosbag") is None or shutil.which("roscore") is None,

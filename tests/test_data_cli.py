@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from fusionnav.data.episodes import list_episodes
+
 from ros_helpers import cli_main, write_bag
 
 

@@ -3,7 +3,6 @@ import json
 import numpy as np
 import pytest
 
-from conftest import tiny_train_config
 from fusionnav.cli import main
 from fusionnav.data.dataset import FrameDataset
 from fusionnav.evaluate.ablation import run_ablation
@@ -13,8 +12,8 @@ from fusionnav.train.trainer import train_model
 
 
 @pytest.fixture(scope="module")
-def gated_run(toy_data, tmp_path_factory):
-    return train_model(tiny_train_config(toy_data, tmp_path_factory.mktemp("runs") / "gated", model="netgated",
+def gated_run(tiny_config, toy_data, tmp_path_factory):
+    return train_model(tiny_config(toy_data, tmp_path_factory.mktemp("runs") / "gated", model="netgated",
                                          max_epochs=4))
 
 
@@ -64,8 +63,8 @@ def test_evaluate_on_a_dataset_without_the_runs_episodes_fails_clearly(gated_run
     assert "is this the dataset the run was trained on" in capsys.readouterr().err
 
 
-def test_ablation_trains_one_run_per_modality_and_writes_table_3(toy_data, tmp_path):
-    rows = run_ablation(tiny_train_config(toy_data, "", max_epochs=3), ["netemb"], tmp_path)
+def test_ablation_trains_one_run_per_modality_and_writes_table_3(tiny_config, toy_data, tmp_path):
+    rows = run_ablation(tiny_config(toy_data, "", max_epochs=3), ["netemb"], tmp_path)
     assert [(r["model"], r["trained_modality"]) for r in rows] == [("netemb", "color"), ("netemb", "depth")]
     table = (tmp_path / "table3.md").read_text()
     assert "Color Images" in table and "Depth Images" in table

@@ -5,7 +5,6 @@ import onnx
 import pytest
 import torch
 
-from conftest import tiny_train_config
 from fusionnav.cli import main
 from fusionnav.data.episodes import list_episodes
 from fusionnav.data.synthetic import write_synthetic_dataset
@@ -23,19 +22,19 @@ def onnx_data(tmp_path_factory):
     return write_synthetic_dataset(tmp_path_factory.mktemp("onnx") / "data", episodes=3, frames_per_episode=8)
 
 
-def trained(onnx_data, tmp_path_factory, **overrides):
-    config = tiny_train_config(onnx_data, tmp_path_factory.mktemp("onnx") / "run", max_epochs=1, **overrides)
+def trained(tiny_config, onnx_data, tmp_path_factory, **overrides):
+    config = tiny_config(onnx_data, tmp_path_factory.mktemp("onnx") / "run", max_epochs=1, **overrides)
     return train_model(config)
 
 
 @pytest.fixture(scope="module")
-def run_at_frame_size(onnx_data, tmp_path_factory):
-    return trained(onnx_data, tmp_path_factory)  # input 45x80 = the frames' size
+def run_at_frame_size(tiny_config, onnx_data, tmp_path_factory):
+    return trained(tiny_config, onnx_data, tmp_path_factory)  # input 45x80 = the frames' size
 
 
 @pytest.fixture(scope="module")
-def run_downscaling(onnx_data, tmp_path_factory):  # 45x80 frames -> 15x20 input: factors 3 and 4
-    return trained(onnx_data, tmp_path_factory, model="netgated", input_hw=(15, 20),
+def run_downscaling(tiny_config, onnx_data, tmp_path_factory):  # 45x80 frames -> 15x20 input: factors 3 and 4
+    return trained(tiny_config, onnx_data, tmp_path_factory, model="netgated", input_hw=(15, 20),
                    model_overrides={"trunk_channels": [8, 16], "embed_dim": 32, "head_dims": [16]})
 
 
@@ -101,16 +100,16 @@ def test_export_puts_downscaling_into_the_graph_when_the_frame_size_is_a_multipl
     assert max_error(run_downscaling, report.path, onnx_data) < 1e-5
 
 
-def test_export_preprocesses_in_python_when_the_frame_size_is_not_a_multiple(onnx_data, tmp_path_factory, tmp_path):
-    run = trained(onnx_data, tmp_path_factory, input_hw=(20, 32),
+def test_export_preprocesses_in_python_when_the_frame_size_is_not_a_multiple(tiny_config, onnx_data, tmp_path_factory, tmp_path):
+    run = trained(tiny_config, onnx_data, tmp_path_factory, input_hw=(20, 32),
                   model_overrides={"trunk_channels": [8, 16], "embed_dim": 32, "head_dims": [16]})
     report = export_onnx(run, tmp_path / "m.onnx", quantize=False)
     assert not report.raw_frames
     assert max_error(run, report.path, onnx_data) < 1e-5
 
 
-def test_large_fully_connected_layers_get_8bit_weights_within_the_tolerance(onnx_data, tmp_path_factory, tmp_path):
-    run = trained(onnx_data, tmp_path_factory, model_overrides={"trunk_channels": [8, 16, 16, 16],
+def test_large_fully_connected_layers_get_8bit_weights_within_the_tolerance(tiny_config, onnx_data, tmp_path_factory, tmp_path):
+    run = trained(tiny_config, onnx_data, tmp_path_factory, model_overrides={"trunk_channels": [8, 16, 16, 16],
                                                                  "embed_dim": 8192, "head_dims": [16]})
     report = export_onnx(run, tmp_path / "q.onnx")
     assert report.quantized and report.max_abs_error_radps <= 1e-3 and report.int8_candidates == 4

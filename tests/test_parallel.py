@@ -6,16 +6,15 @@ from dataclasses import replace
 import pytest
 from safetensors.numpy import load_file
 
-from conftest import tiny_train_config
 from fusionnav.errors import UserError
-from fusionnav.train.lr_search import run_lr_search
 from fusionnav.parallel import run_side_by_side
+from fusionnav.train.lr_search import run_lr_search
 from fusionnav.train.trainer import train_model
 
 
-def test_side_by_side_training_gives_the_same_runs_as_sequential(toy_data, tmp_path):
+def test_side_by_side_training_gives_the_same_runs_as_sequential(tiny_config, toy_data, tmp_path):
     # streamed, with a loader process per run as for data larger than RAM: the runs' processes must be allowed children
-    configs = [tiny_train_config(toy_data, tmp_path / f"one-by-one-{seed}", max_epochs=2, seed=seed, mirror_augment=0.5,
+    configs = [tiny_config(toy_data, tmp_path / f"one-by-one-{seed}", max_epochs=2, seed=seed, mirror_augment=0.5,
                                  num_workers=1, in_memory="off") for seed in (0, 1)]
     for config in configs:
         train_model(config)
@@ -33,8 +32,8 @@ def test_side_by_side_training_gives_the_same_runs_as_sequential(toy_data, tmp_p
     assert any((seed_0[k] != seed_1[k]).any() for k in seed_0)  # the comparison can tell runs apart
 
 
-def test_grid_search_side_by_side_gives_the_same_losses(toy_data, tmp_path):
-    config = tiny_train_config(toy_data, tmp_path / "unused", lr_grid=(1e-4, 1e-3, 3e-3), lr_search_epochs=1)
+def test_grid_search_side_by_side_gives_the_same_losses(tiny_config, toy_data, tmp_path):
+    config = tiny_config(toy_data, tmp_path / "unused", lr_grid=(1e-4, 1e-3, 3e-3), lr_search_epochs=1)
     one_by_one = run_lr_search(config, tmp_path / "one-by-one", processes=1)
     side_by_side = run_lr_search(config, tmp_path / "side-by-side", processes=2)
     assert side_by_side.train_loss_by_lr == one_by_one.train_loss_by_lr
@@ -42,8 +41,8 @@ def test_grid_search_side_by_side_gives_the_same_losses(toy_data, tmp_path):
     assert len(set(one_by_one.train_loss_by_lr.values())) == 3
 
 
-def test_a_failing_run_side_by_side_raises_its_error_here(toy_data, tmp_path):
-    good = tiny_train_config(toy_data, tmp_path / "good", max_epochs=1)
-    bad = tiny_train_config(tmp_path / "no-such-data", tmp_path / "bad", max_epochs=1)
+def test_a_failing_run_side_by_side_raises_its_error_here(tiny_config, toy_data, tmp_path):
+    good = tiny_config(toy_data, tmp_path / "good", max_epochs=1)
+    bad = tiny_config(tmp_path / "no-such-data", tmp_path / "bad", max_epochs=1)
     with pytest.raises(UserError, match="no-such-data"):
         list(run_side_by_side(train_model, [good, bad], 2))

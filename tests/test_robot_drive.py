@@ -10,7 +10,6 @@ import time
 import numpy as np
 import pytest
 
-from conftest import tiny_train_config
 from fusionnav.cli import main
 from fusionnav.data.episodes import list_episodes
 from fusionnav.data.synthetic import write_synthetic_dataset
@@ -27,8 +26,8 @@ def robot_data(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def robot_run(robot_data, tmp_path_factory):
-    return train_model(tiny_train_config(robot_data, tmp_path_factory.mktemp("robot") / "run", max_epochs=1))
+def robot_run(tiny_config, robot_data, tmp_path_factory):
+    return train_model(tiny_config(robot_data, tmp_path_factory.mktemp("robot") / "run", max_epochs=1))
 
 
 @pytest.fixture

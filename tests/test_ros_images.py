@@ -10,7 +10,11 @@ import pytest
 from PIL import Image as PILImage
 
 from fusionnav.ros.images import (
-    ImageError, camera_info_to_intrinsics, color_image_fields, color_to_rgb, depth_image_fields,
+    ImageError,
+    camera_info_to_intrinsics,
+    color_image_fields,
+    color_to_rgb,
+    depth_image_fields,
     depth_to_millimetres,
 )
 

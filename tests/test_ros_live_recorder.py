@@ -10,9 +10,18 @@ import signal
 import pytest
 
 from fusionnav.data.episodes import Episode, list_episodes
+
 from ros_helpers import (
-    CliProcess, Publisher, command_for, free_port, frames_on_disk, index_from_color, index_from_depth, ros_env,
-    running_roscore, wait_for,
+    CliProcess,
+    Publisher,
+    command_for,
+    frames_on_disk,
+    free_port,
+    index_from_color,
+    index_from_depth,
+    ros_env,
+    running_roscore,
+    wait_for,
 )
 
 pytestmark = pytest.mark.skipif(shutil.which("roscore") is None, reason="needs Debian's ROS 1 (roscore)")

@@ -33,14 +33,13 @@ def ros(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def node_run(tmp_path_factory):
-    from conftest import tiny_train_config
+def node_run(tiny_config, tmp_path_factory):
     from fusionnav.data.synthetic import write_synthetic_dataset
     from fusionnav.train.trainer import train_model
 
     root = tmp_path_factory.mktemp("node")
     data = write_synthetic_dataset(root / "data", episodes=3, frames_per_episode=10, height=48, width=64)
-    return train_model(tiny_train_config(data, root / "run", input_hw=(48, 64), max_epochs=3))
+    return train_model(tiny_config(data, root / "run", input_hw=(48, 64), max_epochs=3))
 
 
 class Listener:

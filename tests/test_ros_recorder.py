@@ -11,6 +11,7 @@ from fusionnav.data.episodes import DatasetError, Episode, list_episodes
 from fusionnav.ros.images import color_image_fields, depth_image_fields
 from fusionnav.ros.pairing import Command
 from fusionnav.ros.recorder import EpisodeRecorder, RecorderConfig
+
 from ros_helpers import command_for, index_from_color, index_from_depth, synthetic_frame
 
 

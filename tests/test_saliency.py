@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import tiny_train_config
 from fusionnav.cli import main
 from fusionnav.evaluate.saliency import attributions, pick_frames
 from fusionnav.policy.torch_policy import TorchPolicy
@@ -14,8 +13,8 @@ from fusionnav.train.trainer import train_model
 
 
 @pytest.fixture(scope="module")
-def gated_run(toy_data, tmp_path_factory):
-    return train_model(tiny_train_config(toy_data, tmp_path_factory.mktemp("saliency") / "gated", model="netgated",
+def gated_run(tiny_config, toy_data, tmp_path_factory):
+    return train_model(tiny_config(toy_data, tmp_path_factory.mktemp("saliency") / "gated", model="netgated",
                                          max_epochs=2))
 
 

@@ -8,9 +8,9 @@ import pytest
 from fusionnav.errors import UserError
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.geometry import Box
+from fusionnav.sim.obstacles import Obstacle
 from fusionnav.sim.record import RecordSettings, drive_demonstrator
 from fusionnav.sim.robot import GOAL, RUNNING, RobotParams, SimulatedRobot, time_limit_s
-from fusionnav.sim.obstacles import Obstacle
 from fusionnav.sim.world_params import world_params
 from fusionnav.sim.worlds import generate_world
 

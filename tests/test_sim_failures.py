@@ -13,13 +13,18 @@ from fusionnav.cli import main
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import CameraParams
 from fusionnav.sim.failure_videos import write_failure_videos
-from fusionnav.sim.failures import (FAILURE_CLASSES, STUCK_WINDOW_S, check_failure_class, classify_failure,
-                                    corridor_progress)
+from fusionnav.sim.failures import (
+    FAILURE_CLASSES,
+    STUCK_WINDOW_S,
+    check_failure_class,
+    classify_failure,
+    corridor_progress,
+)
 from fusionnav.sim.geometry import Box
+from fusionnav.sim.obstacles import Obstacle
 from fusionnav.sim.robot import RobotParams
 from fusionnav.sim.seeds import TRIAL_SEED_START
 from fusionnav.sim.trials import run_trials
-from fusionnav.sim.obstacles import Obstacle
 from fusionnav.sim.world import Walker
 from fusionnav.sim.world_params import world_params
 from fusionnav.sim.worlds import generate_world

@@ -8,8 +8,8 @@ import pytest
 from fusionnav.errors import UserError
 from fusionnav.sim import worlds
 from fusionnav.sim.geometry import Box, Capsule, Circle, ShapeSet, segments_cross
-from fusionnav.sim.planning import plan_world
 from fusionnav.sim.obstacles import Obstacle
+from fusionnav.sim.planning import plan_world
 from fusionnav.sim.world_params import FAMILY_DEFAULTS, parse_overrides, world_params
 from fusionnav.sim.worlds import generate_world
 

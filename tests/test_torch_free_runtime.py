@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from conftest import tiny_train_config
 from fusionnav.robot.base_emulator import EmulatedBase
 
 pytest.importorskip("onnxruntime", reason="needs onnxruntime (pip install 'fusionnav[runtime]')")
@@ -30,7 +29,7 @@ RUN_AND_LIST_MODULES = (
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory):
+def exported(tiny_config, tmp_path_factory):
     """(a dataset of 45x80 frames, the .onnx file of a net trained on it for one epoch)."""
     from fusionnav.data.synthetic import write_synthetic_dataset
     from fusionnav.export.onnx_export import export_onnx
@@ -38,7 +37,7 @@ def exported(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("torch_free")
     data = write_synthetic_dataset(root / "data", episodes=3, frames_per_episode=10)
-    run = train_model(tiny_train_config(data, root / "run", max_epochs=1))
+    run = train_model(tiny_config(data, root / "run", max_epochs=1))
     return data, export_onnx(run, root / "model.onnx", data_dir=data, quantize=False).path
 
 

@@ -1,4 +1,6 @@
+import dataclasses
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -11,7 +13,6 @@ import pytest
 import torch
 from safetensors.numpy import load_file
 
-from conftest import TINY_NET, tiny_train_config
 from fusionnav.cli import main
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.errors import UserError
@@ -23,8 +24,8 @@ from fusionnav.train.trainer import train_model
 
 
 @pytest.fixture(scope="module")
-def trained_run(toy_data, tmp_path_factory):
-    return train_model(tiny_train_config(toy_data, tmp_path_factory.mktemp("runs") / "netemb"))
+def trained_run(tiny_config, toy_data, tmp_path_factory):
+    return train_model(tiny_config(toy_data, tmp_path_factory.mktemp("runs") / "netemb"))
 
 
 def test_training_learns_the_turn_far_better_than_predicting_the_mean(trained_run, toy_data):
@@ -59,9 +60,9 @@ def test_split_is_by_episode_and_reproducible(trained_run, toy_data):
     assert load_split(toy_data, seed=1) != split
 
 
-def test_plateau_schedule_and_early_stopping_trigger_when_nothing_can_be_learned(tmp_path):
+def test_plateau_schedule_and_early_stopping_trigger_when_nothing_can_be_learned(tiny_config, tmp_path):
     data = write_synthetic_dataset(tmp_path / "noise", episodes=5, frames_per_episode=30, random_labels=True)
-    run = train_model(tiny_train_config(data, tmp_path / "run", lr=3e-3, max_epochs=40,
+    run = train_model(tiny_config(data, tmp_path / "run", lr=3e-3, max_epochs=40,
                                         plateau_patience=1, early_stopping_patience=3))
     config = json.loads((run / "config.json").read_text())
     curve = read_loss_curve_csv(run / "loss_curve.csv")
@@ -71,13 +72,13 @@ def test_plateau_schedule_and_early_stopping_trigger_when_nothing_can_be_learned
     assert curve[-1]["lr"] < 3e-3
 
 
-def test_interrupted_training_resumes_after_its_finished_epochs(toy_data, tmp_path, monkeypatch):
+def test_interrupted_training_resumes_after_its_finished_epochs(tiny_config, toy_data, tmp_path, monkeypatch):
     run = tmp_path / "run"
+    config = tiny_config(toy_data, run, max_epochs=200, early_stopping_patience=200)
     script = textwrap.dedent(f"""
-        import sys; sys.path.insert(0, {os.path.dirname(__file__)!r})
-        from conftest import TINY_NET, tiny_train_config
+        from fusionnav.train.config import TrainConfig
         from fusionnav.train.trainer import train_model
-        train_model(tiny_train_config({str(toy_data)!r}, {str(run)!r}, max_epochs=200, early_stopping_patience=200))
+        train_model(TrainConfig(**{dataclasses.asdict(config)!r}))
     """)
     proc = subprocess.Popen([sys.executable, "-c", script])
     curve_file = run / "loss_curve.csv"
@@ -95,27 +96,28 @@ def test_interrupted_training_resumes_after_its_finished_epochs(toy_data, tmp_pa
         evaluate_run(run, toy_data, progress=False)
     epochs_started = []
     monkeypatch.setattr(ImitationModule, "on_train_epoch_start", lambda module: epochs_started.append(module.current_epoch))
-    train_model(tiny_train_config(toy_data, run, max_epochs=finished + 2, early_stopping_patience=200))
+    train_model(tiny_config(toy_data, run, max_epochs=finished + 2, early_stopping_patience=200))
     assert epochs_started == [finished, finished + 1]  # 0-based: the finished epochs are not run again
     after = read_loss_curve_csv(curve_file)
     assert [r["epoch"] for r in after] == list(range(1, finished + 3))
     assert after[:finished] == before[:finished]
 
 
-def test_rerunning_a_finished_run_skips_it(trained_run, toy_data, capsys):
+def test_rerunning_a_finished_run_skips_it(tiny_config, trained_run, toy_data, caplog):
     stamp = (trained_run / "model.safetensors").stat().st_mtime_ns
-    train_model(tiny_train_config(toy_data, trained_run))
-    assert "already finished" in capsys.readouterr().out
+    with caplog.at_level(logging.INFO, logger="fusionnav.train"):
+        train_model(tiny_config(toy_data, trained_run))
+    assert "already finished" in caplog.text
     assert (trained_run / "model.safetensors").stat().st_mtime_ns == stamp
 
 
-def test_run_directory_of_another_net_is_refused(trained_run, toy_data):
+def test_run_directory_of_another_net_is_refused(tiny_config, trained_run, toy_data):
     with pytest.raises(UserError, match="already holds a netemb run"):
-        train_model(tiny_train_config(toy_data, trained_run, model="netgated"))
+        train_model(tiny_config(toy_data, trained_run, model="netgated"))
 
 
-def test_lr_search_picks_the_lowest_training_loss_and_writes_table_1_row(toy_data, tmp_path):
-    config = tiny_train_config(toy_data, tmp_path, lr_grid=(1e-6, 1e-3), lr_search_epochs=2)
+def test_lr_search_picks_the_lowest_training_loss_and_writes_table_1_row(tiny_config, toy_data, tmp_path):
+    config = tiny_config(toy_data, tmp_path, lr_grid=(1e-6, 1e-3), lr_search_epochs=2)
     result = run_lr_search(config, tmp_path / "search")
     assert result.best_lr == min(result.train_loss_by_lr, key=result.train_loss_by_lr.get) == 1e-3
     table = (tmp_path / "search" / "lr_search.md").read_text()
@@ -152,8 +154,8 @@ def test_mirroring_flips_both_images_and_negates_the_turn(toy_data):
     assert (m_color == color.flip(-1)).all() and (m_depth == depth.flip(-1)).all()
 
 
-def test_training_from_memory_twice_with_one_seed_gives_identical_weights(toy_data, tmp_path):
-    runs = [train_model(tiny_train_config(toy_data, tmp_path / name, max_epochs=2, seed=seed, in_memory="on",
+def test_training_from_memory_twice_with_one_seed_gives_identical_weights(tiny_config, toy_data, tmp_path):
+    runs = [train_model(tiny_config(toy_data, tmp_path / name, max_epochs=2, seed=seed, in_memory="on",
                                           mirror_augment=0.5, modality_dropout=0.3))
             for name, seed in (("first", 0), ("again", 0), ("other-seed", 1))]
     first, again, other = (load_file(run / "model.safetensors") for run in runs)
@@ -164,18 +166,18 @@ def test_training_from_memory_twice_with_one_seed_gives_identical_weights(toy_da
 
 
 @pytest.mark.parametrize("choice", ["on", "off"])
-def test_train_cli_data_in_memory_flag_picks_the_path(toy_data, tmp_path, choice):
+def test_train_cli_data_in_memory_flag_picks_the_path(tiny_net, toy_data, tmp_path, choice):
     run = tmp_path / choice
     assert main(["train", "--model", "netemb", "--data", str(toy_data), "--out", str(run), "--input-hw", "45", "80",
-                 "--model-config", json.dumps(TINY_NET), "--epochs", "1", "--workers", "0", "--threads", "1",
+                 "--model-config", json.dumps(tiny_net), "--epochs", "1", "--workers", "0", "--threads", "1",
                  "--no-progress", "--data-in-memory", choice]) == 0
     config = json.loads((run / "config.json").read_text())
     assert config["data"]["in_memory"] is (choice == "on") and config["training"]["in_memory"] == choice
 
 
-def test_keep_last_keeps_the_final_epochs_weights_and_best_the_lowest_validation_loss(toy_data, tmp_path):
+def test_keep_last_keeps_the_final_epochs_weights_and_best_the_lowest_validation_loss(tiny_config, toy_data, tmp_path):
     """The same run twice (same seed, so the same epochs), keeping the best epoch or the last one."""
-    runs = {keep: train_model(tiny_train_config(toy_data, tmp_path / keep, max_epochs=4, in_memory="on",
+    runs = {keep: train_model(tiny_config(toy_data, tmp_path / keep, max_epochs=4, in_memory="on",
                                                 early_stopping_patience=99, keep_weights=keep))
             for keep in ("best", "last")}
     final = torch.load(runs["last"] / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["state_dict"]
@@ -187,6 +189,6 @@ def test_keep_last_keeps_the_final_epochs_weights_and_best_the_lowest_validation
         assert any(not np.array_equal(kept["best"][k], final[k]) for k in final)
 
 
-def test_an_unknown_keep_choice_is_refused(toy_data, tmp_path):
+def test_an_unknown_keep_choice_is_refused(tiny_config, toy_data, tmp_path):
     with pytest.raises(UserError, match="keep_weights"):
-        train_model(tiny_train_config(toy_data, tmp_path / "run", keep_weights="median"))
+        train_model(tiny_config(toy_data, tmp_path / "run", keep_weights="median"))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
 from fusionnav import __version__
@@ -62,6 +63,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Loggers whose INFO lines are a long command's report (stages, grid-search rates, skipped runs); the CLI
+# prints them on stdout, plain, as the commands always did.
+REPORTING_LOGGERS = ("fusionnav.train", "fusionnav.reproduce")
+
+
+class _StdoutHandler(logging.StreamHandler):
+    """Writes to whatever sys.stdout is at the time (test harnesses swap it)."""
+
+    @property
+    def stream(self):
+        return sys.stdout
+
+    @stream.setter
+    def stream(self, _value):
+        pass
+
+
+def report_on_stdout() -> None:
+    for name in REPORTING_LOGGERS:
+        logger = logging.getLogger(name)
+        if not any(isinstance(h, _StdoutHandler) for h in logger.handlers):
+            handler = _StdoutHandler()
+            handler.setFormatter(logging.Formatter("%(message)s"))
+            logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
 def split_ros_arguments(argv: list[str]) -> tuple[list[str], list[str]]:
     """(our arguments, ROS remapping arguments): roslaunch and rosrun add `__name:=NAME`, `__log:=PATH`
     and remappings such as `/cmd_vel:=/base/cmd_vel` to a node's command line; they are rospy's."""
@@ -77,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"ROS remapping arguments ({' '.join(ros_arguments)}) only apply to 'fusionnav ros node' "
                      "and 'fusionnav ros record'")
     args.ros_arguments = ros_arguments
+    report_on_stdout()
     try:
         result = args.func(args)
     except UserError as err:

@@ -16,7 +16,6 @@ import numpy as np
 
 from fusionnav.data.episodes import CameraIntrinsics, EpisodeMeta, EpisodeWriter
 
-
 SYNTHETIC_RAYS = {"count": 9, "half_angle_deg": 21.0, "range_m": 6.0}
 
 

@@ -14,8 +14,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from fusionnav.data.inputs import (DEPTH_ENCODINGS, InputConfig, check_depth_encoding,  # noqa: F401  (re-exported)
-                                   check_frames, encode_depth)
+from fusionnav.data.inputs import DEPTH_ENCODINGS, InputConfig, check_depth_encoding, check_frames, encode_depth  # noqa: F401  (re-exported)
 from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (re-exported: the data API)
 
 # Frames may be read-only views (memory maps, ROS message buffers); preprocess never writes into

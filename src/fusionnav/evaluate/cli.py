@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 
-
 def register(subparsers, formatter_class) -> None:
     parser = subparsers.add_parser(
         "evaluate", formatter_class=formatter_class, help="MAE, RMSE, MedAE and Variance Score on the test split",

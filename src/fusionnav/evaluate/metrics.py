@@ -11,16 +11,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from sklearn.metrics import explained_variance_score, mean_absolute_error, median_absolute_error, mean_squared_error
+from sklearn.metrics import explained_variance_score, mean_absolute_error, mean_squared_error, median_absolute_error
 from tqdm import tqdm
 
-from fusionnav.data.dataset import FrameDataset
 from fusionnav import paper
-from fusionnav.models.registry import DISPLAY_NAMES
-from fusionnav.errors import UserError
-from fusionnav.policy.torch_policy import TorchPolicy
 from fusionnav.atomic import write_json_atomic
-
+from fusionnav.data.dataset import FrameDataset
+from fusionnav.errors import UserError
+from fusionnav.models.registry import DISPLAY_NAMES
+from fusionnav.policy.torch_policy import TorchPolicy
 
 
 def regression_metrics(true_radps: np.ndarray, predicted_radps: np.ndarray) -> dict:

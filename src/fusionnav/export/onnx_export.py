@@ -36,10 +36,15 @@ from fusionnav.atomic import atomic_path
 from fusionnav.data.inputs import InputConfig, encode_depth
 from fusionnav.errors import UserError
 from fusionnav.export.parity import max_abs_error_radps, parity_frames
-from fusionnav.export.quantize import (activation_maxima, choose_int8_convolutions, fold_batch_norm,
-                                       int8_convolution_candidates, with_8bit_fully_connected, with_int8_convolutions)
-from fusionnav.policy.onnx_policy import (METADATA_KEY, RAW_FRAME_INPUTS, TENSOR_INPUTS, OnnxPolicy,
-                                          inference_session)
+from fusionnav.export.quantize import (
+    activation_maxima,
+    choose_int8_convolutions,
+    fold_batch_norm,
+    int8_convolution_candidates,
+    with_8bit_fully_connected,
+    with_int8_convolutions,
+)
+from fusionnav.policy.onnx_policy import METADATA_KEY, RAW_FRAME_INPUTS, TENSOR_INPUTS, OnnxPolicy, inference_session
 from fusionnav.policy.torch_policy import TorchPolicy
 
 SELECTION_SHARE_OF_TOLERANCE = 0.75  # the int8 convolutions chosen must keep the error within this share

@@ -16,22 +16,25 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
 
+from fusionnav.atomic import atomic_path, write_json_atomic
 from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
-from fusionnav.reproduce.profiles import NETS, Profile
-from fusionnav.atomic import atomic_path, write_json_atomic
-from fusionnav.train.run_config import RunConfig
 from fusionnav.parallel import child_environment, run_side_by_side
+from fusionnav.reproduce.profiles import NETS, Profile
+from fusionnav.train.run_config import RunConfig
 from fusionnav.train.trainer import TrainConfig, train_model
+
+log = logging.getLogger("fusionnav.reproduce")
 
 
 @dataclass
@@ -387,15 +390,15 @@ def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> P
         marker = out_dir / "stages" / f"{stage.name}.json"
         head = f"[{index}/{len(STAGES)}] {stage.title}"
         if marker.exists():
-            print(f"{head}: done earlier, skipping")
+            log.info(f"{head}: done earlier, skipping")
             total_weight -= stage.weight
             continue
         elapsed = time.perf_counter() - started
         eta = f", about {_format_minutes(elapsed / weight_done * (total_weight - weight_done))} left" if weight_done else ""
-        print(f"{head} (elapsed {_format_minutes(elapsed)}{eta})", flush=True)
+        log.info(f"{head} (elapsed {_format_minutes(elapsed)}{eta})")
         stage_started = time.perf_counter()
         result = stage.run(study)
         write_json_atomic(marker, {"seconds": round(time.perf_counter() - stage_started, 1), "result": result})
         weight_done += stage.weight
-    print(f"study finished in {_format_minutes(time.perf_counter() - started)}; report: {out_dir / 'report.md'}")
+    log.info(f"study finished in {_format_minutes(time.perf_counter() - started)}; report: {out_dir / 'report.md'}")
     return out_dir / "report.md"

@@ -12,10 +12,10 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
+from fusionnav.models.registry import MODEL_NAMES as NETS
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
 from fusionnav.sim.world_params import check_family
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES
-from fusionnav.models.registry import MODEL_NAMES as NETS
 
 
 @dataclass(frozen=True)

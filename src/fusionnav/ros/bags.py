@@ -29,11 +29,21 @@ from tqdm import tqdm
 from fusionnav.data.episodes import CameraIntrinsics, DatasetError, EpisodeMeta, EpisodeWriter, init_dataset
 from fusionnav.errors import UserError
 from fusionnav.ros.images import (
-    ImageError, camera_info_to_intrinsics, color_to_rgb, depth_to_millimetres, is_compressed,
+    ImageError,
+    camera_info_to_intrinsics,
+    color_to_rgb,
+    depth_to_millimetres,
+    is_compressed,
 )
 from fusionnav.ros.pairing import (
-    DEFAULT_MAX_COMMAND_AGE_S, DEFAULT_SLOP_S, Command, CommandHistory, FrameCounts, match_color_depth,
-    nearest_offset_s, twist_to_command,
+    DEFAULT_MAX_COMMAND_AGE_S,
+    DEFAULT_SLOP_S,
+    Command,
+    CommandHistory,
+    FrameCounts,
+    match_color_depth,
+    nearest_offset_s,
+    twist_to_command,
 )
 from fusionnav.ros.topics import OPTION_FOR_ROLE, CameraTopics, check_topic_type
 

@@ -26,10 +26,19 @@ from tqdm import tqdm
 from fusionnav.data.episodes import CameraIntrinsics, EpisodeMeta, EpisodeWriter, init_dataset
 from fusionnav.ros.env import import_ros, master_uri, message_class, require_master, resolve_topic_types
 from fusionnav.ros.images import (
-    ImageError, camera_info_to_intrinsics, color_to_rgb, depth_to_millimetres, is_compressed,
+    ImageError,
+    camera_info_to_intrinsics,
+    color_to_rgb,
+    depth_to_millimetres,
+    is_compressed,
 )
 from fusionnav.ros.pairing import (
-    DEFAULT_MAX_COMMAND_AGE_S, DEFAULT_SLOP_S, Command, CommandHistory, FrameCounts, twist_to_command,
+    DEFAULT_MAX_COMMAND_AGE_S,
+    DEFAULT_SLOP_S,
+    Command,
+    CommandHistory,
+    FrameCounts,
+    twist_to_command,
 )
 from fusionnav.ros.topics import CameraTopics
 

@@ -241,9 +241,9 @@ def run_dagger(args) -> int:
 
 
 def run_navigate(args) -> int:
+    from fusionnav.modalities import check_modality
     from fusionnav.sim.demonstrator import DemonstratorParams, DemonstratorPolicy
     from fusionnav.sim.failures import check_failure_class
-    from fusionnav.modalities import check_modality
     from fusionnav.sim.seeds import check_trial_seeds
     from fusionnav.sim.trials import run_trials, run_trials_in_processes
     from fusionnav.video import check_mp4_writer

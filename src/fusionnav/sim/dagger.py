@@ -27,14 +27,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from fusionnav.atomic import write_json_atomic
 from fusionnav import __version__
+from fusionnav.atomic import write_json_atomic
 from fusionnav.data.episodes import EpisodeMeta, EpisodeWriter, init_dataset
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
-from fusionnav.sim.record import VIEW_RAYS, _is_complete, view_ray_eye
 from fusionnav.sim.parts import simulated_loop
+from fusionnav.sim.record import VIEW_RAYS, _is_complete, view_ray_eye
 from fusionnav.sim.robot import RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.seeds import DAGGER_SEED_START, check_recording_seeds
 from fusionnav.sim.world_params import FAMILIES, WorldParams, check_family, world_params

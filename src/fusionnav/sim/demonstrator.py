@@ -32,7 +32,6 @@ from fusionnav.errors import UserError
 from fusionnav.robot.kinematics import Pose, wrap_angle
 from fusionnav.sim.robot import RobotParams
 
-
 STEERING_MODES = {
     "route": "pure pursuit of the planner's route lookahead_m ahead (the default)",
     "free_space": "toward the mean ray in view, each weighted by how far the disc could drive along it",

@@ -40,8 +40,8 @@ from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (MODA
 from fusionnav.sim.camera import CameraParams, SensorModel, SensorParams
 from fusionnav.sim.failures import FAILURE_CLASSES, classify_failure, corridor_progress
 from fusionnav.sim.parts import simulated_loop
-from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds
 from fusionnav.sim.robot import COLLISION, GOAL, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
+from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds
 from fusionnav.sim.world import World
 from fusionnav.sim.world_params import FAMILIES, WorldParams, check_family, world_params
 from fusionnav.sim.worlds import generate_world

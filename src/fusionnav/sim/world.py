@@ -21,7 +21,6 @@ from fusionnav.sim.obstacles import Geom, Obstacle
 from fusionnav.sim.world_params import GOAL_OFFSET_M, LAB_BENCH_DEPTH_M, ROBOT_RADIUS_M, WALL_THICKNESS_M, WorldParams
 
 
-
 @dataclass
 class Walker:
     """A person walking to and fro along a → b at constant speed; drawn from body-frame geoms."""

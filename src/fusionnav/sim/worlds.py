@@ -27,12 +27,21 @@ import numpy as np
 from fusionnav.errors import UserError
 from fusionnav.robot.kinematics import Pose
 from fusionnav.sim.geometry import Box
-from fusionnav.sim.obstacles import OBSTACLE_KINDS, jitter, lateral_extent, person_geoms, pick, place
-from fusionnav.sim.obstacles import Geom, Obstacle
+from fusionnav.sim.obstacles import OBSTACLE_KINDS, Geom, Obstacle, jitter, lateral_extent, person_geoms, pick, place
 from fusionnav.sim.world import Appearance, Walker, World
-from fusionnav.sim.world_params import (FAMILIES, FAMILY_DEFAULTS, GOAL_OFFSET_M, LAB_BENCH_DEPTH_M, ROBOT_RADIUS_M,
-                                        START_OFFSET_M, WALL_THICKNESS_M, WorldParams, check_family, parse_overrides,
-                                        world_params)
+from fusionnav.sim.world_params import (
+    FAMILIES,
+    FAMILY_DEFAULTS,
+    GOAL_OFFSET_M,
+    LAB_BENCH_DEPTH_M,
+    ROBOT_RADIUS_M,
+    START_OFFSET_M,
+    WALL_THICKNESS_M,
+    WorldParams,
+    check_family,
+    parse_overrides,
+    world_params,
+)
 
 # What `from fusionnav.sim.worlds import ...` offered before the split, still offered (the names' homes
 # are world_params, world and obstacles).

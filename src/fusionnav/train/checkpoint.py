@@ -17,8 +17,8 @@ from safetensors.torch import load_file, save_file
 from fusionnav.atomic import atomic_path
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
-from fusionnav.train.run_config import CONFIG_FILE, RunConfig
 from fusionnav.models import FusionNet, build_model, config_from_json
+from fusionnav.train.run_config import CONFIG_FILE, RunConfig
 
 WEIGHTS_FILE = "model.safetensors"
 

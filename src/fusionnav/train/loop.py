@@ -20,8 +20,8 @@ from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
 from torch.utils.data import DataLoader
 
 from fusionnav.data.dataset import FrameDataset
-from fusionnav.data.transforms import InputConfig
 from fusionnav.data.in_memory import EpochBatches, PreprocessedFrames, fits_in_memory, preprocessed_nbytes
+from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.train.config import IN_MEMORY_CHOICES, TrainConfig
 

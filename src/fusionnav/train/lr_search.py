@@ -8,21 +8,30 @@ an interrupted search resumes where it stopped.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import lightning as L
 
+from fusionnav.atomic import write_json_atomic
 from fusionnav.data.dataset import load_split
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, make_config
 from fusionnav.parallel import run_side_by_side
-from fusionnav.atomic import write_json_atomic
 from fusionnav.train.config import TrainConfig
-from fusionnav.train.loop import (holds_in_memory, imitation_module, make_loader, make_trainer, torch_threads,
-                                  training_datasets)
+from fusionnav.train.loop import (
+    holds_in_memory,
+    imitation_module,
+    make_loader,
+    make_trainer,
+    torch_threads,
+    training_datasets,
+)
+
+log = logging.getLogger("fusionnav.train")
 
 
 @dataclass
@@ -50,7 +59,7 @@ def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None =
         done = previous["train_loss_by_lr"]
     pending = [lr for lr in config.lr_grid if repr(lr) not in done]
     if processes > 1 and len(pending) > 1:
-        print(f"[{config.model}] grid search: {len(pending)} rates, {processes} at a time, "
+        log.info(f"[{config.model}] grid search: {len(pending)} rates, {processes} at a time, "
               f"{config.lr_search_epochs} epochs each")
     for (_, lr, _, _), loss in run_side_by_side(grid_loss, [(config, lr, split, out_dir) for lr in pending], processes):
         done[repr(lr)] = loss
@@ -66,7 +75,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     """The final-epoch training loss of a fresh net (the config's seed) trained at the constant rate
     `lr` for `config.lr_search_epochs` epochs; inf when it diverged. Task: (config, lr, split, out_dir)."""
     config, lr, split, out_dir = task
-    print(f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
+    log.info(f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
           f"{config.lr_search_epochs} epochs", flush=True)
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
     train_set = training_datasets(config, split, input_config)[0]

@@ -9,6 +9,7 @@ preprocessed once and trained from RAM (`TrainConfig.in_memory`, `fusionnav.trai
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import time
@@ -25,10 +26,18 @@ from fusionnav.models import build_model, count_trainable_parameters, make_confi
 from fusionnav.train.checkpoint import WEIGHTS_FILE, save_weights
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES, TrainConfig
 from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
-from fusionnav.train.loop import (holds_in_memory, imitation_module, make_loader, make_trainer, torch_threads,
-                                  training_datasets)
+from fusionnav.train.loop import (
+    holds_in_memory,
+    imitation_module,
+    make_loader,
+    make_trainer,
+    torch_threads,
+    training_datasets,
+)
 from fusionnav.train.lr_search import run_lr_search
 from fusionnav.train.run_config import CONFIG_FILE, RunConfig
+
+log = logging.getLogger("fusionnav.train")
 
 
 class RunRecorder(Callback):
@@ -94,7 +103,7 @@ def train_model(config: TrainConfig) -> Path:
             raise UserError(f"{run_dir} already holds a {previous.model_name} run; "
                             f"use another --out for {config.model}")
         if previous.complete:
-            print(f"{run_dir}: training already finished (best val loss {previous.best_val_loss:.6g}); skipping")
+            log.info(f"{run_dir}: training already finished (best val loss {previous.best_val_loss:.6g}); skipping")
             return run_dir
         split = previous.data.split
         lr = previous.lr
@@ -104,7 +113,7 @@ def train_model(config: TrainConfig) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     if lr == "auto":
         lr = run_lr_search(config, run_dir / "lr_search", split=split).best_lr
-        print(f"grid search picked initial learning rate {lr:g}")
+        log.info(f"grid search picked initial learning rate {lr:g}")
     L.seed_everything(config.seed, verbose=False)
     net = build_model(model_config)
     train_set, val_set = training_datasets(config, split, input_config)
