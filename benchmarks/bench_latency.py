@@ -42,8 +42,13 @@ import numpy as np
 import torch
 
 FRAME_HW = (360, 640)  # a D415 mode; 4x the net's 90x160 input in both directions
-TARGETS = {"bound_ratio": 1.3, "speedup_vs_eager": 3.0, "speedup_vs_eager_net": 3.0, "max_error_radps": 1e-3,
-           "overhead_share": 0.15}
+TARGETS = {
+    "bound_ratio": 1.3,
+    "speedup_vs_eager": 3.0,
+    "speedup_vs_eager_net": 3.0,
+    "max_error_radps": 1e-3,
+    "overhead_share": 0.15,
+}
 
 
 def timed(fn, iters: int) -> float:
@@ -89,11 +94,13 @@ def machine_variants() -> tuple[dict, dict]:
     (an array larger than the caches; bytes read + written)."""
     n = 2048
     a, b = torch.rand(n, n), torch.rand(n, n)
-    source = np.ones(512 * 2 ** 20 // 4, dtype=np.float32)
+    source = np.ones(512 * 2**20 // 4, dtype=np.float32)
     target = np.empty_like(source)
-    work = {"matmul_flop": 2 * n ** 3, "copy_bytes": 2 * source.nbytes}
-    return work, {"matmul_flop": lambda: {"matmul_flop": timed(lambda: torch.mm(a, b), 3)},
-                  "copy_bytes": lambda: {"copy_bytes": timed(lambda: np.copyto(target, source), 2)}}
+    work = {"matmul_flop": 2 * n**3, "copy_bytes": 2 * source.nbytes}
+    return work, {
+        "matmul_flop": lambda: {"matmul_flop": timed(lambda: torch.mm(a, b), 3)},
+        "copy_bytes": lambda: {"copy_bytes": timed(lambda: np.copyto(target, source), 2)},
+    }
 
 
 def model_flops(model, color, depth) -> int:
@@ -120,8 +127,9 @@ def make_run(root: Path):
     from fusionnav.train.checkpoint import save_weights
     from fusionnav.train.run_config import RunConfig
 
-    data = write_synthetic_dataset(root / "data", episodes=2, frames_per_episode=16, height=FRAME_HW[0],
-                                   width=FRAME_HW[1])
+    data = write_synthetic_dataset(
+        root / "data", episodes=2, frames_per_episode=16, height=FRAME_HW[0], width=FRAME_HW[1]
+    )
     torch.manual_seed(0)
     config, input_config = make_config("netemb"), InputConfig()
     model = build_model(config).eval()
@@ -144,8 +152,14 @@ def make_run(root: Path):
     run = root / "run"
     run.mkdir()
     save_weights(model, run / "model.safetensors")
-    RunConfig.from_json({"status": "complete", "model": config.to_json(), "input": input_config.to_json(),
-                         "data": {"root": str(data), "split": {"test": [e.name for e in episodes]}}}).write(run)
+    RunConfig.from_json(
+        {
+            "status": "complete",
+            "model": config.to_json(),
+            "input": input_config.to_json(),
+            "data": {"root": str(data), "split": {"test": [e.name for e in episodes]}},
+        }
+    ).write(run)
     return run, frames
 
 
@@ -160,11 +174,24 @@ def preprocessing_only_session(reference, path: Path, frame_hw: tuple[int, int])
 
     module = RawFrameNet(Inputs(), reference.input_config, frame_hw).eval()
     with quiet_exporter():
-        program = torch.onnx.export(module, module.example_inputs(), input_names=["color_row_sums", "depth", "depth_scale_m"],
-                                    dynamo=True, verbose=False)
-    save_with_metadata(program.model_proto, {"model": "preprocessing", "modality": "fused",
-                                             "input": reference.input_config.to_json(), "raw_frames": True,
-                                             "frame_hw": list(frame_hw)}, path)
+        program = torch.onnx.export(
+            module,
+            module.example_inputs(),
+            input_names=["color_row_sums", "depth", "depth_scale_m"],
+            dynamo=True,
+            verbose=False,
+        )
+    save_with_metadata(
+        program.model_proto,
+        {
+            "model": "preprocessing",
+            "modality": "fused",
+            "input": reference.input_config.to_json(),
+            "raw_frames": True,
+            "frame_hw": list(frame_hw),
+        },
+        path,
+    )
     return OnnxPolicy(path).session
 
 
@@ -222,8 +249,10 @@ def main(argv=None) -> int:
         loop = ControlLoop(None, None, None)
         publish = ros_twist_publisher()
         if publish is None:
+
             def publish(command):  # the serial driver's line, without the port
                 return f"V 1 {command.left_wheel_radps:.4f} {command.right_wheel_radps:.4f}\n".encode("ascii")
+
             publish_what = "serial line"
         else:
             publish_what = "geometry_msgs/Twist"
@@ -238,20 +267,27 @@ def main(argv=None) -> int:
         raw_feeds = deployed_policy.feeds(color, depth, 0.001)
 
         def preprocessing():
-            return {"frame_step": timed(lambda: frame_step(color, depth, deployed_policy.factors), n),
-                    "graph_preprocess": timed(lambda: preprocess_session.run(None, raw_feeds), n)}
+            return {
+                "frame_step": timed(lambda: frame_step(color, depth, deployed_policy.factors), n),
+                "graph_preprocess": timed(lambda: preprocess_session.run(None, raw_feeds), n),
+            }
 
-        times = interleaved({
-            "eager": lambda: {"eager": timed(eager, n)},
-            "eager_policy": lambda: {"eager_policy": timed(lambda: reference(color, depth, 0.001), n)},
-            "onnx_plain": lambda: {"onnx_plain": timed(lambda: plain_session.run(None, tensor_feeds), n)},
-            "deployed": lambda: {"deployed": timed(lambda: deployed_policy(color, depth, 0.001), n)},
-            "deployed_model": lambda: {"deployed_model": timed(lambda: tensor_session.run(None, tensor_feeds), n)},
-            "preprocess": preprocessing,
-            "decode": lambda: {"decode": timed(lambda: (color_to_rgb(color_msg), depth_to_millimetres(depth_msg)), n)},
-            "publish": lambda: {"publish": timed(lambda: publish(loop.command_for(0.3)), n)},
-            **machine,
-        }, args.rounds)
+        times = interleaved(
+            {
+                "eager": lambda: {"eager": timed(eager, n)},
+                "eager_policy": lambda: {"eager_policy": timed(lambda: reference(color, depth, 0.001), n)},
+                "onnx_plain": lambda: {"onnx_plain": timed(lambda: plain_session.run(None, tensor_feeds), n)},
+                "deployed": lambda: {"deployed": timed(lambda: deployed_policy(color, depth, 0.001), n)},
+                "deployed_model": lambda: {"deployed_model": timed(lambda: tensor_session.run(None, tensor_feeds), n)},
+                "preprocess": preprocessing,
+                "decode": lambda: {
+                    "decode": timed(lambda: (color_to_rgb(color_msg), depth_to_millimetres(depth_msg)), n)
+                },
+                "publish": lambda: {"publish": timed(lambda: publish(loop.command_for(0.3)), n)},
+                **machine,
+            },
+            args.rounds,
+        )
         errors = [abs(deployed_policy(c, d, 0.001) - reference(c, d, 0.001)) for c, d in frames]
 
     flops = model_flops(model, color_t, depth_t)
@@ -284,30 +320,46 @@ def main(argv=None) -> int:
         "overhead_share": figures["overhead_share"] <= TARGETS["overhead_share"],
     }
     mark = {True: "ok", False: "MISSED"}
-    print(f"NetEmb, input 3x90x160 + 1x90x160, batch 1, {torch.get_num_threads()} threads; "
-          f"frames {FRAME_HW[1]}x{FRAME_HW[0]}; {args.rounds} rounds x {args.iters} calls, medians over rounds "
-          f"(eager's slowest/fastest round: {spread['eager']:.2f}x)")
+    print(
+        f"NetEmb, input 3x90x160 + 1x90x160, batch 1, {torch.get_num_threads()} threads; "
+        f"frames {FRAME_HW[1]}x{FRAME_HW[0]}; {args.rounds} rounds x {args.iters} calls, medians over rounds "
+        f"(eager's slowest/fastest round: {spread['eager']:.2f}x)"
+    )
     print(f"machine: matmul peak {peak / 1e9:.0f} GFLOP/s, copy bandwidth {bandwidth / 1e9:.1f} GB/s (read + write)")
-    print(f"net: {flops / 1e9:.3f} GFLOP, {weight_bytes / 1e6:.1f} MB float32 weights -> roofline bound "
-          f"{bound * 1e3:.2f} ms ({'compute' if flops / peak >= weight_bytes / bandwidth else 'memory'} bound)")
-    print(f"eager PyTorch, net       {ms['eager']:7.2f} ms   {ratio_to_bound['eager']:5.2f}x bound (preprocessed tensors)")
-    print(f"eager PyTorch, policy    {ms['eager_policy']:7.2f} ms   {ratio_to_bound['eager_policy']:5.2f}x bound "
-          f"(raw frames: preprocess + net)")
+    print(
+        f"net: {flops / 1e9:.3f} GFLOP, {weight_bytes / 1e6:.1f} MB float32 weights -> roofline bound "
+        f"{bound * 1e3:.2f} ms ({'compute' if flops / peak >= weight_bytes / bandwidth else 'memory'} bound)"
+    )
+    print(
+        f"eager PyTorch, net       {ms['eager']:7.2f} ms   {ratio_to_bound['eager']:5.2f}x bound (preprocessed tensors)"
+    )
+    print(
+        f"eager PyTorch, policy    {ms['eager_policy']:7.2f} ms   {ratio_to_bound['eager_policy']:5.2f}x bound "
+        f"(raw frames: preprocess + net)"
+    )
     print(f"ONNX Runtime, plain      {ms['onnx_plain']:7.2f} ms   {ratio_to_bound['onnx_plain']:5.2f}x bound")
-    print(f"deployed, raw frames     {ms['deployed']:7.2f} ms   {figures['bound_ratio']:5.2f}x bound "
-          f"(target <= {TARGETS['bound_ratio']}: {mark[passed['bound_ratio']]}); "
-          f"{figures['speedup_vs_eager']:.2f}x faster than the eager policy (target >= {TARGETS['speedup_vs_eager']:g}: "
-          f"{mark[passed['speedup_vs_eager']]})")
-    print(f"deployed, model only     {ms['deployed_model']:7.2f} ms   (same graph on ready tensors); "
-          f"{figures['speedup_vs_eager_net']:.2f}x faster than the eager net (target >= "
-          f"{TARGETS['speedup_vs_eager_net']:g}: {mark[passed['speedup_vs_eager_net']]})")
-    print(f"parity: max |deployed - torch| {figures['max_error_radps']:.2e} rad/s on {len(errors)} dataset frames "
-          f"(target <= {TARGETS['max_error_radps']:g}: {mark[passed['max_error_radps']]})")
-    print(f"loop overhead per frame: decode {ms['decode']:.3f} ms + preprocess {preprocess_s * 1e3:.3f} ms "
-          f"(NumPy {ms['frame_step']:.3f} + graph {ms['graph_preprocess']:.3f}) + "
-          f"command/{publish_what} {ms['publish']:.3f} ms = {overhead_s * 1e3:.3f} ms, "
-          f"{figures['overhead_share']:.1%} of model time (target <= {TARGETS['overhead_share']:.0%}: "
-          f"{mark[passed['overhead_share']]})")
+    print(
+        f"deployed, raw frames     {ms['deployed']:7.2f} ms   {figures['bound_ratio']:5.2f}x bound "
+        f"(target <= {TARGETS['bound_ratio']}: {mark[passed['bound_ratio']]}); "
+        f"{figures['speedup_vs_eager']:.2f}x faster than the eager policy (target >= {TARGETS['speedup_vs_eager']:g}: "
+        f"{mark[passed['speedup_vs_eager']]})"
+    )
+    print(
+        f"deployed, model only     {ms['deployed_model']:7.2f} ms   (same graph on ready tensors); "
+        f"{figures['speedup_vs_eager_net']:.2f}x faster than the eager net (target >= "
+        f"{TARGETS['speedup_vs_eager_net']:g}: {mark[passed['speedup_vs_eager_net']]})"
+    )
+    print(
+        f"parity: max |deployed - torch| {figures['max_error_radps']:.2e} rad/s on {len(errors)} dataset frames "
+        f"(target <= {TARGETS['max_error_radps']:g}: {mark[passed['max_error_radps']]})"
+    )
+    print(
+        f"loop overhead per frame: decode {ms['decode']:.3f} ms + preprocess {preprocess_s * 1e3:.3f} ms "
+        f"(NumPy {ms['frame_step']:.3f} + graph {ms['graph_preprocess']:.3f}) + "
+        f"command/{publish_what} {ms['publish']:.3f} ms = {overhead_s * 1e3:.3f} ms, "
+        f"{figures['overhead_share']:.1%} of model time (target <= {TARGETS['overhead_share']:.0%}: "
+        f"{mark[passed['overhead_share']]})"
+    )
     print(json.dumps({"times_ms": ms, "bound_ms": bound * 1e3, **figures, "passed": passed, "rounds": args.rounds}))
     return 0 if all(passed.values()) else 1
 

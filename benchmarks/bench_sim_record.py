@@ -37,7 +37,9 @@ from fusionnav.sim.world_params import world_params  # noqa: E402
 from fusionnav.sim.worlds import generate_world  # noqa: E402
 
 
-def raw_render_frames_per_s(family: str, seeds: list[int], camera: CameraParams, overrides: dict) -> tuple[float, float]:
+def raw_render_frames_per_s(
+    family: str, seeds: list[int], camera: CameraParams, overrides: dict
+) -> tuple[float, float]:
     """(mujoco.Renderer two-pass, one-pass) frames/s over every pose of the demonstrations."""
     params = world_params(family, overrides)
     settings = RecordSettings(family, params, camera)
@@ -72,13 +74,15 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def record_frames_per_s(family: str, episodes: int, workers: int, camera: CameraParams,
-                        overrides: dict) -> tuple[float, float]:
+def record_frames_per_s(
+    family: str, episodes: int, workers: int, camera: CameraParams, overrides: dict
+) -> tuple[float, float]:
     """(frames per wall-clock second, CPU milliseconds per frame) of one `record_dataset` run."""
     with tempfile.TemporaryDirectory() as tmp:
         started, cpu = time.perf_counter(), _cpu_s()
-        summary = record_dataset(tmp + "/data", family, episodes, workers=workers, world=overrides, camera=camera,
-                                 progress=False)
+        summary = record_dataset(
+            tmp + "/data", family, episodes, workers=workers, world=overrides, camera=camera, progress=False
+        )
         wall = time.perf_counter() - started
         return summary.frames / wall, 1e3 * (_cpu_s() - cpu) / summary.frames
 
@@ -99,21 +103,33 @@ def main() -> None:
     two_pass, one_pass = raw_render_frames_per_s(args.family, seeds, camera, overrides)
     pairs = []  # one-worker and two-worker runs taking turns, so that drift in the machine's speed hits both
     for _ in range(args.repeats):
-        pairs.append((record_frames_per_s(args.family, args.episodes, 1, camera, overrides),
-                      record_frames_per_s(args.family, 2 * args.episodes, 2, camera, overrides)))
+        pairs.append(
+            (
+                record_frames_per_s(args.family, args.episodes, 1, camera, overrides),
+                record_frames_per_s(args.family, 2 * args.episodes, 2, camera, overrides),
+            )
+        )
     (one_worker, one_cpu), (two_workers, two_cpu) = (tuple(np.median([p[i] for p in pairs], axis=0)) for i in (0, 1))
     scaling = [two[0] / one[0] for one, two in pairs]
     load = os.getloadavg()[0]
-    print(f"{args.family} worlds {args.length_m:g} m long, {args.width}x{args.height}, {os.cpu_count()} CPUs, "
-          f"load average {load:.1f} at the end")
+    print(
+        f"{args.family} worlds {args.length_m:g} m long, {args.width}x{args.height}, {os.cpu_count()} CPUs, "
+        f"load average {load:.1f} at the end"
+    )
     print(f"raw render, mujoco.Renderer (colour pass + depth pass): {two_pass:8.0f} frames/s")
     print(f"raw render, one pass (colour + depth buffers):          {one_pass:8.0f} frames/s")
-    print(f"recording, 1 worker:  {one_worker:8.0f} frames/s = {one_worker / two_pass:.2f}x Renderer, "
-          f"{one_worker / one_pass:.2f}x one pass   (target >= 0.7x); {one_cpu:.2f} CPU ms/frame")
-    print(f"recording, 2 workers: {two_workers:8.0f} frames/s = {np.median(scaling):.2f}x one worker"
-          f"                  (target >= 1.7x); {two_cpu:.2f} CPU ms/frame")
-    print(f"  (medians over {args.repeats} turns; two workers / one worker per turn: "
-          f"{', '.join(f'{r:.2f}' for r in scaling)})")
+    print(
+        f"recording, 1 worker:  {one_worker:8.0f} frames/s = {one_worker / two_pass:.2f}x Renderer, "
+        f"{one_worker / one_pass:.2f}x one pass   (target >= 0.7x); {one_cpu:.2f} CPU ms/frame"
+    )
+    print(
+        f"recording, 2 workers: {two_workers:8.0f} frames/s = {np.median(scaling):.2f}x one worker"
+        f"                  (target >= 1.7x); {two_cpu:.2f} CPU ms/frame"
+    )
+    print(
+        f"  (medians over {args.repeats} turns; two workers / one worker per turn: "
+        f"{', '.join(f'{r:.2f}' for r in scaling)})"
+    )
 
 
 if __name__ == "__main__":

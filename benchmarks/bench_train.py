@@ -47,11 +47,24 @@ QUICK_INPUT_HW = (45, 80)
 PAPER_INPUT_HW = (90, 160)
 
 
-def quick_config(data_dir: Path, out_dir: Path, in_memory: str, batch_size: int, epochs: int,
-                 threads: int) -> TrainConfig:
-    return TrainConfig(model="netemb", data_dir=str(data_dir), out_dir=str(out_dir), input_hw=QUICK_INPUT_HW,
-                       model_overrides=dict(QUICK_SIZES), lr=3e-4, batch_size=batch_size, max_epochs=epochs,
-                       mirror_augment=0.5, num_workers=1, threads=threads, in_memory=in_memory, progress=False)
+def quick_config(
+    data_dir: Path, out_dir: Path, in_memory: str, batch_size: int, epochs: int, threads: int
+) -> TrainConfig:
+    return TrainConfig(
+        model="netemb",
+        data_dir=str(data_dir),
+        out_dir=str(out_dir),
+        input_hw=QUICK_INPUT_HW,
+        model_overrides=dict(QUICK_SIZES),
+        lr=3e-4,
+        batch_size=batch_size,
+        max_epochs=epochs,
+        mirror_augment=0.5,
+        num_workers=1,
+        threads=threads,
+        in_memory=in_memory,
+        progress=False,
+    )
 
 
 def cpu_seconds() -> float:
@@ -77,7 +90,9 @@ def training_flop_per_sample(net: torch.nn.Module, input_hw: tuple[int, int]) ->
 
     def count(layer, inputs, output):
         if isinstance(layer, torch.nn.Conv2d):
-            macs.append(output.numel() * layer.in_channels // layer.groups * layer.kernel_size[0] * layer.kernel_size[1])
+            macs.append(
+                output.numel() * layer.in_channels // layer.groups * layer.kernel_size[0] * layer.kernel_size[1]
+            )
         else:
             macs.append(output.numel() * layer.in_features)
 
@@ -144,9 +159,11 @@ def lightning_memory_samples_per_s(model_config, batch_size: int, steps: int, th
     height, width = model_config.input_hw
     frames = batch_size * (steps + 1)
     generator = torch.Generator().manual_seed(0)
-    data = PreprocessedFrames(torch.rand(frames, 3, height, width, generator=generator),
-                              torch.rand(frames, 1, height, width, generator=generator),
-                              torch.rand(frames, generator=generator) - 0.5)
+    data = PreprocessedFrames(
+        torch.rand(frames, 3, height, width, generator=generator),
+        torch.rand(frames, 1, height, width, generator=generator),
+        torch.rand(frames, generator=generator) - 0.5,
+    )
     L.seed_everything(0, verbose=False)
     module = ImitationModule(build_model(model_config), 1e-4, plateau_patience=-1)
     timer = BatchTimer()
@@ -163,8 +180,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--frames-per-episode", type=int, default=150)
     parser.add_argument("--batch-size", type=int, default=64, help="the quick profile's")
-    parser.add_argument("--batch-sizes", type=int, nargs="*", default=[],
-                        help="also sweep these batch sizes through train_model from memory")
+    parser.add_argument(
+        "--batch-sizes",
+        type=int,
+        nargs="*",
+        default=[],
+        help="also sweep these batch sizes through train_model from memory",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the quick profile's 1)")
     parser.add_argument("--paper-steps", type=int, default=4, help="timed steps at the paper's scale (0: skip)")
     args = parser.parse_args()
@@ -173,32 +195,41 @@ def main() -> None:
     paper_net = make_config("netemb", input_hw=PAPER_INPUT_HW)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        data = write_synthetic_dataset(tmp / "data", episodes=args.episodes, frames_per_episode=args.frames_per_episode,
-                                       height=90, width=160)
+        data = write_synthetic_dataset(
+            tmp / "data", episodes=args.episodes, frames_per_episode=args.frames_per_episode, height=90, width=160
+        )
         rates: dict[str, list[float]] = {"on": [], "off": []}
         cpu_ms: dict[str, list[float]] = {"on": [], "off": []}
         ratios = []
         for round_index in range(args.rounds):
             order = ("on", "off") if round_index % 2 == 0 else ("off", "on")
             for choice in order:
-                config = quick_config(data, tmp / f"run-{round_index}-{choice}", choice, args.batch_size,
-                                      args.epochs, args.threads)
+                config = quick_config(
+                    data, tmp / f"run-{round_index}-{choice}", choice, args.batch_size, args.epochs, args.threads
+                )
                 rate, cost = train_model_speed(config)
                 rates[choice].append(rate)
                 cpu_ms[choice].append(cost)
             ratios.append(rates["on"][-1] / rates["off"][-1])
-            print(f"round {round_index + 1}: memory {rates['on'][-1]:7.1f}, streaming {rates['off'][-1]:7.1f} "
-                  f"samples/s, ratio {ratios[-1]:.2f}x; CPU {cpu_ms['on'][-1]:.2f} vs {cpu_ms['off'][-1]:.2f} "
-                  "ms per sample", flush=True)
-        sweep = {batch_size: train_model_speed(quick_config(data, tmp / f"sweep-{batch_size}", "on", batch_size,
-                                                            args.epochs, args.threads))
-                 for batch_size in args.batch_sizes}
+            print(
+                f"round {round_index + 1}: memory {rates['on'][-1]:7.1f}, streaming {rates['off'][-1]:7.1f} "
+                f"samples/s, ratio {ratios[-1]:.2f}x; CPU {cpu_ms['on'][-1]:.2f} vs {cpu_ms['off'][-1]:.2f} "
+                "ms per sample",
+                flush=True,
+            )
+        sweep = {
+            batch_size: train_model_speed(
+                quick_config(data, tmp / f"sweep-{batch_size}", "on", batch_size, args.epochs, args.threads)
+            )
+            for batch_size in args.batch_sizes
+        }
         plain = plain_step_samples_per_s(quick_net, args.batch_size, 10, args.threads)
         through_lightning = lightning_memory_samples_per_s(quick_net, args.batch_size, 10, args.threads, tmp / "pl")
         if args.paper_steps:
             paper_plain = plain_step_samples_per_s(paper_net, 32, args.paper_steps, args.threads)
-            paper_lightning = lightning_memory_samples_per_s(paper_net, 32, args.paper_steps, args.threads,
-                                                             tmp / "pl-paper")
+            paper_lightning = lightning_memory_samples_per_s(
+                paper_net, 32, args.paper_steps, args.threads, tmp / "pl-paper"
+            )
     peak = matmul_peak_flop_per_s(args.threads)
     quick_flop = training_flop_per_sample(build_model(quick_net), QUICK_INPUT_HW)
     paper_flop = training_flop_per_sample(build_model(paper_net), PAPER_INPUT_HW)
@@ -208,23 +239,35 @@ def main() -> None:
 
     memory, streaming = statistics.median(rates["on"]), statistics.median(rates["off"])
     print(f"\ntorch threads: {args.threads}; float32 matmul peak (torch.mm): {peak / 1e9:.1f} GFLOP/s")
-    print(f"quick NetEmb 45x80 ({count_trainable_parameters(build_model(quick_net)):,} parameters, "
-          f"{quick_flop / 1e6:.1f} MFLOP per training sample), batch {args.batch_size}, mirroring 0.5, "
-          f"{args.episodes * args.frames_per_episode} frames at 160x90, medians of {args.rounds} rounds:")
-    print(f"  train_model from memory:   {memory:7.1f} samples/s  {share(memory, quick_flop)}  "
-          f"CPU {statistics.median(cpu_ms['on']):.2f} ms per sample")
-    print(f"  train_model streaming:     {streaming:7.1f} samples/s  {share(streaming, quick_flop)}  "
-          f"CPU {statistics.median(cpu_ms['off']):.2f} ms per sample (with its loader worker)")
-    print(f"  ratio memory / streaming:  {statistics.median(ratios):.2f}x (per round {', '.join(f'{r:.2f}' for r in ratios)}; "
-          "target >= 5x)")
+    print(
+        f"quick NetEmb 45x80 ({count_trainable_parameters(build_model(quick_net)):,} parameters, "
+        f"{quick_flop / 1e6:.1f} MFLOP per training sample), batch {args.batch_size}, mirroring 0.5, "
+        f"{args.episodes * args.frames_per_episode} frames at 160x90, medians of {args.rounds} rounds:"
+    )
+    print(
+        f"  train_model from memory:   {memory:7.1f} samples/s  {share(memory, quick_flop)}  "
+        f"CPU {statistics.median(cpu_ms['on']):.2f} ms per sample"
+    )
+    print(
+        f"  train_model streaming:     {streaming:7.1f} samples/s  {share(streaming, quick_flop)}  "
+        f"CPU {statistics.median(cpu_ms['off']):.2f} ms per sample (with its loader worker)"
+    )
+    print(
+        f"  ratio memory / streaming:  {statistics.median(ratios):.2f}x (per round {', '.join(f'{r:.2f}' for r in ratios)}; "
+        "target >= 5x)"
+    )
     print(f"  Lightning step from memory:{through_lightning:7.1f} samples/s  {share(through_lightning, quick_flop)}")
-    print(f"  net step alone:            {plain:7.1f} samples/s  {share(plain, quick_flop)}  "
-          f"(Lightning + loader cost {100 * (1 - through_lightning / plain):.0f} % of a step)")
+    print(
+        f"  net step alone:            {plain:7.1f} samples/s  {share(plain, quick_flop)}  "
+        f"(Lightning + loader cost {100 * (1 - through_lightning / plain):.0f} % of a step)"
+    )
     for batch_size, (rate, cost) in sweep.items():
         print(f"  train_model from memory, batch {batch_size:4d}: {rate:7.1f} samples/s, CPU {cost:.2f} ms per sample")
     if args.paper_steps:
-        print(f"paper NetEmb 90x160 ({count_trainable_parameters(build_model(paper_net)):,} parameters, "
-              f"{paper_flop / 1e9:.2f} GFLOP per training sample), batch 32, {args.paper_steps} steps:")
+        print(
+            f"paper NetEmb 90x160 ({count_trainable_parameters(build_model(paper_net)):,} parameters, "
+            f"{paper_flop / 1e9:.2f} GFLOP per training sample), batch 32, {args.paper_steps} steps:"
+        )
         print(f"  Lightning step from memory:{paper_lightning:7.1f} samples/s  {share(paper_lightning, paper_flop)}")
         print(f"  net step alone:            {paper_plain:7.1f} samples/s  {share(paper_plain, paper_flop)}")
 

@@ -35,8 +35,22 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     for net in NETS:
         for seed in args.seeds:
-            drive_study.main([str(args.out), "--arms", args.arm, "--set", f'net="{net}"', "--set", f"train_seed={seed}",
-                              f"--suffix=-{net}-s{seed}", "--cells", *args.cells, "--trials", str(args.trials)])
+            drive_study.main(
+                [
+                    str(args.out),
+                    "--arms",
+                    args.arm,
+                    "--set",
+                    f'net="{net}"',
+                    "--set",
+                    f"train_seed={seed}",
+                    f"--suffix=-{net}-s{seed}",
+                    "--cells",
+                    *args.cells,
+                    "--trials",
+                    str(args.trials),
+                ]
+            )
     results = json.loads((args.out / "results.json").read_text())
     lines = ["| net | cell | successes per training seed | mean | spread (max − min) |", "|---|---|---|---|---|"]
     stats: dict[tuple[str, str], tuple[float, int]] = {}
@@ -45,14 +59,19 @@ def main(argv=None) -> int:
             counts = [sum(results[f"{args.arm}-{net}-s{s}"]["cells"][cell].values()) for s in args.seeds]
             mean, spread = sum(counts) / len(counts), max(counts) - min(counts)
             stats[net, cell] = mean, spread
-            lines.append(f"| {net} | {cell} | {' / '.join(map(str, counts))} of {args.trials} | {mean:.1f} | {spread} |")
+            lines.append(
+                f"| {net} | {cell} | {' / '.join(map(str, counts))} of {args.trials} | {mean:.1f} | {spread} |"
+            )
     lines += ["", "| pair | cell | gap between means | larger spread | one net better? |", "|---|---|---|---|---|"]
     for a, b in combinations(NETS, 2):
         for cell in args.cells:
             gap = stats[a, cell][0] - stats[b, cell][0]
             spread = max(stats[a, cell][1], stats[b, cell][1])
-            verdict = (f"{a if gap > 0 else b} (gap exceeds the spread)" if abs(gap) > spread
-                       else "no: the gap is within one net's spread between training runs")
+            verdict = (
+                f"{a if gap > 0 else b} (gap exceeds the spread)"
+                if abs(gap) > spread
+                else "no: the gap is within one net's spread between training runs"
+            )
             lines.append(f"| {a} vs {b} | {cell} | {gap:+.1f} | {spread} | {verdict} |")
     (args.out / "spread.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -11,9 +11,19 @@ TINY_NET = {"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [32
 
 
 def tiny_train_config(data_dir, out_dir, **overrides) -> TrainConfig:
-    values = dict(model="netemb", data_dir=str(data_dir), out_dir=str(out_dir), input_hw=(45, 80),
-                  model_overrides=dict(TINY_NET), lr=1e-3, batch_size=32, max_epochs=12,
-                  num_workers=0, threads=1, progress=False)
+    values = dict(
+        model="netemb",
+        data_dir=str(data_dir),
+        out_dir=str(out_dir),
+        input_hw=(45, 80),
+        model_overrides=dict(TINY_NET),
+        lr=1e-3,
+        batch_size=32,
+        max_epochs=12,
+        num_workers=0,
+        threads=1,
+        progress=False,
+    )
     values.update(overrides)
     return TrainConfig(**values)
 

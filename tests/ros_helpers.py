@@ -82,12 +82,25 @@ def jpeg_bytes(rgb: np.ndarray) -> bytes:
 # ---------------------------------------------------------------- bags written with rosbags
 
 
-def write_bag(path: Path, kind: str = "ros1", frames: int = 20, rate_hz: float = 10.0,
-              color_encoding: str = "rgb8", depth_encoding: str = "16UC1", compressed_color: bool = False,
-              size: tuple[int, int] = (48, 64), commands: bool | range = True, camera_info: bool = True,
-              topics: dict | None = None, command_type: str = "geometry_msgs/msg/Twist",
-              depth_size: tuple[int, int] | None = None, depth_delay_s: float = 0.0,
-              garbage_color: tuple = (), short_depth: tuple = (), start_s: float = 1_700_000_000.0) -> Path:
+def write_bag(
+    path: Path,
+    kind: str = "ros1",
+    frames: int = 20,
+    rate_hz: float = 10.0,
+    color_encoding: str = "rgb8",
+    depth_encoding: str = "16UC1",
+    compressed_color: bool = False,
+    size: tuple[int, int] = (48, 64),
+    commands: bool | range = True,
+    camera_info: bool = True,
+    topics: dict | None = None,
+    command_type: str = "geometry_msgs/msg/Twist",
+    depth_size: tuple[int, int] | None = None,
+    depth_delay_s: float = 0.0,
+    garbage_color: tuple = (),
+    short_depth: tuple = (),
+    start_s: float = 1_700_000_000.0,
+) -> Path:
     """Write a bag of `frames` synthetic frames with rosbags; `kind` is ros1, sqlite3 or mcap.
 
     Command j is written 10 ms before frame j, for j in `commands` (True: every frame).
@@ -98,8 +111,13 @@ def write_bag(path: Path, kind: str = "ros1", frames: int = 20, rate_hz: float =
 
     from fusionnav.ros.images import color_image_fields, depth_image_fields
 
-    topics = {"color": "/camera/color/image_raw", "depth": "/camera/aligned_depth_to_color/image_raw",
-              "command": "/cmd_vel", "camera_info": "/camera/color/camera_info", **(topics or {})}
+    topics = {
+        "color": "/camera/color/image_raw",
+        "depth": "/camera/aligned_depth_to_color/image_raw",
+        "command": "/cmd_vel",
+        "camera_info": "/camera/color/camera_info",
+        **(topics or {}),
+    }
     ros1 = kind == "ros1"
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     types = store.types
@@ -122,15 +140,23 @@ def write_bag(path: Path, kind: str = "ros1", frames: int = 20, rate_hz: float =
         roi = types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
         names = ("D", "K", "R", "P") if ros1 else ("d", "k", "r", "p")
         arrays = dict(zip(names, (np.zeros(5), k, np.eye(3).ravel(), np.zeros(12)), strict=True))
-        return types["sensor_msgs/msg/CameraInfo"](header=header(t), height=height, width=width,
-                                                   distortion_model="plumb_bob", binning_x=0, binning_y=0,
-                                                   roi=roi, **arrays)
+        return types["sensor_msgs/msg/CameraInfo"](
+            header=header(t),
+            height=height,
+            width=width,
+            distortion_model="plumb_bob",
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+            **arrays,
+        )
 
     def twist(t: float, j: int):
         vector = types["geometry_msgs/msg/Vector3"]
         angular, linear = command_for(j)
-        msg = types["geometry_msgs/msg/Twist"](linear=vector(x=linear, y=0.0, z=0.0),
-                                               angular=vector(x=0.0, y=0.0, z=angular))
+        msg = types["geometry_msgs/msg/Twist"](
+            linear=vector(x=linear, y=0.0, z=0.0), angular=vector(x=0.0, y=0.0, z=angular)
+        )
         if command_type.endswith("TwistStamped"):
             return types["geometry_msgs/msg/TwistStamped"](header=header(t), twist=msg)
         return msg
@@ -145,8 +171,10 @@ def write_bag(path: Path, kind: str = "ros1", frames: int = 20, rate_hz: float =
         if command_frames:
             conn["command"] = writer.add_connection(topics["command"], command_type, typestore=store)
         if camera_info:
-            conn["camera_info"] = writer.add_connection(topics["camera_info"], "sensor_msgs/msg/CameraInfo",
-                                                        typestore=store)
+            conn["camera_info"] = writer.add_connection(
+                topics["camera_info"], "sensor_msgs/msg/CameraInfo", typestore=store
+            )
+
         def put(role, msg, at, garbage=False):
             raw = b"\x07garbage" if garbage else serialize(msg, msg.__msgtype__)
             writer.write(conn[role], int(round(at * 1e9)), raw)
@@ -158,8 +186,8 @@ def write_bag(path: Path, kind: str = "ros1", frames: int = 20, rate_hz: float =
             rgb, depth_mm = synthetic_frame(j, height, width)
             if compressed_color:
                 color_msg = types["sensor_msgs/msg/CompressedImage"](
-                    header=header(t), format="rgb8; jpeg compressed bgr8",
-                    data=np.frombuffer(jpeg_bytes(rgb), np.uint8))
+                    header=header(t), format="rgb8; jpeg compressed bgr8", data=np.frombuffer(jpeg_bytes(rgb), np.uint8)
+                )
             else:
                 color_msg = image(t, color_image_fields(rgb, color_encoding))
             if depth_size:
@@ -196,8 +224,12 @@ def free_port() -> int:
 
 def ros_env(master_port: int, ros_home: Path) -> dict:
     env = dict(os.environ)
-    env.update(ROS_MASTER_URI=f"http://127.0.0.1:{master_port}", ROS_IP="127.0.0.1", ROS_HOME=str(ros_home),
-               PYTHONUNBUFFERED="1")
+    env.update(
+        ROS_MASTER_URI=f"http://127.0.0.1:{master_port}",
+        ROS_IP="127.0.0.1",
+        ROS_HOME=str(ros_home),
+        PYTHONUNBUFFERED="1",
+    )
     env.pop("ROS_HOSTNAME", None)
     return env
 
@@ -221,8 +253,14 @@ def running_roscore(ros_home: Path):
     port = free_port()
     env = ros_env(port, ros_home)
     log = open(ros_home / "roscore.log", "wb")
-    proc = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        ["roscore", "-p", str(port)],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         master = xmlrpc.client.ServerProxy(env["ROS_MASTER_URI"])
         deadline = time.monotonic() + 30
@@ -264,8 +302,14 @@ class Publisher:
 
     def __init__(self, env: dict, log_path: Path, *args: str):
         self._log = open(log_path, "wb")
-        self.proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "publish", *args], env=env,
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).resolve()), "publish", *args],
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+            text=True,
+        )
         assert self.request("ping") == "pong"
 
     def request(self, line: str) -> str:
@@ -311,8 +355,9 @@ def _publish_main(argv: list[str]) -> None:
     std_srvs = import_ros("std_srvs.srv")
     rospy.init_node("fake_camera", disable_signals=True)
     color_pub = rospy.Publisher("/camera/color/image_raw", sensor_msgs.Image, queue_size=10, tcp_nodelay=True)
-    depth_pub = rospy.Publisher("/camera/aligned_depth_to_color/image_raw", sensor_msgs.Image, queue_size=10,
-                                tcp_nodelay=True)
+    depth_pub = rospy.Publisher(
+        "/camera/aligned_depth_to_color/image_raw", sensor_msgs.Image, queue_size=10, tcp_nodelay=True
+    )
     info_pub = rospy.Publisher("/camera/color/camera_info", sensor_msgs.CameraInfo, queue_size=10)
     cmd_pub = rospy.Publisher(args.command_topic, geometry_msgs.Twist, queue_size=10, tcp_nodelay=True)
     control_pub = rospy.Publisher(f"{args.recorder}/recording", std_msgs.Bool, queue_size=1, latch=True)
@@ -371,13 +416,15 @@ def _publish_main(argv: list[str]) -> None:
     rospy.signal_shutdown("quit")
 
 
-
 # ---------------------------------------------------------------- the fusionnav CLI in a process
 
 # Our commands only, so that another area's import problems cannot break these tests.
 OUR_COMMANDS = ["fusionnav.data.cli", "fusionnav.ros.cli"]
-CLI = [sys.executable, "-c", f"import sys, fusionnav.cli as cli; cli.COMMAND_MODULES = {OUR_COMMANDS!r}; "
-       "sys.exit(cli.main())"]
+CLI = [
+    sys.executable,
+    "-c",
+    f"import sys, fusionnav.cli as cli; cli.COMMAND_MODULES = {OUR_COMMANDS!r}; sys.exit(cli.main())",
+]
 
 
 def cli_main(*args: str) -> int:
@@ -400,8 +447,9 @@ class CliProcess:
     def __init__(self, env: dict, log_path: Path, *args: str):
         self.log_path = log_path
         self._log = open(log_path, "wb")
-        self.proc = subprocess.Popen([*CLI, *args], env=env, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(
+            [*CLI, *args], env=env, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
 
     def output(self) -> str:
         return self.log_path.read_text()
@@ -409,9 +457,11 @@ class CliProcess:
     def wait_for_output(self, text: str, timeout_s: float = 20.0, count: int = 1) -> str:
         def seen():
             if self.proc.poll() is not None and self.output().count(text) < count:
-                raise AssertionError(f"fusionnav exited with {self.proc.returncode} before printing {text!r}:\n"
-                                     f"{self.output()}")
+                raise AssertionError(
+                    f"fusionnav exited with {self.proc.returncode} before printing {text!r}:\n{self.output()}"
+                )
             return self.output().count(text) >= count
+
         wait_for(seen, timeout_s, f"{text!r} in the output of fusionnav")
         return self.output()
 

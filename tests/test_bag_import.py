@@ -30,18 +30,28 @@ def snapshot(root):
     return sorted((str(p.relative_to(root)), p.stat().st_size, p.stat().st_mtime_ns) for p in root.rglob("*"))
 
 
-@pytest.mark.parametrize("kind, color_encoding, depth_encoding, compressed", [
-    ("ros1", "rgb8", "16UC1", False),
-    ("ros1", "bgr8", "32FC1", False),
-    ("sqlite3", "bgr8", "16UC1", False),
-    ("sqlite3", "rgb8", "32FC1", True),
-    ("mcap", "rgb8", "16UC1", True),
-    ("mcap", "bgr8", "32FC1", False),
-])
+@pytest.mark.parametrize(
+    "kind, color_encoding, depth_encoding, compressed",
+    [
+        ("ros1", "rgb8", "16UC1", False),
+        ("ros1", "bgr8", "32FC1", False),
+        ("sqlite3", "bgr8", "16UC1", False),
+        ("sqlite3", "rgb8", "32FC1", True),
+        ("mcap", "rgb8", "16UC1", True),
+        ("mcap", "bgr8", "32FC1", False),
+    ],
+)
 def test_each_bag_kind_and_encoding_imports_with_labels_matching_images(
-        tmp_path, kind, color_encoding, depth_encoding, compressed):
-    bag = write_bag(bag_path(tmp_path, kind), kind, frames=12, color_encoding=color_encoding,
-                    depth_encoding=depth_encoding, compressed_color=compressed)
+    tmp_path, kind, color_encoding, depth_encoding, compressed
+):
+    bag = write_bag(
+        bag_path(tmp_path, kind),
+        kind,
+        frames=12,
+        color_encoding=color_encoding,
+        depth_encoding=depth_encoding,
+        compressed_color=compressed,
+    )
     [(scan, name, counts)] = import_bags([bag], tmp_path / "data", progress=False)
     assert (name, counts.written, counts.dropped) == ("run", 12, 0)
     [episode] = list_episodes(tmp_path / "data")
@@ -91,34 +101,63 @@ def test_unreadable_messages_are_counted_and_their_frames_skipped(tmp_path):
 def test_approximate_stamps_pair_within_the_slop(tmp_path):
     bag = write_bag(tmp_path / "run.bag", "ros1", frames=8, depth_delay_s=0.015)
     assert len(scan_bag(bag, ImportOptions(slop_s=0.02)).frames) == 8
-    with pytest.raises(UserError, match=r"no color image on /camera/color/image_raw has a depth image on "
-                                        r"/camera/aligned_depth_to_color/image_raw within --slop 0.01 s "
-                                        r"\(typically 15 ms apart\); raise --slop"):
+    with pytest.raises(
+        UserError,
+        match=r"no color image on /camera/color/image_raw has a depth image on "
+        r"/camera/aligned_depth_to_color/image_raw within --slop 0.01 s "
+        r"\(typically 15 ms apart\); raise --slop",
+    ):
         scan_bag(bag, ImportOptions(slop_s=0.01))
 
 
 def test_a_bag_whose_frames_all_lack_a_fresh_command_says_so(tmp_path):
     bag = write_bag(tmp_path / "run.bag", "ros1", frames=10, commands=[0])
-    with pytest.raises(UserError, match=r"none of the 10 color\+depth pairs has a command on /cmd_vel in the "
-                                        r"0.005 s before it .*raise --max-command-age"):
+    with pytest.raises(
+        UserError,
+        match=r"none of the 10 color\+depth pairs has a command on /cmd_vel in the "
+        r"0.005 s before it .*raise --max-command-age",
+    ):
         scan_bag(bag, ImportOptions(max_command_age_s=0.005))
 
 
-@pytest.mark.parametrize("write, topics, message", [
-    (dict(), CameraTopics(color="/camera/rgb/image_raw"),
-     r"has no messages on the color topic /camera/rgb/image_raw; it holds /camera/aligned_depth_to_color/image_raw "
-     r"\(sensor_msgs/msg/Image, 4\), /camera/color/camera_info \(sensor_msgs/msg/CameraInfo, 4\), "
-     r"/camera/color/image_raw \(sensor_msgs/msg/Image, 4\), /cmd_vel \(geometry_msgs/msg/Twist, 4\); "
-     r"pass --color-topic"),
-    (dict(commands=False), CameraTopics(),
-     r"has no messages on the command topic /cmd_vel; it holds .*pass --command-topic"),
-    (dict(), CameraTopics(command="/camera/color/image_raw"),
-     r"topic /camera/color/image_raw carries sensor_msgs/Image, but the command topic takes geometry_msgs/Twist"),
-    (dict(), CameraTopics(depth="/cmd_vel"), r"topic /cmd_vel carries geometry_msgs/Twist, but the depth topic takes"),
-    (dict(depth_size=(24, 32)), CameraTopics(),
-     r"depth images are 32x24 but color images are 64x48; record depth aligned"),
-    (dict(garbage_color=range(4)), CameraTopics(), r"none of the 4 images on /camera/color/image_raw could be read"),
-])
+@pytest.mark.parametrize(
+    "write, topics, message",
+    [
+        (
+            dict(),
+            CameraTopics(color="/camera/rgb/image_raw"),
+            r"has no messages on the color topic /camera/rgb/image_raw; it holds /camera/aligned_depth_to_color/image_raw "
+            r"\(sensor_msgs/msg/Image, 4\), /camera/color/camera_info \(sensor_msgs/msg/CameraInfo, 4\), "
+            r"/camera/color/image_raw \(sensor_msgs/msg/Image, 4\), /cmd_vel \(geometry_msgs/msg/Twist, 4\); "
+            r"pass --color-topic",
+        ),
+        (
+            dict(commands=False),
+            CameraTopics(),
+            r"has no messages on the command topic /cmd_vel; it holds .*pass --command-topic",
+        ),
+        (
+            dict(),
+            CameraTopics(command="/camera/color/image_raw"),
+            r"topic /camera/color/image_raw carries sensor_msgs/Image, but the command topic takes geometry_msgs/Twist",
+        ),
+        (
+            dict(),
+            CameraTopics(depth="/cmd_vel"),
+            r"topic /cmd_vel carries geometry_msgs/Twist, but the depth topic takes",
+        ),
+        (
+            dict(depth_size=(24, 32)),
+            CameraTopics(),
+            r"depth images are 32x24 but color images are 64x48; record depth aligned",
+        ),
+        (
+            dict(garbage_color=range(4)),
+            CameraTopics(),
+            r"none of the 4 images on /camera/color/image_raw could be read",
+        ),
+    ],
+)
 def test_a_bag_that_gives_no_frames_reports_what_it_holds(tmp_path, write, topics, message):
     bag = write_bag(tmp_path / "run.bag", "ros1", frames=4, **write)
     with pytest.raises(UserError, match=message):
@@ -147,7 +186,7 @@ def test_files_that_are_not_bags_are_refused_clearly(tmp_path):
         "notes.bag": r"notes.bag is not a readable ROS bag \(File magic is invalid.\)",
         "notes.txt": r"notes.txt is not a ROS bag: pass a ROS 1 .bag file, a ROS 2 bag directory, or a .db3/.mcap file",
         "cut.bag": r"cut.bag is not a readable ROS bag \(.*damaged.*\); "
-                   r"if it was cut short, 'rosbag reindex' may recover it",
+        r"if it was cut short, 'rosbag reindex' may recover it",
         "folder": r"folder is a directory but not a ROS 2 bag \(it has no metadata.yaml\)",
         "live.bag.active": r"live.bag.active is an unfinished recording",
         "m": r"/m is not a readable ROS bag",
@@ -158,12 +197,18 @@ def test_files_that_are_not_bags_are_refused_clearly(tmp_path):
             scan_bag(tmp_path / name)
 
 
-@pytest.mark.parametrize("name, content, message", [
-    ("holiday.jpg", "\xff\xd8", "exists and is not a fusionnav dataset"),
-    ("dataset.json", '{"format": "lerobot", "version": 2}',
-     "is not a fusionnav dataset \\(dataset.json format is 'lerobot'\\)"),
-    ("dataset.json", '{"format": "fusionnav-episodes", "version": 99}', "uses dataset format version 99"),
-])
+@pytest.mark.parametrize(
+    "name, content, message",
+    [
+        ("holiday.jpg", "\xff\xd8", "exists and is not a fusionnav dataset"),
+        (
+            "dataset.json",
+            '{"format": "lerobot", "version": 2}',
+            "is not a fusionnav dataset \\(dataset.json format is 'lerobot'\\)",
+        ),
+        ("dataset.json", '{"format": "fusionnav-episodes", "version": 99}', "uses dataset format version 99"),
+    ],
+)
 def test_an_output_directory_holding_something_else_is_refused_and_untouched(tmp_path, name, content, message):
     bag = write_bag(tmp_path / "run.bag", "ros1", frames=3)
     out = tmp_path / "out"

@@ -32,8 +32,10 @@ def test_import_bag_reports_each_bag_and_its_drops(tmp_path, capsys):
     assert cli_main("import-bag", tmp_path / "lane", "--out", tmp_path / "data", "--environment", "lab lane") == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith(f"checked {tmp_path / 'lane'}: 20 color (rgb8), 20 depth (16UC1, 64x48) and 13 commands")
-    assert out[1] == (f"{tmp_path / 'lane'} -> episode lane: 17 frames written from 20 color+depth pairs; "
-                      "dropped 3 (3 without a command in the last 0.5 s)")
+    assert out[1] == (
+        f"{tmp_path / 'lane'} -> episode lane: 17 frames written from 20 color+depth pairs; "
+        "dropped 3 (3 without a command in the last 0.5 s)"
+    )
     assert out[2] == f"imported 1 bags, 17 frames into {tmp_path / 'data'}"
     assert list_episodes(tmp_path / "data")[0].meta.environment == "lab lane"
 
@@ -45,11 +47,14 @@ def test_dry_run_reports_and_writes_nothing(tmp_path, capsys):
     assert not (tmp_path / "data").exists()
 
 
-@pytest.mark.parametrize("case, message", [
-    ("not a bag", "x.bag is not a readable ROS bag (File magic is invalid.)"),
-    ("wrong type", "topic /camera/color/camera_info carries sensor_msgs/CameraInfo, but the command topic takes"),
-    ("foreign out", "exists and is not a fusionnav dataset"),
-])
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("not a bag", "x.bag is not a readable ROS bag (File magic is invalid.)"),
+        ("wrong type", "topic /camera/color/camera_info carries sensor_msgs/CameraInfo, but the command topic takes"),
+        ("foreign out", "exists and is not a fusionnav dataset"),
+    ],
+)
 def test_import_bag_errors_are_one_line_and_exit_2(tmp_path, capsys, case, message):
     bag = write_bag(tmp_path / "run.bag", frames=3)
     args = [bag]
@@ -76,10 +81,31 @@ def test_data_info_lists_episodes_sources_and_a_label_histogram(dataset, capsys)
     lines = out.splitlines()
     assert lines[0] == f"{dataset}: 2 episodes, 47 frames, 4.8 s recorded"
     assert lines[1] == "sources: bag 2 episodes / 47 frames"
-    assert lines[2].split() == ["#", "episode", "source", "environment", "frames", "duration", "rate", "size",
-                                "intrinsics"]
-    assert lines[3].split() == ["0", "corridor", "bag", "corridor", "30", "2.9", "s", "10.0", "Hz", "64x48",
-                                "fx", "50.0"]
+    assert lines[2].split() == [
+        "#",
+        "episode",
+        "source",
+        "environment",
+        "frames",
+        "duration",
+        "rate",
+        "size",
+        "intrinsics",
+    ]
+    assert lines[3].split() == [
+        "0",
+        "corridor",
+        "bag",
+        "corridor",
+        "30",
+        "2.9",
+        "s",
+        "10.0",
+        "Hz",
+        "64x48",
+        "fx",
+        "50.0",
+    ]
     assert lines[4].split()[:5] == ["1", "lane", "bag", "lane", "17"]
     assert "angular velocity labels (rad/s), 47 frames: mean +0.124" in out
     bars = [line for line in lines if " .. " in line]
@@ -121,24 +147,37 @@ def test_data_show_writes_an_mp4_of_every_frame(dataset, tmp_path):
     assert first.std() > 10  # a picture, not a blank frame
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--episode", "7", "--out", "x.png"], "there is no episode 7: the dataset has 2 (numbered 0 to 1)"),
-    (["--episode", "hall", "--out", "x.png"], "there is no episode named 'hall'; the dataset has corridor, lane"),
-    (["--out", "x.gif"], "must end in .png (contact sheet) or .mp4 (video)"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--episode", "7", "--out", "x.png"], "there is no episode 7: the dataset has 2 (numbered 0 to 1)"),
+        (["--episode", "hall", "--out", "x.png"], "there is no episode named 'hall'; the dataset has corridor, lane"),
+        (["--out", "x.gif"], "must end in .png (contact sheet) or .mp4 (video)"),
+    ],
+)
 def test_data_show_errors_are_one_line_and_exit_2(dataset, capsys, args, message):
     assert cli_main("data", "show", dataset, *args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
 
 
-@pytest.mark.parametrize("command, phrases", [
-    (["import-bag"], ["ROS 1 .bag file, a ROS 2 bag directory", "--dry-run", "--max-command-age", "--slop"]),
-    (["data", "info"], ["label", "histogram"]),
-    (["data", "show"], ["contact sheet", "MP4", "--episode"]),
-    (["ros", "record"], ["rosservice call /fusionnav_recorder/stop", "--idle", "--max-command-age",
-                         "killing the recorder loses nothing written"]),
-])
+@pytest.mark.parametrize(
+    "command, phrases",
+    [
+        (["import-bag"], ["ROS 1 .bag file, a ROS 2 bag directory", "--dry-run", "--max-command-age", "--slop"]),
+        (["data", "info"], ["label", "histogram"]),
+        (["data", "show"], ["contact sheet", "MP4", "--episode"]),
+        (
+            ["ros", "record"],
+            [
+                "rosservice call /fusionnav_recorder/stop",
+                "--idle",
+                "--max-command-age",
+                "killing the recorder loses nothing written",
+            ],
+        ),
+    ],
+)
 def test_help_teaches_each_command(capsys, command, phrases):
     assert cli_main(*command, "--help") == 0
     text = " ".join(capsys.readouterr().out.split())

@@ -13,8 +13,7 @@ from fusionnav.train.trainer import train_model
 
 @pytest.fixture(scope="module")
 def gated_run(tiny_config, toy_data, tmp_path_factory):
-    return train_model(tiny_config(toy_data, tmp_path_factory.mktemp("runs") / "gated", model="netgated",
-                                         max_epochs=4))
+    return train_model(tiny_config(toy_data, tmp_path_factory.mktemp("runs") / "gated", model="netgated", max_epochs=4))
 
 
 def test_metrics_match_hand_computed_values():

@@ -22,8 +22,12 @@ def module_imports() -> dict[str, set[str]]:
             elif isinstance(node, ast.ImportFrom):
                 base = node.module or ""
                 if node.level:
-                    base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else []))
-                targets |= {f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names}
+                    base = ".".join(
+                        package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else [])
+                    )
+                targets |= {
+                    f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names
+                }
         graph[name] = {t for t in targets if t in modules and t != name and not name.startswith(t + ".")}
     return graph
 
@@ -35,7 +39,7 @@ def test_there_is_no_import_cycle():
         state[module] = "open"
         for target in sorted(graph[module]):
             if state.get(target) == "open":
-                cycles.append(trail[trail.index(target):] + [target])
+                cycles.append(trail[trail.index(target) :] + [target])
             elif target not in state:
                 visit(target, trail + [target])
         state[module] = "done"
@@ -47,6 +51,10 @@ def test_there_is_no_import_cycle():
 
 
 def test_no_library_module_imports_a_cli_module():
-    offenders = {(module, target) for module, targets in module_imports().items() for target in targets
-                 if target.endswith(".cli") and not module.endswith(".cli")}
+    offenders = {
+        (module, target)
+        for module, targets in module_imports().items()
+        for target in targets
+        if target.endswith(".cli") and not module.endswith(".cli")
+    }
     assert offenders == set()

@@ -15,8 +15,9 @@ from fusionnav.train.loop import holds_in_memory, make_loader
 @pytest.fixture(scope="module")
 def camera_sized_data(tmp_path_factory):
     """Frames at 90x160, so that preprocessing to 45x80 resizes them as a recording's would be."""
-    return write_synthetic_dataset(tmp_path_factory.mktemp("camera") / "data", episodes=3, frames_per_episode=30,
-                                   height=90, width=160)
+    return write_synthetic_dataset(
+        tmp_path_factory.mktemp("camera") / "data", episodes=3, frames_per_episode=30, height=90, width=160
+    )
 
 
 def _episode_names(root):
@@ -37,8 +38,13 @@ def test_in_memory_samples_equal_the_streamed_samples_without_augmentation(camer
 
 
 def test_in_memory_augmentation_has_the_configured_rates_and_negates_exactly_the_mirrored_labels(camera_sized_data):
-    dataset = FrameDataset(camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)),
-                           modality_dropout=0.3, mirror_probability=0.5)
+    dataset = FrameDataset(
+        camera_sized_data,
+        _episode_names(camera_sized_data),
+        InputConfig((45, 80)),
+        modality_dropout=0.3,
+        mirror_probability=0.5,
+    )
     frames = PreprocessedFrames.from_dataset(dataset)
     batches = EpochBatches(len(frames), 32, shuffle=True, seed=0, modality_dropout=0.3, mirror_probability=0.5)
     stored = frames.color, frames.depth, frames.angular_velocity_radps
@@ -49,8 +55,12 @@ def test_in_memory_augmentation_has_the_configured_rates_and_negates_exactly_the
             color, depth, angular_velocity = frames[plan]
             stored_color, stored_depth, stored_label = (t[plan.indices] for t in stored)
             flip = plan.mirrored[:, None, None, None]
-            expected_color = torch.where(flip, stored_color.flip(-1), stored_color) * ~plan.zero_color[:, None, None, None]
-            expected_depth = torch.where(flip, stored_depth.flip(-1), stored_depth) * ~plan.zero_depth[:, None, None, None]
+            expected_color = (
+                torch.where(flip, stored_color.flip(-1), stored_color) * ~plan.zero_color[:, None, None, None]
+            )
+            expected_depth = (
+                torch.where(flip, stored_depth.flip(-1), stored_depth) * ~plan.zero_depth[:, None, None, None]
+            )
             assert torch.equal(color, expected_color) and torch.equal(depth, expected_depth)
             assert torch.equal(angular_velocity[plan.mirrored], -stored_label[plan.mirrored])
             assert torch.equal(angular_velocity[~plan.mirrored], stored_label[~plan.mirrored])
@@ -78,7 +88,8 @@ def test_an_epoch_visits_every_sample_once_in_an_order_set_by_seed_and_epoch():
 
 
 def test_auto_holds_the_data_in_memory_when_it_takes_at_most_a_quarter_of_free_memory_and_4_gib(
-        camera_sized_data, monkeypatch):
+    camera_sized_data, monkeypatch
+):
     dataset = FrameDataset(camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)))
     nbytes = preprocessed_nbytes(dataset)
     assert nbytes == 90 * 4 * (4 * 45 * 80 + 1)

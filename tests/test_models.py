@@ -24,8 +24,9 @@ def test_netgated_has_about_20_2_million_parameters():
 @pytest.mark.parametrize("name", ["netemb", "netconemb", "netgated"])
 @pytest.mark.parametrize("height,width", [(90, 160), (48, 80), (120, 212)])
 def test_forward_at_other_input_sizes_gives_one_angular_velocity_per_sample(name, height, width):
-    model = build_model(make_config(name, input_hw=(height, width), trunk_channels=(4, 8, 8, 8),
-                                    embed_dim=16, head_dims=(8, 4)))
+    model = build_model(
+        make_config(name, input_hw=(height, width), trunk_channels=(4, 8, 8, 8), embed_dim=16, head_dims=(8, 4))
+    )
     out = model(torch.rand(3, 3, height, width), torch.rand(3, 1, height, width))
     assert out.shape == (3,)
 

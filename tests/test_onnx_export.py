@@ -34,8 +34,14 @@ def run_at_frame_size(tiny_config, onnx_data, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def run_downscaling(tiny_config, onnx_data, tmp_path_factory):  # 45x80 frames -> 15x20 input: factors 3 and 4
-    return trained(tiny_config, onnx_data, tmp_path_factory, model="netgated", input_hw=(15, 20),
-                   model_overrides={"trunk_channels": [8, 16], "embed_dim": 32, "head_dims": [16]})
+    return trained(
+        tiny_config,
+        onnx_data,
+        tmp_path_factory,
+        model="netgated",
+        input_hw=(15, 20),
+        model_overrides={"trunk_channels": [8, 16], "embed_dim": 32, "head_dims": [16]},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -50,8 +56,11 @@ def exported_downscaling(run_downscaling, tmp_path_factory):
 
 
 def frames_of(data):
-    return [(np.array(e.color[i]), np.array(e.depth[i]), e.meta.depth_scale_m)
-            for e in list_episodes(data) for i in range(len(e))]
+    return [
+        (np.array(e.color[i]), np.array(e.depth[i]), e.meta.depth_scale_m)
+        for e in list_episodes(data)
+        for i in range(len(e))
+    ]
 
 
 def max_error(run, onnx_path, data, modality=None):
@@ -75,14 +84,18 @@ def test_in_graph_preprocessing_equals_the_shared_preprocess(frame_hw, input_hw,
     row_sums, picked = frame_step(color, depth, net.factors)
     color_t, depth_t = net(torch.from_numpy(row_sums), torch.from_numpy(picked), torch.tensor([0.001]))
     expected_color, expected_depth = preprocess(color, depth, 0.001, config)
-    assert torch.allclose(color_t[0], expected_color, atol=1e-6) and torch.allclose(depth_t[0], expected_depth, atol=1e-6)
+    assert torch.allclose(color_t[0], expected_color, atol=1e-6) and torch.allclose(
+        depth_t[0], expected_depth, atol=1e-6
+    )
 
 
 def test_export_writes_an_onnx_file_matching_torch_on_dataset_frames(run_at_frame_size, exported, onnx_data):
     assert max_error(run_at_frame_size, exported, onnx_data) < 1e-5
     assert [(i.name, i.type.tensor_type.elem_type) for i in graph_of(exported).input] == [
-        ("color_row_sums", onnx.TensorProto.UINT16), ("depth", onnx.TensorProto.UINT16),
-        ("depth_scale_m", onnx.TensorProto.FLOAT)]
+        ("color_row_sums", onnx.TensorProto.UINT16),
+        ("depth", onnx.TensorProto.UINT16),
+        ("depth_scale_m", onnx.TensorProto.FLOAT),
+    ]
 
 
 def test_export_reports_the_parity_it_measured(run_downscaling, tmp_path, capsys):
@@ -91,8 +104,9 @@ def test_export_reports_the_parity_it_measured(run_downscaling, tmp_path, capsys
     assert "parity on 5 dataset frames: max abs error" in out and "preprocessing fused" in out
 
 
-def test_export_puts_downscaling_into_the_graph_when_the_frame_size_is_a_multiple(run_downscaling, exported_downscaling,
-                                                                                   onnx_data):
+def test_export_puts_downscaling_into_the_graph_when_the_frame_size_is_a_multiple(
+    run_downscaling, exported_downscaling, onnx_data
+):
     report = exported_downscaling
     assert report.raw_frames and report.frame_hw == (45, 80)
     color_input = graph_of(report.path).input[0].type.tensor_type
@@ -100,17 +114,30 @@ def test_export_puts_downscaling_into_the_graph_when_the_frame_size_is_a_multipl
     assert max_error(run_downscaling, report.path, onnx_data) < 1e-5
 
 
-def test_export_preprocesses_in_python_when_the_frame_size_is_not_a_multiple(tiny_config, onnx_data, tmp_path_factory, tmp_path):
-    run = trained(tiny_config, onnx_data, tmp_path_factory, input_hw=(20, 32),
-                  model_overrides={"trunk_channels": [8, 16], "embed_dim": 32, "head_dims": [16]})
+def test_export_preprocesses_in_python_when_the_frame_size_is_not_a_multiple(
+    tiny_config, onnx_data, tmp_path_factory, tmp_path
+):
+    run = trained(
+        tiny_config,
+        onnx_data,
+        tmp_path_factory,
+        input_hw=(20, 32),
+        model_overrides={"trunk_channels": [8, 16], "embed_dim": 32, "head_dims": [16]},
+    )
     report = export_onnx(run, tmp_path / "m.onnx", quantize=False)
     assert not report.raw_frames
     assert max_error(run, report.path, onnx_data) < 1e-5
 
 
-def test_large_fully_connected_layers_get_8bit_weights_within_the_tolerance(tiny_config, onnx_data, tmp_path_factory, tmp_path):
-    run = trained(tiny_config, onnx_data, tmp_path_factory, model_overrides={"trunk_channels": [8, 16, 16, 16],
-                                                                 "embed_dim": 8192, "head_dims": [16]})
+def test_large_fully_connected_layers_get_8bit_weights_within_the_tolerance(
+    tiny_config, onnx_data, tmp_path_factory, tmp_path
+):
+    run = trained(
+        tiny_config,
+        onnx_data,
+        tmp_path_factory,
+        model_overrides={"trunk_channels": [8, 16, 16, 16], "embed_dim": 8192, "head_dims": [16]},
+    )
     report = export_onnx(run, tmp_path / "q.onnx")
     assert report.quantized and report.max_abs_error_radps <= 1e-3 and report.int8_candidates == 4
     assert sum(n.op_type == "MatMulNBits" for n in graph_of(report.path).node) == 2  # the two embeddings
@@ -159,7 +186,9 @@ def test_load_policy_runs_onnx_files_on_onnx_runtime(exported):
 def test_onnx_policy_runs_on_the_providers_asked_for_and_refuses_missing_ones(exported, run_at_frame_size):
     assert load_policy(exported, onnx_providers=["CPUExecutionProvider"]).providers == ["CPUExecutionProvider"]
     assert load_policy(exported, onnx_threads=1).session.get_session_options().intra_op_num_threads == 1
-    with pytest.raises(UserError, match="TensorrtExecutionProvider is not available .*available: .*CPUExecutionProvider"):
+    with pytest.raises(
+        UserError, match="TensorrtExecutionProvider is not available .*available: .*CPUExecutionProvider"
+    ):
         load_policy(exported, onnx_providers=["TensorrtExecutionProvider", "CPUExecutionProvider"])
     with pytest.raises(UserError, match="is a run directory"):
         load_policy(run_at_frame_size, onnx_providers=["CPUExecutionProvider"])
@@ -173,7 +202,10 @@ def test_onnx_policy_rejects_frames_of_another_size(exported):
 
 def test_export_names_a_missing_parity_dataset(run_at_frame_size, tmp_path, capsys):
     missing = tmp_path / "gone"
-    assert main(["export", str(run_at_frame_size), "--onnx", "--data", str(missing), "--out", str(tmp_path / "m.onnx")]) == 2
+    assert (
+        main(["export", str(run_at_frame_size), "--onnx", "--data", str(missing), "--out", str(tmp_path / "m.onnx")])
+        == 2
+    )
     assert f"dataset {missing} does not exist" in capsys.readouterr().err
     assert not (tmp_path / "m.onnx").exists()
 

@@ -14,8 +14,18 @@ from fusionnav.train.trainer import train_model
 
 def test_side_by_side_training_gives_the_same_runs_as_sequential(tiny_config, toy_data, tmp_path):
     # streamed, with a loader process per run as for data larger than RAM: the runs' processes must be allowed children
-    configs = [tiny_config(toy_data, tmp_path / f"one-by-one-{seed}", max_epochs=2, seed=seed, mirror_augment=0.5,
-                                 num_workers=1, in_memory="off") for seed in (0, 1)]
+    configs = [
+        tiny_config(
+            toy_data,
+            tmp_path / f"one-by-one-{seed}",
+            max_epochs=2,
+            seed=seed,
+            mirror_augment=0.5,
+            num_workers=1,
+            in_memory="off",
+        )
+        for seed in (0, 1)
+    ]
     for config in configs:
         train_model(config)
     side_by_side = [replace(c, out_dir=str(tmp_path / f"side-by-side-{c.seed}")) for c in configs]
@@ -23,8 +33,10 @@ def test_side_by_side_training_gives_the_same_runs_as_sequential(tiny_config, to
     assert sorted(finished) == [0, 1]
     for config in configs:
         alone, beside = tmp_path / f"one-by-one-{config.seed}", finished[config.seed]
-        assert (json.loads((alone / "config.json").read_text())["best_val_loss"]
-                == json.loads((beside / "config.json").read_text())["best_val_loss"])
+        assert (
+            json.loads((alone / "config.json").read_text())["best_val_loss"]
+            == json.loads((beside / "config.json").read_text())["best_val_loss"]
+        )
         weights_alone, weights_beside = load_file(alone / "model.safetensors"), load_file(beside / "model.safetensors")
         assert weights_alone.keys() == weights_beside.keys()
         assert all((weights_alone[k] == weights_beside[k]).all() for k in weights_alone)

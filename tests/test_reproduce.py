@@ -26,8 +26,21 @@ def _table(report: str, heading: str) -> list[list[str]]:
 
 def test_every_stage_finished_and_the_report_links_existing_figures(study):
     stages = sorted(p.stem for p in (study / "stages").glob("*.json"))
-    assert stages == sorted(["record", "lr_search", "train", "evaluate", "ablate", "train_dropout",
-                             "navigate", "navigate_full", "dagger", "latency", "report"])
+    assert stages == sorted(
+        [
+            "record",
+            "lr_search",
+            "train",
+            "evaluate",
+            "ablate",
+            "train_dropout",
+            "navigate",
+            "navigate_full",
+            "dagger",
+            "latency",
+            "report",
+        ]
+    )
     report = (study / "report.md").read_text()
     links = re.findall(r"\]\(([^)]+\.png)\)", report)
     assert "figures/loss_curves.png" in links and "figures/success_rates.png" in links
@@ -49,8 +62,12 @@ def test_table_2_in_the_report_agrees_with_each_runs_metrics(study):
     assert [r[0] for r in rows] == ["NetEmb", "NetConEmb", "NetGated"]
     for row, net in zip(rows, ["netemb", "netconemb", "netgated"]):
         metrics = json.loads((study / "runs" / net / "metrics.json").read_text())
-        assert row[1:5] == [f"{1e3 * metrics['mae_radps']:.2f}", f"{1e3 * metrics['rmse_radps']:.2f}",
-                            f"{1e3 * metrics['medae_radps']:.2f}", f"{metrics['variance_score']:.2f}"]
+        assert row[1:5] == [
+            f"{1e3 * metrics['mae_radps']:.2f}",
+            f"{1e3 * metrics['rmse_radps']:.2f}",
+            f"{1e3 * metrics['medae_radps']:.2f}",
+            f"{metrics['variance_score']:.2f}",
+        ]
         assert row[5] != "–"  # the paper's numbers stand beside ours
 
 
@@ -95,8 +112,10 @@ def test_the_failure_table_counts_each_cells_failures_by_class_from_its_trial_fi
 def test_the_dagger_table_agrees_with_its_trial_files_and_compares_on_the_same_worlds(study):
     rows = _table((study / "report.md").read_text(), "## Beyond the paper: DAgger")
     assert [r[0] for r in rows] == ["NetEmb, demonstrations only", "NetEmb, DAgger round 1"]
-    trials = [json.loads((study / "dagger" / "trials" / run / "trials.json").read_text())
-              for run in ("netemb", "netemb-round-1")]
+    trials = [
+        json.loads((study / "dagger" / "trials" / run / "trials.json").read_text())
+        for run in ("netemb", "netemb-round-1")
+    ]
     for row, t in zip(rows, trials):
         assert row[2] == f"{t['successes']}/{t['trials']}"
     assert [r["seed"] for r in trials[0]["results"]] == [r["seed"] for r in trials[1]["results"]]
@@ -107,7 +126,9 @@ def test_the_dagger_table_agrees_with_its_trial_files_and_compares_on_the_same_w
     round_data = study / "dagger" / "data-round-1" / "episodes"
     names = sorted(p.name for p in round_data.iterdir())
     assert sum(n.startswith("dagger-known-s") for n in names) == 2
-    assert set(names) - {n for n in names if n.startswith("dagger-")} == {p.name for p in (study / "data" / "episodes").iterdir()}
+    assert set(names) - {n for n in names if n.startswith("dagger-")} == {
+        p.name for p in (study / "data" / "episodes").iterdir()
+    }
     demonstration = next(n for n in names if not n.startswith("dagger-"))
     assert (round_data / demonstration / "color.u8").stat().st_nlink >= 2  # linked, not copied
 
@@ -131,8 +152,15 @@ def test_a_directory_made_with_other_settings_is_refused(study, capsys):
 
 
 def test_profile_overrides_are_typed_and_checked():
-    profile = resolve_profile("quick", ["train.max_epochs=3", "trials.families=known", "nets.input_hw=36,64",
-                                        'worlds={"known": {"length_m": [4, 5]}}'])
+    profile = resolve_profile(
+        "quick",
+        [
+            "train.max_epochs=3",
+            "trials.families=known",
+            "nets.input_hw=36,64",
+            'worlds={"known": {"length_m": [4, 5]}}',
+        ],
+    )
     assert profile.train.max_epochs == 3 and profile.trials.families == ("known",)
     assert profile.nets.input_hw == (36, 64) and profile.worlds == {"known": {"length_m": [4, 5]}}
     with pytest.raises(UserError, match="train has no setting 'epochs'"):
@@ -143,8 +171,12 @@ def test_profile_overrides_are_typed_and_checked():
 
 def test_full_length_trials_drive_every_net_in_each_familys_default_worlds(study):
     rows = _table((study / "report.md").read_text(), "## Closed-loop trials in full-length worlds")
-    assert [(r[0], r[2]) for r in rows] == [(n, f) for n in ("NetEmb", "NetConEmb", "NetGated") for f in ("known", "unknown")]
-    for row, (net, family) in zip(rows, [(n, f) for n in ("netemb", "netconemb", "netgated") for f in ("known", "unknown")]):
+    assert [(r[0], r[2]) for r in rows] == [
+        (n, f) for n in ("NetEmb", "NetConEmb", "NetGated") for f in ("known", "unknown")
+    ]
+    for row, (net, family) in zip(
+        rows, [(n, f) for n in ("netemb", "netconemb", "netgated") for f in ("known", "unknown")]
+    ):
         trials = json.loads((study / "trials-full" / net / f"{family}-fused" / "trials.json").read_text())
         assert row[3] == f"{trials['successes']}/{trials['trials']}"
         assert trials["settings"]["world_params"]["length_m"][0] >= 7.0  # the family's defaults, not the profile's

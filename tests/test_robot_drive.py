@@ -56,8 +56,23 @@ def test_replay_hands_out_frames_at_their_recorded_times(robot_data):
 
 
 def test_drive_replays_episodes_and_sends_the_policys_wheel_velocities(robot_run, robot_data, emulator, capsys):
-    rc = main(["drive", str(robot_run), "--replay", str(robot_data), "--episode", "toy-000", "--speed", "2",
-               "--rate", "25", "--port", emulator.port, "--stats"])
+    rc = main(
+        [
+            "drive",
+            str(robot_run),
+            "--replay",
+            str(robot_data),
+            "--episode",
+            "toy-000",
+            "--speed",
+            "2",
+            "--rate",
+            "25",
+            "--port",
+            emulator.port,
+            "--stats",
+        ]
+    )
     assert rc == 0
     policy = load_policy(robot_run)
     loop = ControlLoop(None, policy, None, config=LoopConfig())
@@ -89,12 +104,24 @@ def test_drive_with_a_missing_model_never_touches_the_base(tmp_path, emulator, c
     assert emulator.received == []
 
 
-def test_drive_with_an_unavailable_onnx_provider_never_touches_the_base(robot_run, robot_data, tmp_path, emulator, capsys):
+def test_drive_with_an_unavailable_onnx_provider_never_touches_the_base(
+    robot_run, robot_data, tmp_path, emulator, capsys
+):
     from fusionnav.export.onnx_export import export_onnx
 
     onnx_file = export_onnx(robot_run, tmp_path / "model.onnx", data_dir=robot_data, quantize=False).path
-    rc = main(["drive", str(onnx_file), "--replay", str(robot_data), "--port", emulator.port,
-               "--onnx-providers", "CUDAExecutionProvider"])
+    rc = main(
+        [
+            "drive",
+            str(onnx_file),
+            "--replay",
+            str(robot_data),
+            "--port",
+            emulator.port,
+            "--onnx-providers",
+            "CUDAExecutionProvider",
+        ]
+    )
     assert rc == 2 and "CUDAExecutionProvider is not available" in capsys.readouterr().err
     assert emulator.received == []
 
@@ -107,15 +134,30 @@ def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, 
 
 
 def test_drive_without_a_camera_says_no_realsense_camera_found(robot_run, emulator, capsys):
-    pytest.importorskip("pyrealsense2", exc_type=ImportError, reason="pyrealsense2 needs libusb-1.0 (apt-get install libusb-1.0-0)")
+    pytest.importorskip(
+        "pyrealsense2", exc_type=ImportError, reason="pyrealsense2 needs libusb-1.0 (apt-get install libusb-1.0-0)"
+    )
     assert main(["drive", str(robot_run), "--port", emulator.port]) == 2
     assert "no RealSense camera found" in capsys.readouterr().err
     assert emulator.received == []
 
 
 def test_sigterm_stops_the_base_and_exits_cleanly(robot_run, robot_data, emulator):
-    process = subprocess.Popen([sys.executable, "-m", "fusionnav.cli", "drive", str(robot_run), "--replay",
-                                str(robot_data), "--port", emulator.port], stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fusionnav.cli",
+            "drive",
+            str(robot_run),
+            "--replay",
+            str(robot_data),
+            "--port",
+            emulator.port,
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 30
         while not wheel_lines(emulator) and time.monotonic() < deadline and process.poll() is None:

@@ -102,10 +102,24 @@ def firmware_binary(tmp_path_factory):
     if compiler is None:
         pytest.skip("g++ is not installed; cannot build the firmware for the host")
     binary = tmp_path_factory.mktemp("firmware") / "fusionnav_base"
-    subprocess.run([compiler, "-std=c++17", "-Wall", "-Werror", "-I", str(FIRMWARE / "host"),
-                    str(FIRMWARE / "host" / "host_main.cpp"), "-x", "c++",
-                    str(FIRMWARE / "fusionnav_base" / "fusionnav_base.ino"), "-o", str(binary)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [
+            compiler,
+            "-std=c++17",
+            "-Wall",
+            "-Werror",
+            "-I",
+            str(FIRMWARE / "host"),
+            str(FIRMWARE / "host" / "host_main.cpp"),
+            "-x",
+            "c++",
+            str(FIRMWARE / "fusionnav_base" / "fusionnav_base.ino"),
+            "-o",
+            str(binary),
+        ],
+        check=True,
+        capture_output=True,
+    )
     return binary
 
 
@@ -217,7 +231,7 @@ def test_control_loop_over_serial_stops_a_hung_board_and_resumes():
         emulator.close()
     kinds = [t.fault for t in ticks]
     assert "base_silent" in kinds
-    resumed = kinds[len(kinds) - 1 - kinds[::-1].index("base_silent"):]
+    resumed = kinds[len(kinds) - 1 - kinds[::-1].index("base_silent") :]
     assert resumed[-1] is None  # the fault cleared by the end
     assert emulator.received[-1][1].startswith("S ")  # the run ended with a stop
     assert loop.watchdog.stops >= 1

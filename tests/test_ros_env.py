@@ -24,7 +24,8 @@ def test_rospy_comes_from_debian_and_numpy_stays_ours():
         "rospy = import_ros('rospy')\n"
         "image = message_class('sensor_msgs/Image')\n"
         "import numpy as again\n"
-        "print(rospy.__file__, numpy.__version__, again is numpy, sys.path[-1], image._type)\n")
+        "print(rospy.__file__, numpy.__version__, again is numpy, sys.path[-1], image._type)\n"
+    )
     assert result.returncode == 0, result.stderr
     rospy_file, numpy_version, same_numpy, last_path, image_type = result.stdout.split()
     assert rospy_file.startswith(str(DEBIAN_ROS_PYTHON))
@@ -39,6 +40,7 @@ def test_a_missing_ros_module_is_one_clear_error_naming_the_packages():
         "try:\n"
         "    import_ros('no_such_ros_msgs.msg')\n"
         "except Exception as err:\n"
-        "    print(type(err).__name__, err)\n")
+        "    print(type(err).__name__, err)\n"
+    )
     assert result.stdout.startswith("UserError cannot import ROS 1's no_such_ros_msgs.msg")
     assert "apt-get install python3-rospy python3-sensor-msgs" in result.stdout

@@ -40,12 +40,15 @@ def test_bgr8_bytes_are_blue_green_red():
 
 def test_rgba8_bgra8_and_mono8_decode_to_rgb():
     pixel = [1, 2, 3, 255]
-    assert color_to_rgb(image_msg(height=1, width=1, encoding="rgba8", is_bigendian=0, step=4,
-                                  data=bytes(pixel))).tolist() == [[[1, 2, 3]]]
-    assert color_to_rgb(image_msg(height=1, width=1, encoding="bgra8", is_bigendian=0, step=4,
-                                  data=bytes(pixel))).tolist() == [[[3, 2, 1]]]
-    assert color_to_rgb(image_msg(height=1, width=1, encoding="mono8", is_bigendian=0, step=1,
-                                  data=bytes([9]))).tolist() == [[[9, 9, 9]]]
+    assert color_to_rgb(
+        image_msg(height=1, width=1, encoding="rgba8", is_bigendian=0, step=4, data=bytes(pixel))
+    ).tolist() == [[[1, 2, 3]]]
+    assert color_to_rgb(
+        image_msg(height=1, width=1, encoding="bgra8", is_bigendian=0, step=4, data=bytes(pixel))
+    ).tolist() == [[[3, 2, 1]]]
+    assert color_to_rgb(
+        image_msg(height=1, width=1, encoding="mono8", is_bigendian=0, step=1, data=bytes([9]))
+    ).tolist() == [[[9, 9, 9]]]
 
 
 def test_row_padding_in_step_is_skipped():

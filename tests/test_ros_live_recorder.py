@@ -58,10 +58,21 @@ def test_a_recorder_killed_mid_episode_keeps_every_frame_it_wrote(ros, tmp_path)
     data = tmp_path / "data"
     publisher = Publisher(ros, tmp_path / "publisher.log", "--rate", str(RATE_HZ))
     try:
-        recorder = CliProcess(ros, tmp_path / "recorder.log", "ros", "record", "--out", str(data),
-                              "--max-command-age", "0.3", "--fsync-every", "0")
-        seen = wait_for(lambda: episode_dirs(data) and frames_on_disk(episode_dirs(data)[0]) >= 12, 30,
-                        "12 frames on disk")
+        recorder = CliProcess(
+            ros,
+            tmp_path / "recorder.log",
+            "ros",
+            "record",
+            "--out",
+            str(data),
+            "--max-command-age",
+            "0.3",
+            "--fsync-every",
+            "0",
+        )
+        seen = wait_for(
+            lambda: episode_dirs(data) and frames_on_disk(episode_dirs(data)[0]) >= 12, 30, "12 frames on disk"
+        )
         assert seen
         on_disk_before_kill = frames_on_disk(episode_dirs(data)[0])
         recorder.stop(signal.SIGKILL)
@@ -73,8 +84,9 @@ def test_a_recorder_killed_mid_episode_keeps_every_frame_it_wrote(ros, tmp_path)
 
         # The same dataset takes the next session's episode beside the killed one.
         again = CliProcess(ros, tmp_path / "again.log", "ros", "record", "--out", str(data))
-        wait_for(lambda: len(episode_dirs(data)) == 2 and frames_on_disk(episode_dirs(data)[1]) >= 3, 30,
-                 "a second episode")
+        wait_for(
+            lambda: len(episode_dirs(data)) == 2 and frames_on_disk(episode_dirs(data)[1]) >= 3, 30, "a second episode"
+        )
         assert again.stop(signal.SIGTERM) == 0
         assert "recorded 1 episodes" in again.output()
         assert [len(e) >= 3 for e in list_episodes(data)] == [True, True]
@@ -86,11 +98,32 @@ def test_a_recorder_killed_mid_episode_keeps_every_frame_it_wrote(ros, tmp_path)
 def test_episodes_follow_the_start_and_stop_services_and_topic_and_drops_are_reported(ros, tmp_path):
     data = tmp_path / "data"
     # No command for frames 10-19 of every 20 (1 s of 2): the frames deep in that gap must be dropped.
-    publisher = Publisher(ros, tmp_path / "publisher.log", "--rate", str(RATE_HZ), "--color-encoding", "bgr8",
-                          "--depth-encoding", "32FC1", "--command-gap", "10:20:20")
+    publisher = Publisher(
+        ros,
+        tmp_path / "publisher.log",
+        "--rate",
+        str(RATE_HZ),
+        "--color-encoding",
+        "bgr8",
+        "--depth-encoding",
+        "32FC1",
+        "--command-gap",
+        "10:20:20",
+    )
     try:
-        recorder = CliProcess(ros, tmp_path / "recorder.log", "ros", "record", "--out", str(data), "--idle",
-                              "--max-command-age", "0.25", "--environment", "test bench")
+        recorder = CliProcess(
+            ros,
+            tmp_path / "recorder.log",
+            "ros",
+            "record",
+            "--out",
+            str(data),
+            "--idle",
+            "--max-command-age",
+            "0.25",
+            "--environment",
+            "test bench",
+        )
         recorder.wait_for_output("idle: start an episode")
         assert episode_dirs(data) == []
         started = publisher.request("start")
@@ -108,8 +141,11 @@ def test_episodes_follow_the_start_and_stop_services_and_topic_and_drops_are_rep
         assert first.meta.environment == "test bench"
 
         assert publisher.request("topic true") == "sent"
-        wait_for(lambda: len(episode_dirs(data)) == 2 and frames_on_disk(episode_dirs(data)[1]) >= 3, 30,
-                 "frames of a second episode")
+        wait_for(
+            lambda: len(episode_dirs(data)) == 2 and frames_on_disk(episode_dirs(data)[1]) >= 3,
+            30,
+            "frames of a second episode",
+        )
         assert publisher.request("topic false") == "sent"
         recorder.wait_for_output("stopped after", count=2)
         length = len(list_episodes(data)[1])
@@ -123,12 +159,21 @@ def test_episodes_follow_the_start_and_stop_services_and_topic_and_drops_are_rep
 def test_a_topic_with_the_wrong_message_type_is_one_clear_error(ros, tmp_path):
     publisher = Publisher(ros, tmp_path / "publisher.log", "--rate", str(RATE_HZ))
     try:
-        recorder = CliProcess(ros, tmp_path / "recorder.log", "ros", "record", "--out", str(tmp_path / "data"),
-                              "--command-topic", "/camera/color/image_raw")
+        recorder = CliProcess(
+            ros,
+            tmp_path / "recorder.log",
+            "ros",
+            "record",
+            "--out",
+            str(tmp_path / "data"),
+            "--command-topic",
+            "/camera/color/image_raw",
+        )
         assert recorder.proc.wait(30) == 2
         assert recorder.output().strip().splitlines()[-1] == (
             "fusionnav: error: topic /camera/color/image_raw carries sensor_msgs/Image, but the command topic "
-            "takes geometry_msgs/Twist or geometry_msgs/TwistStamped; pass --command-topic to pick another topic")
+            "takes geometry_msgs/Twist or geometry_msgs/TwistStamped; pass --command-topic to pick another topic"
+        )
         recorder.stop()
     finally:
         publisher.close()
@@ -140,5 +185,6 @@ def test_no_reachable_master_is_one_clear_error(tmp_path):
     assert recorder.proc.wait(30) == 2
     assert recorder.output().strip().splitlines() == [
         f"fusionnav: error: no ROS master answers at {env['ROS_MASTER_URI']}; start 'roscore' or set "
-        "ROS_MASTER_URI (and ROS_IP) to the robot's master"]
+        "ROS_MASTER_URI (and ROS_IP) to the robot's master"
+    ]
     recorder.stop()

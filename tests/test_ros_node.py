@@ -45,8 +45,7 @@ def node_run(tiny_config, tmp_path_factory):
 class Listener:
     def __init__(self, env, out: Path):
         self.out = out
-        self.proc = subprocess.Popen([sys.executable, __file__, "listen", str(out)], env=env,
-                                     stderr=subprocess.DEVNULL)
+        self.proc = subprocess.Popen([sys.executable, __file__, "listen", str(out)], env=env, stderr=subprocess.DEVNULL)
         wait_for(lambda: out.exists(), 30, "the listener to start")
 
     def messages(self, kind="twist"):
@@ -59,8 +58,9 @@ class Listener:
 
 def start_node(env, log_path, run, *args):
     log = open(log_path, "wb")
-    return subprocess.Popen([*NODE, str(run), *args], env=env, stdout=log, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL)
+    return subprocess.Popen(
+        [*NODE, str(run), *args], env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+    )
 
 
 def test_node_publishes_the_policys_commands_at_its_rate_and_zero_when_the_camera_stops(ros, node_run, tmp_path):
@@ -69,13 +69,23 @@ def test_node_publishes_the_policys_commands_at_its_rate_and_zero_when_the_camer
     master = xmlrpc.client.ServerProxy(ros["ROS_MASTER_URI"])
     master.setParam("/test", "/fusionnav_node/linear_velocity", 0.15)  # a ROS parameter...
     listener = Listener(ros, tmp_path / "heard.txt")
-    node = start_node(ros, tmp_path / "node.log", node_run, "--rate", "5", "--max-angular-velocity", "10",
-                      "--wheel-velocities-topic", "/wheel_velocities")  # ...and flags
+    node = start_node(
+        ros,
+        tmp_path / "node.log",
+        node_run,
+        "--rate",
+        "5",
+        "--max-angular-velocity",
+        "10",
+        "--wheel-velocities-topic",
+        "/wheel_velocities",
+    )  # ...and flags
     camera = None
     try:
         wait_for(lambda: listener.messages(), 60, "the node's first Twist")
-        camera = Publisher(ros, tmp_path / "camera.log", "--rate", str(FRAMES_PUBLISHED_AT_HZ),
-                           "--command-topic", "/teleop_unused")
+        camera = Publisher(
+            ros, tmp_path / "camera.log", "--rate", str(FRAMES_PUBLISHED_AT_HZ), "--command-topic", "/teleop_unused"
+        )
         wait_for(lambda: sum(m[2] != 0 for m in listener.messages()) >= 12, 60, "12 driving Twists")
         camera.close()
         stopped_at = time.time()
@@ -149,8 +159,14 @@ def test_node_stops_and_exits_when_the_master_goes_away(node_run, tmp_path):
 def test_node_takes_the_name_parameters_and_remappings_that_roslaunch_appends(ros, node_run, tmp_path):
     master = xmlrpc.client.ServerProxy(ros["ROS_MASTER_URI"])
     master.setParam("/test", "/base_brain/rate", 4.0)  # a private parameter under the new name
-    node = start_node(ros, tmp_path / "node.log", node_run, "__name:=base_brain", "/cmd_vel:=/base/cmd_vel",
-                      f"__log:={tmp_path / 'rospy.log'}")
+    node = start_node(
+        ros,
+        tmp_path / "node.log",
+        node_run,
+        "__name:=base_brain",
+        "/cmd_vel:=/base/cmd_vel",
+        f"__log:={tmp_path / 'rospy.log'}",
+    )
 
     def publishers_of(topic):
         _, _, state = master.getSystemState("/test")
@@ -172,22 +188,28 @@ def test_node_on_an_exported_onnx_file_imports_no_torch(ros, node_run, tmp_path)
     onnx_file = export_onnx(node_run, tmp_path / "node.onnx", quantize=False).path
     log_path = tmp_path / "node.log"
     with open(log_path, "wb") as log:  # -X importtime: one stderr line per module the node imports
-        node = subprocess.Popen([CLI[0], "-X", "importtime", *CLI[1:], "ros", "node", str(onnx_file), "--node-name",
-                                 "fusionnav_node_onnx"], env=ros, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL)
+        node = subprocess.Popen(
+            [CLI[0], "-X", "importtime", *CLI[1:], "ros", "node", str(onnx_file), "--node-name", "fusionnav_node_onnx"],
+            env=ros,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+        )
     try:
         wait_for(lambda: " Hz" in log_path.read_text(), 60, "the node's start line (after it loaded the policy)")
     finally:
         assert stop_process(node) == 0
-    imported = [line.split("|")[-1].strip() for line in log_path.read_text().splitlines()
-                if line.startswith("import time:")]
+    imported = [
+        line.split("|")[-1].strip() for line in log_path.read_text().splitlines() if line.startswith("import time:")
+    ]
     assert "fusionnav.policy.onnx_policy" in imported and "onnxruntime" in imported
     assert [name for name in imported if name.split(".")[0] == "torch"] == []
 
 
 def test_ros_remapping_arguments_are_refused_by_commands_that_are_not_ros_nodes(tmp_path):
-    result = subprocess.run([*CLI, "data", "info", str(tmp_path), "__name:=x"], capture_output=True, text=True,
-                            timeout=60)
+    result = subprocess.run(
+        [*CLI, "data", "info", str(tmp_path), "__name:=x"], capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 2 and "only apply to 'fusionnav ros node'" in result.stderr
 
 
@@ -195,8 +217,9 @@ def test_flags_win_over_ros_parameters_which_win_over_defaults():
     from fusionnav.ros.node import NodeSettings
 
     params = {"~rate": 10, "~linear_velocity": 0.2, "~color_topic": "/cam/rgb"}
-    settings = NodeSettings.resolve({"rate": 2.0, "linear_velocity": None},
-                                    lambda name, default: params.get(name, default))
+    settings = NodeSettings.resolve(
+        {"rate": 2.0, "linear_velocity": None}, lambda name, default: params.get(name, default)
+    )
     assert settings.rate == 2.0 and settings.linear_velocity == 0.2 and settings.color_topic == "/cam/rgb"
     assert settings.frame_timeout == 0.5 and isinstance(settings.rate, float)
 
@@ -219,10 +242,18 @@ def _listen(out: str) -> None:
         with lock:
             handle.write(line + "\n")
 
-    rospy.Subscriber("/cmd_vel", geometry_msgs.Twist,
-                     lambda m: write(f"twist {time.time():.6f} {m.angular.z!r} {m.linear.x!r}"), tcp_nodelay=True)
-    rospy.Subscriber("/wheel_velocities", std_msgs.Float32MultiArray,
-                     lambda m: write(f"wheels {m.data[0]!r} {m.data[1]!r}"), tcp_nodelay=True)
+    rospy.Subscriber(
+        "/cmd_vel",
+        geometry_msgs.Twist,
+        lambda m: write(f"twist {time.time():.6f} {m.angular.z!r} {m.linear.x!r}"),
+        tcp_nodelay=True,
+    )
+    rospy.Subscriber(
+        "/wheel_velocities",
+        std_msgs.Float32MultiArray,
+        lambda m: write(f"wheels {m.data[0]!r} {m.data[1]!r}"),
+        tcp_nodelay=True,
+    )
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     stop.wait()

@@ -73,9 +73,11 @@ def test_nothing_pairs_beyond_the_slop_or_with_an_empty_side():
 def test_counts_describe_what_was_dropped_and_why():
     counts = FrameCounts(color=12, depth=10, commands=9, pairs=10, written=6, stale_command=3, unreadable=1)
     assert counts.dropped == 4
-    assert counts.describe(0.5) == ("6 frames written from 10 color+depth pairs; dropped 4 "
-                                    "(3 without a command in the last 0.5 s, 1 unreadable); "
-                                    "2 color and 0 depth images had no partner")
+    assert counts.describe(0.5) == (
+        "6 frames written from 10 color+depth pairs; dropped 4 "
+        "(3 without a command in the last 0.5 s, 1 unreadable); "
+        "2 color and 0 depth images had no partner"
+    )
     assert FrameCounts(color=2, depth=2, pairs=2, written=2).describe(0.5).endswith("; none dropped")
 
 
@@ -88,6 +90,9 @@ def test_camera_info_topic_defaults_beside_the_color_topic():
 
 def test_topic_type_check_names_the_topic_the_types_and_the_option():
     assert check_topic_type("color", "/c", "sensor_msgs/msg/CompressedImage") == "sensor_msgs/CompressedImage"
-    with pytest.raises(UserError, match=r"topic /cmd_vel carries sensor_msgs/Image, but the command topic takes "
-                                        r"geometry_msgs/Twist or geometry_msgs/TwistStamped; pass --command-topic"):
+    with pytest.raises(
+        UserError,
+        match=r"topic /cmd_vel carries sensor_msgs/Image, but the command topic takes "
+        r"geometry_msgs/Twist or geometry_msgs/TwistStamped; pass --command-topic",
+    ):
         check_topic_type("command", "/cmd_vel", "sensor_msgs/msg/Image")

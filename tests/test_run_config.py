@@ -26,8 +26,9 @@ def test_an_old_runs_config_reads_with_its_input_size_in_one_place(tmp_path):
     # everything else of the old file is kept, in the same order
     expected = {k: v for k, v in raw.items()}
     expected["model"] = {k: v for k, v in raw["model"].items() if k != "input_hw"}
-    expected["training"] = {k: v for k, v in raw["training"].items()
-                            if k not in ("input_hw", "max_depth_m", "depth_encoding")}
+    expected["training"] = {
+        k: v for k, v in raw["training"].items() if k not in ("input_hw", "max_depth_m", "depth_encoding")
+    }
     assert list(written) == list(expected) and written == expected
 
 

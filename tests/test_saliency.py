@@ -14,8 +14,9 @@ from fusionnav.train.trainer import train_model
 
 @pytest.fixture(scope="module")
 def gated_run(tiny_config, toy_data, tmp_path_factory):
-    return train_model(tiny_config(toy_data, tmp_path_factory.mktemp("saliency") / "gated", model="netgated",
-                                         max_epochs=2))
+    return train_model(
+        tiny_config(toy_data, tmp_path_factory.mktemp("saliency") / "gated", model="netgated", max_epochs=2)
+    )
 
 
 def test_saliency_writes_the_figure_and_each_frames_color_share(gated_run, tmp_path, capsys):

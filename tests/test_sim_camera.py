@@ -11,8 +11,14 @@ from fusionnav.sim.scene import SceneRenderer
 from fusionnav.sim.world_params import START_OFFSET_M, world_params
 from fusionnav.sim.worlds import generate_world
 
-EMPTY_CORRIDOR = {"length_m": "6", "width_m": "1.6", "turns": "0", "obstacle_density_per_m": "0",
-                  "start_heading_jitter_deg": "0", "start_lateral_jitter_m": "0"}
+EMPTY_CORRIDOR = {
+    "length_m": "6",
+    "width_m": "1.6",
+    "turns": "0",
+    "obstacle_density_per_m": "0",
+    "start_heading_jitter_deg": "0",
+    "start_lateral_jitter_m": "0",
+}
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +36,7 @@ def test_rendered_depth_of_the_end_wall_is_its_true_distance(level_view):
     # The wall at the corridor's end is perpendicular to the optical axis: every pixel on it has the
     # same z-depth, the distance from the lens to the wall.
     true_distance = world.length_m - START_OFFSET_M - camera.forward_m
-    centre = depth[camera.height // 2 - 2:camera.height // 2 + 2, camera.width // 2 - 2:camera.width // 2 + 2]
+    centre = depth[camera.height // 2 - 2 : camera.height // 2 + 2, camera.width // 2 - 2 : camera.width // 2 + 2]
     assert np.allclose(centre, true_distance, atol=0.005)
 
 

@@ -28,23 +28,47 @@ def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
     assert json.loads((out / "trials.json").read_text())["successes"] == 2
     assert {p.name for p in out.iterdir()} == {"trials.json", "trials.csv", "paths.png"}
     out_two = tmp_path / "nav-two-workers"
-    assert main(["navigate", "--demonstrator", "--trials", "2", "--workers", "2", "--out", str(out_two), "--no-progress",
-                 *SMALL]) == 0
+    assert (
+        main(
+            [
+                "navigate",
+                "--demonstrator",
+                "--trials",
+                "2",
+                "--workers",
+                "2",
+                "--out",
+                str(out_two),
+                "--no-progress",
+                *SMALL,
+            ]
+        )
+        == 0
+    )
     assert "2/2 succeeded" in capsys.readouterr().out
     assert (out_two / "trials.csv").read_text() == (out / "trials.csv").read_text()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["sim", "record", "--family", "garage", "--episodes", "1", "--out", "{tmp}/d"], "unknown world family 'garage'"),
-    (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--world-param", "width_m=0.3"], "width_m 0.3"),
-    (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--world-param", "height=3"], "unknown world parameter"),
-    (["sim", "show", "--out", "{tmp}/w.jpg"], "must name a .png"),
-    (["navigate", "{tmp}/no-such-run", "--trials", "1"], "does not exist"),
-    (["navigate", "--trials", "1", "--out", "{tmp}/n"], "either a RUN directory or --demonstrator"),
-    (["navigate", "--demonstrator", "--trials", "1", "--out", "{tmp}/n", "--seed-start", "3"], "1,000,000"),
-    (["navigate", "--demonstrator", "--out", "{tmp}/n", "--modality", "sonar"], "unknown modality 'sonar'"),
-    (["navigate", "--demonstrator", "--out", "{tmp}/n", "--workers", "0"], "--workers must be >= 1"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (
+            ["sim", "record", "--family", "garage", "--episodes", "1", "--out", "{tmp}/d"],
+            "unknown world family 'garage'",
+        ),
+        (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--world-param", "width_m=0.3"], "width_m 0.3"),
+        (
+            ["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--world-param", "height=3"],
+            "unknown world parameter",
+        ),
+        (["sim", "show", "--out", "{tmp}/w.jpg"], "must name a .png"),
+        (["navigate", "{tmp}/no-such-run", "--trials", "1"], "does not exist"),
+        (["navigate", "--trials", "1", "--out", "{tmp}/n"], "either a RUN directory or --demonstrator"),
+        (["navigate", "--demonstrator", "--trials", "1", "--out", "{tmp}/n", "--seed-start", "3"], "1,000,000"),
+        (["navigate", "--demonstrator", "--out", "{tmp}/n", "--modality", "sonar"], "unknown modality 'sonar'"),
+        (["navigate", "--demonstrator", "--out", "{tmp}/n", "--workers", "0"], "--workers must be >= 1"),
+    ],
+)
 def test_bad_input_gets_one_clear_line_and_exit_code_2(argv, message, tmp_path, capsys):
     assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
     err = capsys.readouterr().err.strip()
@@ -52,8 +76,9 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(argv, message, tmp_path, 
     assert not (tmp_path / "d").exists() and not (tmp_path / "n").exists()
 
 
-@pytest.mark.parametrize("argv", [["sim", "--help"], ["sim", "record", "--help"], ["sim", "show", "--help"],
-                                  ["navigate", "--help"]])
+@pytest.mark.parametrize(
+    "argv", [["sim", "--help"], ["sim", "record", "--help"], ["sim", "show", "--help"], ["navigate", "--help"]]
+)
 def test_help_explains_families_seeds_and_gives_an_example(argv, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(argv)

@@ -22,8 +22,17 @@ def always_left(color, depth, depth_scale_m=0.001):  # a 0.5 m circle: into the 
 
 
 def test_a_bad_policy_crashes_and_every_state_it_reached_is_labelled_by_the_demonstrator(tmp_path):
-    [episode] = aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, beta=0.0, world=SHORT,
-                          camera=TINY_CAMERA, progress=False)
+    [episode] = aggregate(
+        always_left,
+        tmp_path / "d",
+        "known",
+        1,
+        seed_start=500_010,
+        beta=0.0,
+        world=SHORT,
+        camera=TINY_CAMERA,
+        progress=False,
+    )
     assert episode.outcome == "collision" and episode.frames > 0 and episode.policy_steps == episode.frames
     recorded = Episode(tmp_path / "d" / "episodes" / "dagger-known-s500010")
     labels = np.round(recorded.angular_velocity_radps, 6)
@@ -35,8 +44,17 @@ def test_a_bad_policy_crashes_and_every_state_it_reached_is_labelled_by_the_demo
 
 
 def test_with_beta_1_the_demonstrator_drives_its_own_labels_to_the_goal(tmp_path):
-    [episode] = aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, beta=1.0, world=SHORT,
-                          camera=TINY_CAMERA, progress=False)
+    [episode] = aggregate(
+        always_left,
+        tmp_path / "d",
+        "known",
+        1,
+        seed_start=500_010,
+        beta=1.0,
+        world=SHORT,
+        camera=TINY_CAMERA,
+        progress=False,
+    )
     assert episode.outcome == "goal" and episode.policy_steps == 0
     labels = Episode(tmp_path / "d" / "episodes" / "dagger-known-s500010").angular_velocity_radps
     assert episode.mean_disagreement_radps == pytest.approx(np.mean(np.abs(0.2 - labels)), abs=1e-6)
@@ -56,8 +74,29 @@ def test_rerunning_keeps_finished_episodes_and_a_new_policy_needs_new_seeds(tmp_
 def test_sim_dagger_adds_trainable_episodes_with_a_trained_net(tiny_run, tmp_path, capsys):
     run = tiny_run
     data = tmp_path / "aggregated"
-    assert main(["sim", "dagger", str(run), "--family", "known", "--episodes", "1", "--out", str(data),
-                 "--width", "48", "--height", "27", "--world-param", "length_m=4.5", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "dagger",
+                str(run),
+                "--family",
+                "known",
+                "--episodes",
+                "1",
+                "--out",
+                str(data),
+                "--width",
+                "48",
+                "--height",
+                "27",
+                "--world-param",
+                "length_m=4.5",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert "1 new episodes" in capsys.readouterr().out
     [episode] = list_episodes(data)
     assert episode.name == "dagger-known-s500000" and len(episode) > 0

@@ -65,8 +65,16 @@ def test_commands_come_from_a_few_discrete_rates_and_react_one_step_late():
 @pytest.mark.parametrize("steering", ["route", "free_space", "progress"])
 @pytest.mark.parametrize("side, expected_sign", [(+1, -1), (-1, +1)])
 def test_demonstrator_turns_toward_the_free_side_of_an_obstacle_ahead(side, expected_sign, steering):
-    params = world_params("known", {"turns": "0", "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0",
-                                    "start_lateral_jitter_m": "0", "width_m": "1.6"})
+    params = world_params(
+        "known",
+        {
+            "turns": "0",
+            "obstacle_density_per_m": "0",
+            "start_heading_jitter_deg": "0",
+            "start_lateral_jitter_m": "0",
+            "width_m": "1.6",
+        },
+    )
     empty = generate_world("known", 0, params)
     x, y, _ = empty.start
     box = Box(x + 1.5, y + side * 0.4, 0.25, 0.4)  # covers the left (+1) or right (-1) half, 1.5 m ahead
@@ -81,8 +89,17 @@ def test_demonstrator_turns_toward_the_free_side_of_an_obstacle_ahead(side, expe
 
 
 def test_view_rays_stop_where_the_disc_would_touch_the_wall_ahead():
-    params = world_params("known", {"turns": "0", "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0",
-                                    "start_lateral_jitter_m": "0", "width_m": "1.6", "length_m": "6"})
+    params = world_params(
+        "known",
+        {
+            "turns": "0",
+            "obstacle_density_per_m": "0",
+            "start_heading_jitter_deg": "0",
+            "start_lateral_jitter_m": "0",
+            "width_m": "1.6",
+            "length_m": "6",
+        },
+    )
     world = generate_world("known", 0, params)
     view = DemonstratorParams(view_range_m=8.0, view_margin_m=0.0)
     bearings, free = Demonstrator(world, view, ROBOT).free_distances(world.start)

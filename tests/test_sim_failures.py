@@ -101,7 +101,7 @@ def test_a_timeout_circling_near_the_start_is_stuck_and_one_still_getting_furthe
     creeping = np.stack([x0 + 0.01 * np.arange(steps + 1), np.full(steps + 1, y0)], axis=1)  # 1.5 m per 30 s
     assert classify_failure(straight, "timeout", creeping, 80.0, 0) == "timeout"
     window = int(STUCK_WINDOW_S * 5)
-    late = np.concatenate([creeping[:steps - window], circling[:window + 1] - circling[0] + creeping[steps - window]])
+    late = np.concatenate([creeping[: steps - window], circling[: window + 1] - circling[0] + creeping[steps - window]])
     assert classify_failure(straight, "timeout", late, 80.0, 0) == "stuck"  # got far, then nowhere for 30 s
 
 
@@ -147,8 +147,16 @@ def _frames(path):
 
 
 def test_trials_carry_their_failure_classes_and_videos_replay_the_failed_ones(tmp_path):
-    summary = run_trials(SeedSteering(), "known", 2, world=STRAIGHT_NARROW, camera=TINY_CAMERA, time_limit_factor=0.05,
-                         out_dir=tmp_path, progress=False)
+    summary = run_trials(
+        SeedSteering(),
+        "known",
+        2,
+        world=STRAIGHT_NARROW,
+        camera=TINY_CAMERA,
+        time_limit_factor=0.05,
+        out_dir=tmp_path,
+        progress=False,
+    )
     assert [(r.outcome, r.failure) for r in summary.results] == [("collision", "wall_straight"), ("timeout", "stuck")]
     saved = json.loads((tmp_path / "trials.json").read_text())
     assert saved["failures"] == {kind: int(kind in ("wall_straight", "stuck")) for kind in FAILURE_CLASSES}
@@ -161,8 +169,10 @@ def test_trials_carry_their_failure_classes_and_videos_replay_the_failed_ones(tm
     settings = dict(world=STRAIGHT_NARROW, camera=TINY_CAMERA, time_limit_factor=0.05, progress=False)
     first = write_failure_videos(SeedSteering(), summary, tmp_path / "videos", 1, **settings)
     stuck = write_failure_videos(SeedSteering(), summary, tmp_path / "videos", 5, failure="stuck", **settings)
-    assert [(v.seed, v.failure, v.reproduced) for v in first + stuck] == [(TRIAL_SEED_START, "wall_straight", True),
-                                                                         (TRIAL_SEED_START + 1, "stuck", True)]
+    assert [(v.seed, v.failure, v.reproduced) for v in first + stuck] == [
+        (TRIAL_SEED_START, "wall_straight", True),
+        (TRIAL_SEED_START + 1, "stuck", True),
+    ]
     for video, result in zip(first + stuck, summary.results):
         assert video.path == tmp_path / "videos" / f"seed-{result.seed}-{result.failure}.mp4"
         meta, frames = _frames(video.path)
@@ -181,15 +191,31 @@ def test_a_replay_that_does_not_end_as_its_trial_did_is_flagged(tmp_path):
     summary = run_trials(ChangesItsMind(), "known", 1, world=STRAIGHT_NARROW, camera=TINY_CAMERA, progress=False)
     policy = ChangesItsMind()
     policy.trials = 1
-    (video,) = write_failure_videos(policy, summary, tmp_path, 1, world=STRAIGHT_NARROW, camera=TINY_CAMERA,
-                                    progress=False)
+    (video,) = write_failure_videos(
+        policy, summary, tmp_path, 1, world=STRAIGHT_NARROW, camera=TINY_CAMERA, progress=False
+    )
     assert summary.results[0].failure == "wall_straight" and not video.reproduced and video.path.is_file()
 
 
 def test_navigate_prints_the_failure_classes_and_films_k_failures(tmp_path, capsys):
     out = tmp_path / "out"
-    args = ["navigate", "--demonstrator", "--trials", "2", "--out", str(out), "--width", "64", "--height", "36",
-            "--world-param", "length_m=4", "--time-limit-factor", "0.1", "--no-progress"]  # too little time to finish
+    args = [
+        "navigate",
+        "--demonstrator",
+        "--trials",
+        "2",
+        "--out",
+        str(out),
+        "--width",
+        "64",
+        "--height",
+        "36",
+        "--world-param",
+        "length_m=4",
+        "--time-limit-factor",
+        "0.1",
+        "--no-progress",
+    ]  # too little time to finish
     assert main([*args, "--video", "1"]) == 0
     printed = capsys.readouterr().out
     assert "failures: 2 timeout" in printed and f"wrote 1 video of 2 failed trials into {out / 'videos'}" in printed
@@ -200,11 +226,14 @@ def test_navigate_prints_the_failure_classes_and_films_k_failures(tmp_path, caps
     assert "no walker failed trials to film" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("options, message", [
-    (["--video", "-1"], "--video must be >= 0"),
-    (["--video", "2", "--failure-filter", "crash"], "unknown failure class 'crash'"),
-    (["--failure-filter", "obstacle"], "--failure-filter picks which failed trials --video films"),
-])
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        (["--video", "-1"], "--video must be >= 0"),
+        (["--video", "2", "--failure-filter", "crash"], "unknown failure class 'crash'"),
+        (["--failure-filter", "obstacle"], "--failure-filter picks which failed trials --video films"),
+    ],
+)
 def test_navigate_refuses_bad_video_options_in_one_line(options, message, tmp_path, capsys):
     assert main(["navigate", "--demonstrator", "--out", str(tmp_path), *options]) == 2
     err = capsys.readouterr().err

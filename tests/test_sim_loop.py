@@ -36,8 +36,10 @@ def image_steering(color, depth, depth_scale_m=0.001):
     d = depth.astype(np.float64) * depth_scale_m
     c = color.astype(np.float64).mean(axis=2)
     half = d.shape[1] // 2
-    return float(1.6 * np.tanh(d[:, :half].mean() - d[:, half:].mean())
-                 + 0.4 * np.tanh((c[:, :half].mean() - c[:, half:].mean()) / 40))
+    return float(
+        1.6 * np.tanh(d[:, :half].mean() - d[:, half:].mean())
+        + 0.4 * np.tanh((c[:, :half].mean() - c[:, half:].mean()) / 40)
+    )
 
 
 def bold_steering(color, depth, depth_scale_m=0.001):  # beyond the robot's angular bound much of the time
@@ -57,8 +59,9 @@ def test_trials_through_the_control_loop_equal_those_of_the_loop_it_replaced(fam
     for policy, modality in runs:
         name = getattr(policy, "__name__", None) or policy.name
         expected = GOLDEN["trials"][f"{name}/{family}/{modality}"]
-        summary = run_trials(policy, family, len(expected), modality=modality, world=SHORT, camera=TINY_CAMERA,
-                             progress=False)
+        summary = run_trials(
+            policy, family, len(expected), modality=modality, world=SHORT, camera=TINY_CAMERA, progress=False
+        )
         got = [asdict(r) for r in summary.results]
         assert [r["stopped_ticks"] for r in got] == [0] * len(expected)
         assert [{k: r[k] for k in expected[0]} for r in got] == expected, f"{name} {family} {modality}"
@@ -67,10 +70,18 @@ def test_trials_through_the_control_loop_equal_those_of_the_loop_it_replaced(fam
 
 @pytest.mark.parametrize("family", FAMILIES)
 def test_recorded_and_aggregated_episodes_are_byte_identical_to_the_loop_it_replaced(family, tmp_path):
-    record_dataset(tmp_path / "rec", family, episodes=1, seed_start=10, world=SHORT, camera=TINY_CAMERA,
-                   progress=False)
-    aggregate(image_steering, tmp_path / "dag", family, 1, seed_start=500_010, beta=0.3, world=SHORT,
-              camera=TINY_CAMERA, progress=False)
+    record_dataset(tmp_path / "rec", family, episodes=1, seed_start=10, world=SHORT, camera=TINY_CAMERA, progress=False)
+    aggregate(
+        image_steering,
+        tmp_path / "dag",
+        family,
+        1,
+        seed_start=500_010,
+        beta=0.3,
+        world=SHORT,
+        camera=TINY_CAMERA,
+        progress=False,
+    )
     recorded = tmp_path / "rec" / "episodes" / f"{family}-s000010"
     aggregated = tmp_path / "dag" / "episodes" / f"dagger-{family}-s500010"
     assert "view_rays.f32" in digest(recorded)
@@ -84,8 +95,9 @@ def old_loop_trial(policy, family, seed, params, camera, sensor, robot, modality
 
     world = generate_world(family, seed, params, robot.radius_m)
     sim = SimulatedRobot(world, robot, time_limit_s(world, robot, 1.5))
-    sensor_model = SensorModel(sensor, camera.width, camera.height,
-                               np.random.default_rng([seed, FAMILIES.index(family), 1]))
+    sensor_model = SensorModel(
+        sensor, camera.width, camera.height, np.random.default_rng([seed, FAMILIES.index(family), 1])
+    )
     blank_color = np.zeros((camera.height, camera.width, 3), dtype=np.uint8)
     blank_depth = np.zeros((camera.height, camera.width), dtype=np.uint16)
     commands = []
@@ -97,8 +109,13 @@ def old_loop_trial(policy, family, seed, params, camera, sensor, robot, modality
             command = float(policy(color, depth, depth_scale_m=DEPTH_SCALE_M))
             commands.append(command)
             sim.step(command)
-    return (sim.status, round(sim.time_s, 3), np.round(sim.path_array(), 4).tolist(), sim.clipped_commands,
-            round(float(np.mean(np.abs(commands))), 5))
+    return (
+        sim.status,
+        round(sim.time_s, 3),
+        np.round(sim.path_array(), 4).tolist(),
+        sim.clipped_commands,
+        round(float(np.mean(np.abs(commands))), 5),
+    )
 
 
 @pytest.mark.parametrize("modality", ["fused", "depth"])
@@ -107,13 +124,18 @@ def test_a_trained_net_drives_every_trial_as_the_old_loop_did(tiny_run, modality
 
     set_torch_threads(1)
     policy = load_policy(tiny_run, modality=modality)
-    params, camera, sensor, robot, _ = trial_settings("known", 2, TRIAL_SEED_START, modality, SHORT, TINY_CAMERA,
-                                                      None, None, 1.5)
+    params, camera, sensor, robot, _ = trial_settings(
+        "known", 2, TRIAL_SEED_START, modality, SHORT, TINY_CAMERA, None, None, 1.5
+    )
     for seed in (TRIAL_SEED_START, TRIAL_SEED_START + 1):
         _, result = drive_trial(policy, "known", seed, params, camera, sensor, robot, modality)
-        assert (result.outcome, result.time_s, result.path, result.clipped_commands,
-                result.mean_abs_angular_velocity_radps) == old_loop_trial(policy, "known", seed, params, camera,
-                                                                          sensor, robot, modality)
+        assert (
+            result.outcome,
+            result.time_s,
+            result.path,
+            result.clipped_commands,
+            result.mean_abs_angular_velocity_radps,
+        ) == old_loop_trial(policy, "known", seed, params, camera, sensor, robot, modality)
         assert result.stopped_ticks == 0 and result.nonfinite_commands == 0
 
 
@@ -123,8 +145,15 @@ def test_a_non_finite_output_stops_the_simulated_base_and_the_trial_records_it()
     def fails_after_two_seconds(color, depth, depth_scale_m=0.001):
         return next(outputs, 0.0)
 
-    summary = run_trials(fails_after_two_seconds, "known", 1, world={**SHORT, "obstacle_density_per_m": "0"},
-                         camera=TINY_CAMERA, sensor=SensorParams.ideal(), progress=False)
+    summary = run_trials(
+        fails_after_two_seconds,
+        "known",
+        1,
+        world={**SHORT, "obstacle_density_per_m": "0"},
+        camera=TINY_CAMERA,
+        sensor=SensorParams.ideal(),
+        progress=False,
+    )
     result = summary.results[0]
     assert result.nonfinite_commands == 5 and result.stopped_ticks == 5 and result.faults == {BAD_OUTPUT: 5}
     path = np.array(result.path)
@@ -133,8 +162,9 @@ def test_a_non_finite_output_stops_the_simulated_base_and_the_trial_records_it()
 
 
 def test_a_policy_that_only_outputs_nan_never_moves_and_fails_as_nonfinite_command():
-    summary = run_trials(lambda c, d, depth_scale_m=0.001: math.nan, "known", 1, world=SHORT, camera=TINY_CAMERA,
-                         progress=False)
+    summary = run_trials(
+        lambda c, d, depth_scale_m=0.001: math.nan, "known", 1, world=SHORT, camera=TINY_CAMERA, progress=False
+    )
     result = summary.results[0]
     assert result.outcome == TIMEOUT and result.failure == "nonfinite_command"
     assert result.nonfinite_commands == result.stopped_ticks == len(result.path) - 1

@@ -72,14 +72,23 @@ def test_rerunning_keeps_finished_episodes_and_rerecords_a_cut_short_one(recorde
 def test_adding_episodes_with_other_settings_is_refused(recorded):
     root, _ = recorded
     with pytest.raises(UserError, match="other settings"):
-        record_dataset(root, "known", episodes=1, seed_start=10, world={"length_m": "5"}, camera=TINY_CAMERA,
-                       progress=False)
+        record_dataset(
+            root, "known", episodes=1, seed_start=10, world={"length_m": "5"}, camera=TINY_CAMERA, progress=False
+        )
 
 
 def test_two_workers_record_the_same_episodes_as_one(recorded, tmp_path):
     root, _ = recorded
-    record_dataset(tmp_path / "parallel", "known", episodes=2, seed_start=10, workers=2, world=SHORT,
-                   camera=TINY_CAMERA, progress=False)
+    record_dataset(
+        tmp_path / "parallel",
+        "known",
+        episodes=2,
+        seed_start=10,
+        workers=2,
+        world=SHORT,
+        camera=TINY_CAMERA,
+        progress=False,
+    )
     for name in ("known-s000010", "known-s000011"):
         one, two = Episode(root / "episodes" / name), Episode(tmp_path / "parallel" / "episodes" / name)
         assert np.array_equal(one.angular_velocity_radps, two.angular_velocity_radps)
@@ -99,7 +108,10 @@ def test_a_worker_records_seeds_until_none_are_left_and_reports_its_error(record
     _worker(root, [10, 11], settings, next_index, results)  # both already complete: kept
     reports = [results.get(timeout=5) for _ in range(3)]
     assert [(kind, value["outcome"] if value else None) for kind, value in reports] == [
-        ("episode", "kept"), ("episode", "kept"), ("done", None)]
+        ("episode", "kept"),
+        ("episode", "kept"),
+        ("done", None),
+    ]
     assert next_index.value == 2
 
     other = RecordSettings("known", world_params("known", {"length_m": "5"}), TINY_CAMERA)
@@ -111,8 +123,16 @@ def test_a_worker_records_seeds_until_none_are_left_and_reports_its_error(record
 def test_a_parallel_run_stops_with_the_error_of_whichever_process_met_it(tmp_path):
     record_dataset(tmp_path / "d", "known", episodes=1, seed_start=11, world=SHORT, camera=TINY_CAMERA, progress=False)
     with pytest.raises(UserError, match="other settings"):  # seed 11 exists with other settings
-        record_dataset(tmp_path / "d", "known", episodes=3, seed_start=10, workers=2, world={"length_m": "5"},
-                       camera=TINY_CAMERA, progress=False)
+        record_dataset(
+            tmp_path / "d",
+            "known",
+            episodes=3,
+            seed_start=10,
+            workers=2,
+            world={"length_m": "5"},
+            camera=TINY_CAMERA,
+            progress=False,
+        )
 
 
 def test_recording_seeds_stay_below_the_trial_seeds(tmp_path):
@@ -124,8 +144,15 @@ def test_recording_seeds_stay_below_the_trial_seeds(tmp_path):
 
 
 def test_an_unknown_family_dataset_records_lab_lanes(tmp_path):
-    summary = record_dataset(tmp_path / "lab", "unknown", episodes=1, seed_start=3, world={"length_m": "5"},
-                             camera=TINY_CAMERA, progress=False)
+    summary = record_dataset(
+        tmp_path / "lab",
+        "unknown",
+        episodes=1,
+        seed_start=3,
+        world={"length_m": "5"},
+        camera=TINY_CAMERA,
+        progress=False,
+    )
     meta = json.loads((tmp_path / "lab" / "episodes" / "unknown-s000003" / "meta.json").read_text())
     assert meta["family"] == "unknown" and meta["extra"]["world"]["family"] == "unknown"
     assert summary.outcomes == {"goal": 1}

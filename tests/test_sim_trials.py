@@ -24,8 +24,9 @@ def always_left(color, depth, depth_scale_m=0.001):
 
 @pytest.mark.parametrize("family", ["known", "unknown"])
 def test_the_demonstrator_as_oracle_policy_succeeds_in_every_trial(family, tmp_path):
-    summary = run_trials(DemonstratorPolicy(), family, 3, world=SHORT, camera=TINY_CAMERA, out_dir=tmp_path,
-                         progress=False)
+    summary = run_trials(
+        DemonstratorPolicy(), family, 3, world=SHORT, camera=TINY_CAMERA, out_dir=tmp_path, progress=False
+    )
     assert summary.successes == 3 and summary.success_rate == 1.0
     assert all(r.outcome == "goal" and r.time_s < r.time_limit_s for r in summary.results)
 
@@ -41,8 +42,9 @@ def test_a_policy_that_always_turns_left_never_succeeds(family):
 
 
 def test_results_hold_success_rate_with_wilson_interval_per_trial_rows_and_path_plots(tmp_path):
-    summary = run_trials(DemonstratorPolicy(), "known", 2, world=SHORT, camera=TINY_CAMERA, out_dir=tmp_path,
-                         progress=False)
+    summary = run_trials(
+        DemonstratorPolicy(), "known", 2, world=SHORT, camera=TINY_CAMERA, out_dir=tmp_path, progress=False
+    )
     saved = json.loads((tmp_path / "trials.json").read_text())
     assert saved["trials"] == 2 and saved["success_rate"] == 1.0
     assert saved["ci95"] == pytest.approx(list(wilson_interval(2, 2)))
@@ -79,10 +81,15 @@ def test_modality_zeroes_the_other_input_at_run_time(modality, zeroed):
 
 
 def test_non_finite_commands_are_counted_and_stop_the_base_as_on_the_robot():
-    summary = run_trials(lambda c, d, depth_scale_m=0.001: float("nan"), "known", 1,
-                         world={**SHORT, "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0"},
-                         camera=TINY_CAMERA,
-                         sensor=SensorParams.ideal(), progress=False)
+    summary = run_trials(
+        lambda c, d, depth_scale_m=0.001: float("nan"),
+        "known",
+        1,
+        world={**SHORT, "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0"},
+        camera=TINY_CAMERA,
+        sensor=SensorParams.ideal(),
+        progress=False,
+    )
     result = summary.results[0]
     assert result.nonfinite_commands == result.stopped_ticks == len(result.path) - 1
     assert result.faults == {"bad_output": result.stopped_ticks} and result.failure == "nonfinite_command"
@@ -118,21 +125,47 @@ def test_a_short_trained_net_drives_through_the_harness(tmp_path, one_torch_thre
 
     camera, world = CameraParams(width=80, height=45), {"length_m": "4"}
     record_dataset(tmp_path / "data", "known", episodes=3, world=world, camera=camera, progress=False)
-    run = trainer.train_model(trainer.TrainConfig(
-        model="netemb", data_dir=str(tmp_path / "data"), out_dir=str(tmp_path / "run"), input_hw=(45, 80),
-        model_overrides={"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [32, 16]},
-        lr=1e-3, batch_size=32, max_epochs=1, num_workers=0, progress=False))
+    run = trainer.train_model(
+        trainer.TrainConfig(
+            model="netemb",
+            data_dir=str(tmp_path / "data"),
+            out_dir=str(tmp_path / "run"),
+            input_hw=(45, 80),
+            model_overrides={"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [32, 16]},
+            lr=1e-3,
+            batch_size=32,
+            max_epochs=1,
+            num_workers=0,
+            progress=False,
+        )
+    )
     for modality in ("fused", "depth"):
         policy = load_policy(run, modality=modality)
-        summary = run_trials(policy, "known", 1, modality=modality, world=world, camera=camera,
-                             out_dir=tmp_path / modality, progress=False)
+        summary = run_trials(
+            policy,
+            "known",
+            1,
+            modality=modality,
+            world=world,
+            camera=camera,
+            out_dir=tmp_path / modality,
+            progress=False,
+        )
         result = summary.results[0]
         assert result.outcome in {"goal", "collision", "timeout"} and result.nonfinite_commands == 0
         assert len(result.path) > 5 and result.mean_abs_angular_velocity_radps < 1.0
         assert (tmp_path / modality / "paths.png").is_file()
     one_process = run_trials(load_policy(run), "known", 3, world=world, camera=camera, progress=False)
-    two_processes = run_trials_in_processes(functools.partial(load_policy, run), 2, "known", 3, world=world,
-                                            camera=camera, out_dir=tmp_path / "two", progress=False)
+    two_processes = run_trials_in_processes(
+        functools.partial(load_policy, run),
+        2,
+        "known",
+        3,
+        world=world,
+        camera=camera,
+        out_dir=tmp_path / "two",
+        progress=False,
+    )
     assert [r.seed for r in two_processes.results] == [TRIAL_SEED_START + i for i in range(3)]
     assert [(r.outcome, r.path) for r in two_processes.results] == [(r.outcome, r.path) for r in one_process.results]
     assert two_processes.policy == "netemb" and (tmp_path / "two" / "paths.png").is_file()

@@ -46,8 +46,10 @@ def test_every_generated_world_has_a_route_that_keeps_the_disc_off_everything(fa
         clearance = world.planning_shapes.distance(plan.route)
         assert clearance.min() > ROBOT_RADIUS, f"seed {seed}"
         (gx0, gy0), (gx1, gy1) = world.goal
-        assert any(segments_cross(p, q, (gx0, gy0), (gx1, gy1)) for p, q in zip(plan.route[:-1], plan.route[1:])) \
+        assert (
+            any(segments_cross(p, q, (gx0, gy0), (gx1, gy1)) for p, q in zip(plan.route[:-1], plan.route[1:]))
             or np.dot(plan.route[-1] - np.mean(world.goal, axis=0), world.goal_direction) >= 0
+        )
 
 
 def _with_box(world, box: Box):
@@ -60,8 +62,16 @@ def _blocked(world):
     mid = len(world.centerline) // 2
     a, b = world.centerline[mid - 1], world.centerline[mid]
     centre, direction = (a + b) / 2, (b - a) / np.linalg.norm(b - a)
-    return _with_box(world, Box(float(centre[0]), float(centre[1]), 0.2, world.width_m / 2 + 0.1,
-                                float(np.arctan2(direction[1], direction[0]))))
+    return _with_box(
+        world,
+        Box(
+            float(centre[0]),
+            float(centre[1]),
+            0.2,
+            world.width_m / 2 + 0.1,
+            float(np.arctan2(direction[1], direction[0])),
+        ),
+    )
 
 
 def test_the_passability_check_rejects_a_corridor_blocked_wall_to_wall():
@@ -111,13 +121,16 @@ def test_impossible_world_parameters_are_refused_with_the_parameter_named():
 
 
 def test_parameters_shape_the_worlds_drawn():
-    params = world_params("known", parse_overrides(["length_m=6", "width_m=1.5", "obstacle_density_per_m=0", "turns=0"]))
+    params = world_params(
+        "known", parse_overrides(["length_m=6", "width_m=1.5", "obstacle_density_per_m=0", "turns=0"])
+    )
     world = generate_world("known", 2, params)
     assert world.length_m == pytest.approx(6.0) and world.width_m == pytest.approx(1.5)
     assert not world.obstacles and not world.walkers and len(world.centerline) == 2
     dense = world_params("known", {"obstacle_density_per_m": 1.0, "obstacle_spacing_m": 1.0})
-    assert sum(len(generate_world("known", s, dense).obstacles) for s in range(5)) > \
-        sum(len(generate_world("known", s).obstacles) for s in range(5))
+    assert sum(len(generate_world("known", s, dense).obstacles) for s in range(5)) > sum(
+        len(generate_world("known", s).obstacles) for s in range(5)
+    )
 
 
 def test_walkers_move_to_and_fro_inside_their_sweep():

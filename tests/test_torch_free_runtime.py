@@ -43,11 +43,17 @@ def exported(tiny_config, tmp_path_factory):
 
 def run_and_list_modules(python, *args: str, timeout_s: float = 120) -> tuple[dict, subprocess.CompletedProcess]:
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    result = subprocess.run([str(python), "-c", RUN_AND_LIST_MODULES, *args], capture_output=True, text=True,
-                            timeout=timeout_s, cwd=REPO, env=env)
+    result = subprocess.run(
+        [str(python), "-c", RUN_AND_LIST_MODULES, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        cwd=REPO,
+        env=env,
+    )
     line = next((line for line in result.stdout.splitlines() if line.startswith("MODULES ")), None)
     assert line is not None, f"the command did not finish: {result.stderr[-2000:]}"
-    return json.loads(line[len("MODULES "):]), result
+    return json.loads(line[len("MODULES ") :]), result
 
 
 def wheel_lines(base: EmulatedBase) -> list[str]:
@@ -57,8 +63,19 @@ def wheel_lines(base: EmulatedBase) -> list[str]:
 def test_driving_an_onnx_file_imports_no_torch(exported):
     data, onnx_file = exported
     with EmulatedBase() as base:
-        found, result = run_and_list_modules(sys.executable, "drive", str(onnx_file), "--replay", str(data),
-                                             "--port", base.port, "--rate", "10", "--duration", "1.5")
+        found, result = run_and_list_modules(
+            sys.executable,
+            "drive",
+            str(onnx_file),
+            "--replay",
+            str(data),
+            "--port",
+            base.port,
+            "--rate",
+            "10",
+            "--duration",
+            "1.5",
+        )
         assert found == {"rc": 0, "heavy": []}, result.stderr[-2000:]
         assert wheel_lines(base) and base.received[-1][1].startswith("S ")
 
@@ -67,9 +84,26 @@ def test_navigating_with_an_onnx_file_imports_no_torch(exported, tmp_path):
     pytest.importorskip("mujoco", reason="navigate needs the simulator (pip install 'fusionnav[sim]')")
     _, onnx_file = exported
     found, result = run_and_list_modules(
-        sys.executable, "navigate", str(onnx_file), "--family", "known", "--trials", "1", "--width", "80",
-        "--height", "45", "--world-param", "length_m=4", "--plot-trials", "0", "--no-progress", "--out", str(tmp_path),
-        timeout_s=300)
+        sys.executable,
+        "navigate",
+        str(onnx_file),
+        "--family",
+        "known",
+        "--trials",
+        "1",
+        "--width",
+        "80",
+        "--height",
+        "45",
+        "--world-param",
+        "length_m=4",
+        "--plot-trials",
+        "0",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        timeout_s=300,
+    )
     assert found == {"rc": 0, "heavy": []}, result.stderr[-2000:]
     assert len(json.loads((tmp_path / "trials.json").read_text())["results"]) == 1
 
@@ -100,20 +134,41 @@ def test_the_ros_nodes_code_path_with_an_onnx_file_imports_no_torch(exported):
     assert result.stdout.strip() == "[]"
 
 
-@pytest.mark.skipif(not NO_TORCH_PYTHON.exists(),
-                    reason=".venv-notorch does not exist (.ci/run makes it: python3 -m venv .venv-notorch && "
-                           ".venv-notorch/bin/pip install -e '.[runtime]')")
+@pytest.mark.skipif(
+    not NO_TORCH_PYTHON.exists(),
+    reason=".venv-notorch does not exist (.ci/run makes it: python3 -m venv .venv-notorch && "
+    ".venv-notorch/bin/pip install -e '.[runtime]')",
+)
 def test_drive_runs_an_onnx_file_where_torch_is_not_installed(exported):
     data, onnx_file = exported
-    probe = subprocess.run([str(NO_TORCH_PYTHON), "-c", "import fusionnav, importlib.util as u; "
-                            "print(fusionnav.__file__, u.find_spec('torch') is None)"],
-                           capture_output=True, text=True, timeout=60)
+    probe = subprocess.run(
+        [
+            str(NO_TORCH_PYTHON),
+            "-c",
+            "import fusionnav, importlib.util as u; print(fusionnav.__file__, u.find_spec('torch') is None)",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert probe.returncode == 0, probe.stderr
     where, no_torch = probe.stdout.split()
     assert Path(where).resolve().is_relative_to(REPO / "src") and no_torch == "True"  # this checkout, no torch
     with EmulatedBase() as base:
-        found, result = run_and_list_modules(NO_TORCH_PYTHON, "drive", str(onnx_file), "--replay", str(data),
-                                             "--port", base.port, "--rate", "10", "--duration", "1.5", "--stats")
+        found, result = run_and_list_modules(
+            NO_TORCH_PYTHON,
+            "drive",
+            str(onnx_file),
+            "--replay",
+            str(data),
+            "--port",
+            base.port,
+            "--rate",
+            "10",
+            "--duration",
+            "1.5",
+            "--stats",
+        )
         assert found == {"rc": 0, "heavy": []}, result.stderr[-2000:]
         assert "policy commands" in result.stdout and "latency p50" in result.stdout
         sent = wheel_lines(base)
@@ -121,9 +176,12 @@ def test_drive_runs_an_onnx_file_where_torch_is_not_installed(exported):
 
 
 def test_a_command_that_needs_torch_names_the_extra_to_install_where_torch_is_missing():
-    script = ("import sys; sys.modules['torch'] = None  # as if torch were not installed\n"
-              "from fusionnav.cli import main; sys.exit(main(sys.argv[1:]))")
+    script = (
+        "import sys; sys.modules['torch'] = None  # as if torch were not installed\n"
+        "from fusionnav.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
     result = subprocess.run([sys.executable, "-c", script, "models"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
-        "fusionnav: error: 'models' needs torch, which is not installed; pip install 'fusionnav[train]'"]
+        "fusionnav: error: 'models' needs torch, which is not installed; pip install 'fusionnav[train]'"
+    ]

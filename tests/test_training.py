@@ -62,8 +62,9 @@ def test_split_is_by_episode_and_reproducible(trained_run, toy_data):
 
 def test_plateau_schedule_and_early_stopping_trigger_when_nothing_can_be_learned(tiny_config, tmp_path):
     data = write_synthetic_dataset(tmp_path / "noise", episodes=5, frames_per_episode=30, random_labels=True)
-    run = train_model(tiny_config(data, tmp_path / "run", lr=3e-3, max_epochs=40,
-                                        plateau_patience=1, early_stopping_patience=3))
+    run = train_model(
+        tiny_config(data, tmp_path / "run", lr=3e-3, max_epochs=40, plateau_patience=1, early_stopping_patience=3)
+    )
     config = json.loads((run / "config.json").read_text())
     curve = read_loss_curve_csv(run / "loss_curve.csv")
     assert config["stopped_early"] and config["epochs_run"] < 40
@@ -95,7 +96,9 @@ def test_interrupted_training_resumes_after_its_finished_epochs(tiny_config, toy
     with pytest.raises(UserError, match="has not finished"):
         evaluate_run(run, toy_data, progress=False)
     epochs_started = []
-    monkeypatch.setattr(ImitationModule, "on_train_epoch_start", lambda module: epochs_started.append(module.current_epoch))
+    monkeypatch.setattr(
+        ImitationModule, "on_train_epoch_start", lambda module: epochs_started.append(module.current_epoch)
+    )
     train_model(tiny_config(toy_data, run, max_epochs=finished + 2, early_stopping_patience=200))
     assert epochs_started == [finished, finished + 1]  # 0-based: the finished epochs are not run again
     after = read_loss_curve_csv(curve_file)
@@ -155,9 +158,20 @@ def test_mirroring_flips_both_images_and_negates_the_turn(toy_data):
 
 
 def test_training_from_memory_twice_with_one_seed_gives_identical_weights(tiny_config, toy_data, tmp_path):
-    runs = [train_model(tiny_config(toy_data, tmp_path / name, max_epochs=2, seed=seed, in_memory="on",
-                                          mirror_augment=0.5, modality_dropout=0.3))
-            for name, seed in (("first", 0), ("again", 0), ("other-seed", 1))]
+    runs = [
+        train_model(
+            tiny_config(
+                toy_data,
+                tmp_path / name,
+                max_epochs=2,
+                seed=seed,
+                in_memory="on",
+                mirror_augment=0.5,
+                modality_dropout=0.3,
+            )
+        )
+        for name, seed in (("first", 0), ("again", 0), ("other-seed", 1))
+    ]
     first, again, other = (load_file(run / "model.safetensors") for run in runs)
     assert first.keys() == again.keys()
     assert all(np.array_equal(first[k], again[k]) for k in first)
@@ -168,18 +182,48 @@ def test_training_from_memory_twice_with_one_seed_gives_identical_weights(tiny_c
 @pytest.mark.parametrize("choice", ["on", "off"])
 def test_train_cli_data_in_memory_flag_picks_the_path(tiny_net, toy_data, tmp_path, choice):
     run = tmp_path / choice
-    assert main(["train", "--model", "netemb", "--data", str(toy_data), "--out", str(run), "--input-hw", "45", "80",
-                 "--model-config", json.dumps(tiny_net), "--epochs", "1", "--workers", "0", "--threads", "1",
-                 "--no-progress", "--data-in-memory", choice]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--model",
+                "netemb",
+                "--data",
+                str(toy_data),
+                "--out",
+                str(run),
+                "--input-hw",
+                "45",
+                "80",
+                "--model-config",
+                json.dumps(tiny_net),
+                "--epochs",
+                "1",
+                "--workers",
+                "0",
+                "--threads",
+                "1",
+                "--no-progress",
+                "--data-in-memory",
+                choice,
+            ]
+        )
+        == 0
+    )
     config = json.loads((run / "config.json").read_text())
     assert config["data"]["in_memory"] is (choice == "on") and config["training"]["in_memory"] == choice
 
 
 def test_keep_last_keeps_the_final_epochs_weights_and_best_the_lowest_validation_loss(tiny_config, toy_data, tmp_path):
     """The same run twice (same seed, so the same epochs), keeping the best epoch or the last one."""
-    runs = {keep: train_model(tiny_config(toy_data, tmp_path / keep, max_epochs=4, in_memory="on",
-                                                early_stopping_patience=99, keep_weights=keep))
-            for keep in ("best", "last")}
+    runs = {
+        keep: train_model(
+            tiny_config(
+                toy_data, tmp_path / keep, max_epochs=4, in_memory="on", early_stopping_patience=99, keep_weights=keep
+            )
+        )
+        for keep in ("best", "last")
+    }
     final = torch.load(runs["last"] / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["state_dict"]
     final = {k.removeprefix("net."): v.numpy() for k, v in final.items() if k.startswith("net.")}
     kept = {keep: load_file(run / "model.safetensors") for keep, run in runs.items()}

@@ -40,8 +40,17 @@ def test_an_unknown_encoding_is_refused():
 
 
 @pytest.mark.parametrize("encoding", ["depth", "nearness"])
-@pytest.mark.parametrize("frame_hw, input_hw", [((45, 80), (45, 80)), ((45, 80), (20, 32)), ((45, 80), (15, 20)),
-                                                ((37, 53), (20, 32)), ((360, 640), (90, 160)), ((20, 32), (45, 80))])
+@pytest.mark.parametrize(
+    "frame_hw, input_hw",
+    [
+        ((45, 80), (45, 80)),
+        ((45, 80), (20, 32)),
+        ((45, 80), (15, 20)),
+        ((37, 53), (20, 32)),
+        ((360, 640), (90, 160)),
+        ((20, 32), (45, 80)),
+    ],
+)
 def test_numpy_preprocessing_equals_the_torch_preprocessing(frame_hw, input_hw, encoding):
     rng = np.random.default_rng(1)
     color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)

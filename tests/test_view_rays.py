@@ -19,8 +19,9 @@ TOY_SIZES = {"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [3
 
 @pytest.fixture(scope="module")
 def ray_data(tmp_path_factory):
-    return write_synthetic_dataset(tmp_path_factory.mktemp("rays") / "data", episodes=6, frames_per_episode=40,
-                                   view_rays=True)
+    return write_synthetic_dataset(
+        tmp_path_factory.mktemp("rays") / "data", episodes=6, frames_per_episode=40, view_rays=True
+    )
 
 
 def _names(root):
@@ -28,8 +29,9 @@ def _names(root):
 
 
 def _meta(view_rays=None):
-    return EpisodeMeta(source="test", environment="e", family="f", color_shape=(4, 6, 3), depth_shape=(4, 6),
-                       view_rays=view_rays)
+    return EpisodeMeta(
+        source="test", environment="e", family="f", color_shape=(4, 6, 3), depth_shape=(4, 6), view_rays=view_rays
+    )
 
 
 def test_an_episode_keeps_its_view_rays_frame_for_frame(tmp_path):
@@ -93,9 +95,21 @@ def test_the_ray_target_needs_rays_in_every_episode(tmp_path):
 
 
 def _config(data, out, weight):
-    return TrainConfig(model="netemb", data_dir=str(data), out_dir=str(out), model_overrides=TOY_SIZES,
-                       input_hw=(45, 80), lr=3e-3, batch_size=16, max_epochs=6, early_stopping_patience=99,
-                       view_ray_weight=weight, num_workers=0, threads=1, progress=False)
+    return TrainConfig(
+        model="netemb",
+        data_dir=str(data),
+        out_dir=str(out),
+        model_overrides=TOY_SIZES,
+        input_hw=(45, 80),
+        lr=3e-3,
+        batch_size=16,
+        max_epochs=6,
+        early_stopping_patience=99,
+        view_ray_weight=weight,
+        num_workers=0,
+        threads=1,
+        progress=False,
+    )
 
 
 def test_training_with_the_ray_target_learns_the_rays_and_saves_a_plain_net(ray_data, tmp_path):
@@ -123,8 +137,23 @@ def test_train_refuses_a_negative_or_infinite_ray_weight(ray_data, tmp_path, cap
     from fusionnav.cli import main
 
     for weight in ("-1", "inf"):
-        assert main(["train", "--model", "netemb", "--data", str(ray_data), "--out", str(tmp_path / weight),
-                     "--view-ray-weight", weight, "--no-progress"]) == 2
+        assert (
+            main(
+                [
+                    "train",
+                    "--model",
+                    "netemb",
+                    "--data",
+                    str(ray_data),
+                    "--out",
+                    str(tmp_path / weight),
+                    "--view-ray-weight",
+                    weight,
+                    "--no-progress",
+                ]
+            )
+            == 2
+        )
         assert capsys.readouterr().err.strip().startswith("fusionnav: error: --view-ray-weight must be")
 
 
@@ -132,8 +161,15 @@ def test_recorded_episodes_hold_the_view_rays_of_their_poses(tmp_path):
     from fusionnav.sim.camera import CameraParams
     from fusionnav.sim.record import VIEW_RAYS, record_dataset
 
-    record_dataset(tmp_path / "data", "known", 1, 0, world={"length_m": [3.2, 3.2], "turns": [0, 0]},
-                   camera=CameraParams(width=32, height=18), progress=False)
+    record_dataset(
+        tmp_path / "data",
+        "known",
+        1,
+        0,
+        world={"length_m": [3.2, 3.2], "turns": [0, 0]},
+        camera=CameraParams(width=32, height=18),
+        progress=False,
+    )
     episode = Episode(next((tmp_path / "data" / "episodes").iterdir()))
     assert episode.meta.view_rays == VIEW_RAYS
     rays = np.asarray(episode.view_rays_m)

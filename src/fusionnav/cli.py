@@ -29,9 +29,21 @@ COMMAND_MODULES = [
 
 # The extra that installs each optional third-party module (pyproject.toml's optional-dependencies):
 # a command that needs one that is missing says which extra to install.
-EXTRA_OF_MODULE = {"torch": "train", "lightning": "train", "safetensors": "train", "sklearn": "train",
-                   "matplotlib": "train", "mujoco": "sim", "scipy": "sim", "onnx": "deploy", "onnxscript": "deploy",
-                   "onnxruntime": "runtime", "serial": "runtime", "rosbags": "bags", "imageio_ffmpeg": "bags"}
+EXTRA_OF_MODULE = {
+    "torch": "train",
+    "lightning": "train",
+    "safetensors": "train",
+    "sklearn": "train",
+    "matplotlib": "train",
+    "mujoco": "sim",
+    "scipy": "sim",
+    "onnx": "deploy",
+    "onnxscript": "deploy",
+    "onnxruntime": "runtime",
+    "serial": "runtime",
+    "rosbags": "bags",
+    "imageio_ffmpeg": "bags",
+}
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -102,8 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     argv, ros_arguments = split_ros_arguments(sys.argv[1:] if argv is None else list(argv))
     args = parser.parse_args(argv)
     if ros_arguments and not getattr(args, "takes_ros_arguments", False):
-        parser.error(f"ROS remapping arguments ({' '.join(ros_arguments)}) only apply to 'fusionnav ros node' "
-                     "and 'fusionnav ros record'")
+        parser.error(
+            f"ROS remapping arguments ({' '.join(ros_arguments)}) only apply to 'fusionnav ros node' "
+            "and 'fusionnav ros record'"
+        )
     args.ros_arguments = ros_arguments
     report_on_stdout()
     try:
@@ -115,8 +129,11 @@ def main(argv: list[str] | None = None) -> int:
         missing = (err.name or "").split(".")[0]
         if missing not in EXTRA_OF_MODULE:
             raise
-        print(f"fusionnav: error: '{args.command}' needs {missing}, which is not installed; "
-              f"pip install 'fusionnav[{EXTRA_OF_MODULE[missing]}]'", file=sys.stderr)
+        print(
+            f"fusionnav: error: '{args.command}' needs {missing}, which is not installed; "
+            f"pip install 'fusionnav[{EXTRA_OF_MODULE[missing]}]'",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print("fusionnav: interrupted", file=sys.stderr)

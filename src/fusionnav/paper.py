@@ -24,9 +24,12 @@ TABLE2 = {  # MAE, RMSE, MedAE (x10^3 rad/s), VS on the authors' real-robot test
 }
 
 TABLE3 = {  # the same, each net retrained on one modality
-    ("netemb", "color"): (6.05, 18.76, 1.60, 0.96), ("netemb", "depth"): (9.38, 28.94, 1.89, 0.90),
-    ("netconemb", "color"): (4.81, 19.90, 0.32, 0.95), ("netconemb", "depth"): (9.71, 32.18, 0.98, 0.87),
-    ("netgated", "color"): (6.47, 20.90, 1.36, 0.95), ("netgated", "depth"): (10.38, 30.61, 2.20, 0.89),
+    ("netemb", "color"): (6.05, 18.76, 1.60, 0.96),
+    ("netemb", "depth"): (9.38, 28.94, 1.89, 0.90),
+    ("netconemb", "color"): (4.81, 19.90, 0.32, 0.95),
+    ("netconemb", "depth"): (9.71, 32.18, 0.98, 0.87),
+    ("netgated", "color"): (6.47, 20.90, 1.36, 0.95),
+    ("netgated", "depth"): (10.38, 30.61, 2.20, 0.89),
 }
 
 # Real-robot closed loop (3 trials per environment per net); sensor-failure trials are pooled over both.
@@ -34,8 +37,10 @@ SUCCESS = {
     ("netemb", "fused"): {"known": "3/3", "unknown": "0/3", "pooled": "3/6"},
     ("netconemb", "fused"): {"known": "3/3", "unknown": "3/3", "pooled": "6/6"},
     ("netgated", "fused"): {"known": "3/3", "unknown": "0/3", "pooled": "3/6"},
-    ("netemb", "color"): {"pooled": "0/6"}, ("netconemb", "color"): {"pooled": "0/6"},
+    ("netemb", "color"): {"pooled": "0/6"},
+    ("netconemb", "color"): {"pooled": "0/6"},
     ("netgated", "color"): {"pooled": "3/6"},
-    ("netemb", "depth"): {"pooled": "6/6"}, ("netconemb", "depth"): {"pooled": "6/6"},
+    ("netemb", "depth"): {"pooled": "6/6"},
+    ("netconemb", "depth"): {"pooled": "6/6"},
     ("netgated", "depth"): {"pooled": "5/6"},
 }

@@ -25,8 +25,13 @@ def _one_torch_thread() -> None:
     torch.set_num_threads(1)
 
 
-def run_side_by_side(fn: Callable[[Task], Result], tasks: Iterable[Task], processes: int,
-                     initializer: Callable | None = None, initargs: tuple = ()) -> Iterator[tuple[Task, Result]]:
+def run_side_by_side(
+    fn: Callable[[Task], Result],
+    tasks: Iterable[Task],
+    processes: int,
+    initializer: Callable | None = None,
+    initargs: tuple = (),
+) -> Iterator[tuple[Task, Result]]:
     """Yield (task, fn(task)) as each finishes, `processes` at a time (in this process when 1 or
     with a single task).
 
@@ -43,8 +48,9 @@ def run_side_by_side(fn: Callable[[Task], Result], tasks: Iterable[Task], proces
             yield task, fn(task)
         return
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(min(processes, len(tasks)), mp_context=context,
-                             initializer=initializer or _one_torch_thread, initargs=initargs) as pool:
+    with ProcessPoolExecutor(
+        min(processes, len(tasks)), mp_context=context, initializer=initializer or _one_torch_thread, initargs=initargs
+    ) as pool:
         futures = {pool.submit(fn, task): task for task in tasks}
         try:
             for future in as_completed(futures):

@@ -29,9 +29,12 @@ def mp4_writer(out_path: str | Path, size_px: tuple[int, int], fps: float) -> It
 
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_path, f"{out_path.stem}.partial{out_path.suffix}") as partial:  # ffmpeg picks the container by suffix
-        writer = imageio_ffmpeg.write_frames(str(partial), size_px, fps=fps, codec="libx264", pix_fmt_out="yuv420p",
-                                             macro_block_size=16, quality=7)
+    with atomic_path(
+        out_path, f"{out_path.stem}.partial{out_path.suffix}"
+    ) as partial:  # ffmpeg picks the container by suffix
+        writer = imageio_ffmpeg.write_frames(
+            str(partial), size_px, fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=16, quality=7
+        )
         writer.send(None)
         try:
             yield lambda frame: writer.send(np.ascontiguousarray(frame))

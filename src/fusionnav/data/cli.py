@@ -27,18 +27,29 @@ an MP4 of every frame (needs: pip install imageio-ffmpeg). The --out suffix pick
 def register(subparsers, formatter_class) -> None:
     """Add `data` (info, show)."""
     data = subparsers.add_parser(
-        "data", help="inspect a dataset: summary, contact sheet, video", formatter_class=formatter_class,
-        description="Inspect a dataset before training. See 'fusionnav data SUBCOMMAND --help'.")
+        "data",
+        help="inspect a dataset: summary, contact sheet, video",
+        formatter_class=formatter_class,
+        description="Inspect a dataset before training. See 'fusionnav data SUBCOMMAND --help'.",
+    )
     commands = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
     commands.required = True
 
-    info = commands.add_parser("info", help="episodes, frames, durations, sources, label histogram",
-                               description=INFO_DESCRIPTION, formatter_class=formatter_class)
+    info = commands.add_parser(
+        "info",
+        help="episodes, frames, durations, sources, label histogram",
+        description=INFO_DESCRIPTION,
+        formatter_class=formatter_class,
+    )
     info.add_argument("data", type=Path, metavar="DATA", help="dataset directory")
     info.set_defaults(func=_run_info)
 
-    show = commands.add_parser("show", help="contact sheet PNG or MP4 of one episode",
-                               description=SHOW_DESCRIPTION, formatter_class=formatter_class)
+    show = commands.add_parser(
+        "show",
+        help="contact sheet PNG or MP4 of one episode",
+        description=SHOW_DESCRIPTION,
+        formatter_class=formatter_class,
+    )
     show.add_argument("data", type=Path, metavar="DATA", help="dataset directory")
     show.add_argument("--episode", default="0", metavar="K", help="episode number (from 'data info') or name")
     show.add_argument("--out", required=True, type=Path, metavar="FILE", help="a .png contact sheet or an .mp4 video")
@@ -71,5 +82,3 @@ def _run_show(args: argparse.Namespace) -> int:
         write_video(episode, args.out, fps=args.fps)
     print(f"wrote {args.out} ({episode.name}, {len(episode)} frames)")
     return 0
-
-

@@ -20,12 +20,15 @@ from fusionnav.data.transforms import InputConfig, apply_modality, check_modalit
 SPLITS = ("train", "val", "test")
 
 
-def split_episodes(episode_names: list[str], seed: int = 0, val_fraction: float = 0.15,
-                   test_fraction: float = 0.15) -> dict[str, list[str]]:
+def split_episodes(
+    episode_names: list[str], seed: int = 0, val_fraction: float = 0.15, test_fraction: float = 0.15
+) -> dict[str, list[str]]:
     """Shuffle episode names with `seed` and cut them into train/val/test (each non-empty)."""
     names = sorted(episode_names)
     if len(names) < 3:
-        raise DatasetError(f"the dataset has {len(names)} episode(s); a train/val/test split by episode needs at least 3")
+        raise DatasetError(
+            f"the dataset has {len(names)} episode(s); a train/val/test split by episode needs at least 3"
+        )
     if not (0 < val_fraction < 1 and 0 < test_fraction < 1 and val_fraction + test_fraction < 1):
         raise DatasetError("val and test fractions must each be in (0, 1) and sum to less than 1")
     order = np.random.default_rng(seed).permutation(len(names))
@@ -35,8 +38,8 @@ def split_episodes(episode_names: list[str], seed: int = 0, val_fraction: float 
     n_val = min(n_val, len(names) - n_test - 1)
     return {
         "test": sorted(shuffled[:n_test]),
-        "val": sorted(shuffled[n_test:n_test + n_val]),
-        "train": sorted(shuffled[n_test + n_val:]),
+        "val": sorted(shuffled[n_test : n_test + n_val]),
+        "train": sorted(shuffled[n_test + n_val :]),
     }
 
 
@@ -53,9 +56,16 @@ class FrameDataset(Dataset):
     every episode must then have them, with the same rays.
     """
 
-    def __init__(self, root: str | Path, episode_names: list[str], input_config: InputConfig,
-                 modality: str = "fused", modality_dropout: float = 0.0, mirror_probability: float = 0.0,
-                 view_rays: bool = False):
+    def __init__(
+        self,
+        root: str | Path,
+        episode_names: list[str],
+        input_config: InputConfig,
+        modality: str = "fused",
+        modality_dropout: float = 0.0,
+        mirror_probability: float = 0.0,
+        view_rays: bool = False,
+    ):
         self.root = Path(root)
         self.episode_names = list(episode_names)
         self.input_config = input_config
@@ -82,8 +92,10 @@ class FrameDataset(Dataset):
             raise DatasetError(f"dataset {self.root} does not exist or is not a fusionnav dataset")
         missing = [n for n in self.episode_names if not (self.root / "episodes" / n).is_dir()]
         if missing:
-            raise DatasetError(f"dataset {self.root} lacks episode(s) {', '.join(missing[:5])} named by the split; "
-                               "is this the dataset the run was trained on?")
+            raise DatasetError(
+                f"dataset {self.root} lacks episode(s) {', '.join(missing[:5])} named by the split; "
+                "is this the dataset the run was trained on?"
+            )
         return [Episode(self.root / "episodes" / n) for n in self.episode_names]
 
     def __len__(self) -> int:
@@ -125,8 +137,10 @@ def _view_ray_fractions(episodes: list[Episode]) -> np.ndarray:
     """Every frame's view rays as a fraction of their range, (N, R) float32; all episodes must share one ray set."""
     lacking = [e.name for e in episodes if e.view_rays_m is None]
     if lacking:
-        raise DatasetError(f"{len(lacking)} episode(s) have no view rays (e.g. {lacking[0]}): the view-ray target needs "
-                           "episodes recorded in the simulator by this version ('fusionnav sim record')")
+        raise DatasetError(
+            f"{len(lacking)} episode(s) have no view rays (e.g. {lacking[0]}): the view-ray target needs "
+            "episodes recorded in the simulator by this version ('fusionnav sim record')"
+        )
     ray_sets = {tuple(sorted(e.meta.view_rays.items())) for e in episodes}
     if len(ray_sets) > 1:
         raise DatasetError(f"the episodes hold different view rays ({sorted(ray_sets)}); record them with one version")
@@ -134,8 +148,9 @@ def _view_ray_fractions(episodes: list[Episode]) -> np.ndarray:
     return np.concatenate([np.asarray(e.view_rays_m, dtype=np.float32) / range_m for e in episodes])
 
 
-def load_split(root: str | Path, seed: int = 0, val_fraction: float = 0.15,
-               test_fraction: float = 0.15) -> dict[str, list[str]]:
+def load_split(
+    root: str | Path, seed: int = 0, val_fraction: float = 0.15, test_fraction: float = 0.15
+) -> dict[str, list[str]]:
     """Check every episode of the dataset and split them by episode."""
     episodes = list_episodes(root)
     return split_episodes([e.name for e in episodes], seed, val_fraction, test_fraction)

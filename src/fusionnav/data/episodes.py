@@ -161,13 +161,24 @@ class EpisodeWriter:
         self._fsync_every = fsync_every
         self.num_frames = 0
 
-    def append(self, color: np.ndarray, depth: np.ndarray, angular_velocity_radps: float,
-               linear_velocity_mps: float, timestamp_s: float, view_rays_m: np.ndarray | None = None) -> None:
+    def append(
+        self,
+        color: np.ndarray,
+        depth: np.ndarray,
+        angular_velocity_radps: float,
+        linear_velocity_mps: float,
+        timestamp_s: float,
+        view_rays_m: np.ndarray | None = None,
+    ) -> None:
         """Write one synchronized frame and its command label (and, when the episode has them, its view rays)."""
         if color.shape != self._color_shape or color.dtype != np.uint8:
-            raise DatasetError(f"color frame is {color.shape} {color.dtype}; this episode takes {self._color_shape} uint8")
+            raise DatasetError(
+                f"color frame is {color.shape} {color.dtype}; this episode takes {self._color_shape} uint8"
+            )
         if depth.shape != self._depth_shape or depth.dtype != np.uint16:
-            raise DatasetError(f"depth frame is {depth.shape} {depth.dtype}; this episode takes {self._depth_shape} uint16")
+            raise DatasetError(
+                f"depth frame is {depth.shape} {depth.dtype}; this episode takes {self._depth_shape} uint16"
+            )
         values = (float(timestamp_s), float(angular_velocity_radps), float(linear_velocity_mps))
         if not all(math.isfinite(v) for v in values):
             raise DatasetError(f"frame {self.num_frames} has a non-finite label {values}")
@@ -266,11 +277,13 @@ class Episode:
         if stored < n:
             raise DatasetError(
                 f"episode {self.path}: {filename} holds {stored} frames of shape {frame_shape} "
-                f"but frames.csv lists {n}; the episode is truncated or its meta.json shapes are wrong")
+                f"but frames.csv lists {n}; the episode is truncated or its meta.json shapes are wrong"
+            )
         if stored > n + 1:
             raise DatasetError(
                 f"episode {self.path}: {filename} holds {stored} frames but frames.csv lists only {n}; "
-                "the files do not belong together")
+                "the files do not belong together"
+            )
         if n == 0:
             return np.zeros((0, *frame_shape), dtype=dtype)
         return np.memmap(path, dtype=dtype, mode="r", shape=(n, *frame_shape))
@@ -290,9 +303,13 @@ def list_episodes(root: str | Path) -> list[Episode]:
     if not root.exists():
         raise DatasetError(f"dataset {root} does not exist")
     if not (root / "dataset.json").is_file():
-        raise DatasetError(f"{root} is not a fusionnav dataset (no dataset.json); record one with 'fusionnav sim record'")
+        raise DatasetError(
+            f"{root} is not a fusionnav dataset (no dataset.json); record one with 'fusionnav sim record'"
+        )
     _check_marker(root)
-    episode_dirs = sorted(p for p in (root / "episodes").iterdir() if p.is_dir()) if (root / "episodes").is_dir() else []
+    episode_dirs = (
+        sorted(p for p in (root / "episodes").iterdir() if p.is_dir()) if (root / "episodes").is_dir() else []
+    )
     episodes = [Episode(p) for p in episode_dirs]
     episodes = [e for e in episodes if len(e) > 0]
     if not episodes:

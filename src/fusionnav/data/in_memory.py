@@ -78,8 +78,15 @@ class EpochBatches(Sampler[BatchPlan]):
     p 0.5 each; mirroring with `mirror_probability`.
     """
 
-    def __init__(self, frames: int, batch_size: int, shuffle: bool, seed: int = 0,
-                 modality_dropout: float = 0.0, mirror_probability: float = 0.0):
+    def __init__(
+        self,
+        frames: int,
+        batch_size: int,
+        shuffle: bool,
+        seed: int = 0,
+        modality_dropout: float = 0.0,
+        mirror_probability: float = 0.0,
+    ):
         self.frames, self.batch_size, self.shuffle, self.seed = frames, batch_size, shuffle, seed
         self.modality_dropout, self.mirror_probability = modality_dropout, mirror_probability
         self.epoch = 0
@@ -110,8 +117,13 @@ class PreprocessedFrames(Dataset):
     FrameDataset samples; indexed by an int, one unaugmented sample.
     """
 
-    def __init__(self, color: torch.Tensor, depth: torch.Tensor, angular_velocity_radps: torch.Tensor,
-                 view_rays: torch.Tensor | None = None):
+    def __init__(
+        self,
+        color: torch.Tensor,
+        depth: torch.Tensor,
+        angular_velocity_radps: torch.Tensor,
+        view_rays: torch.Tensor | None = None,
+    ):
         self.color, self.depth, self.angular_velocity_radps = color, depth, angular_velocity_radps
         self.view_rays = view_rays
 
@@ -123,12 +135,19 @@ class PreprocessedFrames(Dataset):
         color = torch.empty((len(dataset), 3, height, width))
         depth = torch.empty((len(dataset), 1, height, width))
         start = 0
-        with tqdm(total=len(dataset), desc="preprocessing frames into memory", unit="frame", delay=1.0,
-                  leave=False, disable=not progress) as bar:
+        with tqdm(
+            total=len(dataset),
+            desc="preprocessing frames into memory",
+            unit="frame",
+            delay=1.0,
+            leave=False,
+            disable=not progress,
+        ) as bar:
             for raw_color, raw_depth, depth_scale_m in dataset.raw_frame_runs(PREPROCESS_CHUNK_FRAMES):
                 stop = start + len(raw_color)
-                color[start:stop], depth[start:stop] = preprocess(raw_color, raw_depth, depth_scale_m,
-                                                                  dataset.input_config, dataset.modality)
+                color[start:stop], depth[start:stop] = preprocess(
+                    raw_color, raw_depth, depth_scale_m, dataset.input_config, dataset.modality
+                )
                 bar.update(stop - start)
                 start = stop
         rays = torch.from_numpy(dataset.view_rays.copy()) if dataset.view_rays is not None else None
@@ -142,8 +161,10 @@ class PreprocessedFrames(Dataset):
         if not isinstance(plan, BatchPlan):
             sample = self.color[plan], self.depth[plan], self.angular_velocity_radps[plan]
             return sample if rays is None else (*sample, rays[plan])
-        color, depth, angular_velocity = (t.index_select(0, plan.indices)  # copies, safe to edit in place
-                                          for t in (self.color, self.depth, self.angular_velocity_radps))
+        color, depth, angular_velocity = (
+            t.index_select(0, plan.indices)  # copies, safe to edit in place
+            for t in (self.color, self.depth, self.angular_velocity_radps)
+        )
         color.index_fill_(0, plan.zero_color.nonzero().squeeze(1), 0.0)
         depth.index_fill_(0, plan.zero_depth.nonzero().squeeze(1), 0.0)
         mirrored = plan.mirrored.nonzero().squeeze(1)

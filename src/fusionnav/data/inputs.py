@@ -42,8 +42,11 @@ class InputConfig:
 
     @classmethod
     def from_json(cls, raw: dict) -> InputConfig:
-        return cls(input_hw=tuple(raw["input_hw"]), max_depth_m=float(raw["max_depth_m"]),
-                   depth_encoding=raw.get("depth_encoding", "depth"))  # runs from before the field
+        return cls(
+            input_hw=tuple(raw["input_hw"]),
+            max_depth_m=float(raw["max_depth_m"]),
+            depth_encoding=raw.get("depth_encoding", "depth"),
+        )  # runs from before the field
 
 
 def check_depth_encoding(encoding: str) -> str:
@@ -68,12 +71,15 @@ def check_frames(color: np.ndarray, depth: np.ndarray) -> None:
     if depth.ndim != 3:
         raise UserError(f"depth must be (H, W), got shape {tuple(depth.shape[1:])}")
     if color.shape[1:3] != depth.shape[1:3]:
-        raise UserError(f"depth image is {depth.shape[1]}x{depth.shape[2]} but color is "
-                        f"{color.shape[1]}x{color.shape[2]}; depth must be aligned to color")
+        raise UserError(
+            f"depth image is {depth.shape[1]}x{depth.shape[2]} but color is "
+            f"{color.shape[1]}x{color.shape[2]}; depth must be aligned to color"
+        )
 
 
-def preprocess_numpy(color: np.ndarray, depth: np.ndarray, depth_scale_m: float,
-                     config: InputConfig) -> tuple[np.ndarray, np.ndarray]:
+def preprocess_numpy(
+    color: np.ndarray, depth: np.ndarray, depth_scale_m: float, config: InputConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """One frame (H, W, 3) uint8 + (H, W) uint16 -> color (3, h, w) and depth (1, h, w) float32, as
     `transforms.preprocess` makes them: torch's area resize (adaptive average pooling) and nearest
     resize, index for index."""
@@ -83,8 +89,9 @@ def preprocess_numpy(color: np.ndarray, depth: np.ndarray, depth_scale_m: float,
     if (frame_h, frame_w) != (h, w):
         color_f = _area_resize(_area_resize(color_f, h, axis=0), w, axis=1)
         depth = depth[_nearest_index(frame_h, h)][:, _nearest_index(frame_w, w)]
-    depth_f = encode_depth(depth.astype(np.float32) * np.float32(depth_scale_m / config.max_depth_m),
-                           config.depth_encoding)
+    depth_f = encode_depth(
+        depth.astype(np.float32) * np.float32(depth_scale_m / config.max_depth_m), config.depth_encoding
+    )
     return np.ascontiguousarray(color_f.transpose(2, 0, 1)), depth_f[None]
 
 

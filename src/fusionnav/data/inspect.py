@@ -1,9 +1,9 @@
 """Look at a dataset before training on it: a text summary, a contact sheet PNG, an MP4.
 
-    episodes, problems = open_dataset(root)
-    print(describe_dataset(root, episodes, problems))
-    write_contact_sheet(episodes[0], "sheet.png")
-    write_video(episodes[0], "episode.mp4")   # needs imageio-ffmpeg
+episodes, problems = open_dataset(root)
+print(describe_dataset(root, episodes, problems))
+write_contact_sheet(episodes[0], "sheet.png")
+write_video(episodes[0], "episode.mp4")   # needs imageio-ffmpeg
 """
 
 from __future__ import annotations
@@ -49,8 +49,9 @@ def find_episode(episodes: list[Episode], key: str) -> Episode:
     if key.isdigit():
         if int(key) < len(episodes):
             return episodes[int(key)]
-        raise UserError(f"there is no episode {key}: the dataset has {len(episodes)} "
-                        f"(numbered 0 to {len(episodes) - 1})")
+        raise UserError(
+            f"there is no episode {key}: the dataset has {len(episodes)} (numbered 0 to {len(episodes) - 1})"
+        )
     for episode in episodes:
         if episode.name == key:
             return episode
@@ -91,38 +92,61 @@ def label_histogram(values: np.ndarray, bins: int = HISTOGRAM_BINS, width: int =
 def describe_dataset(root: str | Path, episodes: list[Episode], problems: list[str] = ()) -> str:
     """The `fusionnav data info` report."""
     frames = sum(len(e) for e in episodes)
-    lines = [f"{root}: {len(episodes)} episodes, {frames} frames, "
-             f"{_duration(sum(e.duration_s for e in episodes))} recorded"]
+    lines = [
+        f"{root}: {len(episodes)} episodes, {frames} frames, {_duration(sum(e.duration_s for e in episodes))} recorded"
+    ]
     by_source = Counter()
     frames_by_source = Counter()
     for episode in episodes:
         by_source[episode.meta.source] += 1
         frames_by_source[episode.meta.source] += len(episode)
-    lines.append("sources: " + ", ".join(f"{source} {by_source[source]} episodes / {frames_by_source[source]} frames"
-                                         for source in sorted(by_source)))
+    lines.append(
+        "sources: "
+        + ", ".join(
+            f"{source} {by_source[source]} episodes / {frames_by_source[source]} frames" for source in sorted(by_source)
+        )
+    )
     header = ("#", "episode", "source", "environment", "frames", "duration", "rate", "size", "intrinsics")
     rows = []
     for number, episode in enumerate(episodes):
         meta = episode.meta
         height, width = meta.color_shape[:2]
         intr = meta.intrinsics
-        rows.append((str(number), episode.name, meta.source, meta.environment or "-", str(len(episode)),
-                     _duration(episode.duration_s), f"{frame_rate_hz(episode):.1f} Hz", f"{width}x{height}",
-                     f"fx {intr.fx:.1f}" if intr else "-"))
+        rows.append(
+            (
+                str(number),
+                episode.name,
+                meta.source,
+                meta.environment or "-",
+                str(len(episode)),
+                _duration(episode.duration_s),
+                f"{frame_rate_hz(episode):.1f} Hz",
+                f"{width}x{height}",
+                f"fx {intr.fx:.1f}" if intr else "-",
+            )
+        )
     widths = [max(len(row[i]) for row in (header, *rows)) for i in range(len(header))]
     numeric = {0, 4, 5, 6}
     for row in (header, *rows):
-        lines.append("  " + "  ".join(cell.rjust(w) if i in numeric else cell.ljust(w)
-                                      for i, (cell, w) in enumerate(zip(row, widths, strict=True))).rstrip())
+        lines.append(
+            "  "
+            + "  ".join(
+                cell.rjust(w) if i in numeric else cell.ljust(w)
+                for i, (cell, w) in enumerate(zip(row, widths, strict=True))
+            ).rstrip()
+        )
     if episodes:
         angular = np.concatenate([e.angular_velocity_radps for e in episodes])
         linear = np.concatenate([e.linear_velocity_mps for e in episodes])
-        lines.append(f"angular velocity labels (rad/s), {angular.size} frames: "
-                     f"mean {angular.mean():+.3f}, std {angular.std():.3f}, "
-                     f"{np.mean(angular == 0) * 100:.1f}% exactly 0")
+        lines.append(
+            f"angular velocity labels (rad/s), {angular.size} frames: "
+            f"mean {angular.mean():+.3f}, std {angular.std():.3f}, "
+            f"{np.mean(angular == 0) * 100:.1f}% exactly 0"
+        )
         lines.extend(label_histogram(angular))
-        lines.append(f"linear velocity labels (m/s): min {linear.min():.3f}, mean {linear.mean():.3f}, "
-                     f"max {linear.max():.3f}")
+        lines.append(
+            f"linear velocity labels (m/s): min {linear.min():.3f}, mean {linear.mean():.3f}, max {linear.max():.3f}"
+        )
     if problems:
         lines.append(f"{len(problems)} broken episodes (left out above):")
         lines.extend(f"  {problem}" for problem in problems)
@@ -152,8 +176,10 @@ def _depth_colormap():
 
 def _title(episode: Episode) -> str:
     meta = episode.meta
-    return (f"{episode.name}  |  {meta.source}, {meta.environment or 'no environment'}  |  "
-            f"{len(episode)} frames, {_duration(episode.duration_s)}")
+    return (
+        f"{episode.name}  |  {meta.source}, {meta.environment or 'no environment'}  |  "
+        f"{len(episode)} frames, {_duration(episode.duration_s)}"
+    )
 
 
 def _steering_arrow(ax, width: int, height: int, angular: float, scale: float) -> None:
@@ -161,8 +187,12 @@ def _steering_arrow(ax, width: int, height: int, angular: float, scale: float) -
     lean = np.clip(angular / scale, -1, 1) * np.pi / 3 if scale > 0 else 0.0
     length = 0.3 * height
     x0, y0 = width / 2, height - 2
-    ax.annotate("", xy=(x0 - length * np.sin(lean), y0 - length * np.cos(lean)), xytext=(x0, y0),
-                arrowprops={"arrowstyle": "-|>", "color": "white", "lw": 2})
+    ax.annotate(
+        "",
+        xy=(x0 - length * np.sin(lean), y0 - length * np.cos(lean)),
+        xytext=(x0, y0),
+        arrowprops={"arrowstyle": "-|>", "color": "white", "lw": 2},
+    )
 
 
 def write_contact_sheet(episode: Episode, out_path: str | Path, frames: int = 12, columns: int = 6) -> Path:
@@ -180,8 +210,9 @@ def write_contact_sheet(episode: Episode, out_path: str | Path, frames: int = 12
     tile_w = 2.6
     tile_h = tile_w * height / width
     trace_h = 2.0
-    fig = plt.figure(figsize=(columns * tile_w + 0.8, rows * (2 * tile_h + 0.6) + trace_h + 0.8), dpi=110,
-                     layout="constrained")
+    fig = plt.figure(
+        figsize=(columns * tile_w + 0.8, rows * (2 * tile_h + 0.6) + trace_h + 0.8), dpi=110, layout="constrained"
+    )
     grid = fig.add_gridspec(2 * rows + 1, columns, height_ratios=[tile_h] * (2 * rows) + [trace_h])
     vmax = _depth_limit_m(episode, indices)
     scale = float(np.abs(episode.angular_velocity_radps).max())
@@ -207,8 +238,14 @@ def write_contact_sheet(episode: Episode, out_path: str | Path, frames: int = 12
     trace.plot(time_s, episode.angular_velocity_radps, lw=1, color="tab:blue")
     trace.scatter(time_s[indices], episode.angular_velocity_radps[indices], color="tab:red", zorder=3, s=14)
     for index in indices:
-        trace.annotate(f"#{index}", (time_s[index], episode.angular_velocity_radps[index]), fontsize=6,
-                       textcoords="offset points", xytext=(0, 4), ha="center")
+        trace.annotate(
+            f"#{index}",
+            (time_s[index], episode.angular_velocity_radps[index]),
+            fontsize=6,
+            textcoords="offset points",
+            xytext=(0, 4),
+            ha="center",
+        )
     trace.set_xlabel("time (s)")
     trace.set_ylabel("angular velocity (rad/s)")
     trace.grid(alpha=0.3)
@@ -224,8 +261,10 @@ def write_video(episode: Episode, out_path: str | Path, fps: float | None = None
     try:
         import imageio_ffmpeg
     except ImportError:
-        raise UserError("writing an MP4 needs the imageio-ffmpeg package: pip install imageio-ffmpeg "
-                        "(or write a .png contact sheet)") from None
+        raise UserError(
+            "writing an MP4 needs the imageio-ffmpeg package: pip install imageio-ffmpeg "
+            "(or write a .png contact sheet)"
+        ) from None
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,16 +280,24 @@ def write_video(episode: Episode, out_path: str | Path, fps: float | None = None
     fig.subplots_adjust(left=0.01, right=0.99, bottom=0.01, top=1 - 50 / fig_h_px, wspace=0.02)
     all_frames = np.arange(len(episode))
     color_image = ax_color.imshow(np.asarray(episode.color[0]))
-    depth_image = ax_depth.imshow(_depth_m(episode, 0), cmap=_depth_colormap(), vmin=0,
-                                  vmax=_depth_limit_m(episode, _frame_indices(episode, 50)))
+    depth_image = ax_depth.imshow(
+        _depth_m(episode, 0), cmap=_depth_colormap(), vmin=0, vmax=_depth_limit_m(episode, _frame_indices(episode, 50))
+    )
     for ax in (ax_color, ax_depth):
         ax.set_xticks([])
         ax.set_yticks([])
     heading = fig.suptitle("", fontsize=11)
     scale = float(np.abs(episode.angular_velocity_radps).max())
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    writer = imageio_ffmpeg.write_frames(str(out_path), (fig_w_px, fig_h_px), fps=fps, codec="libx264",
-                                         pix_fmt_out="yuv420p", macro_block_size=16, quality=7)
+    writer = imageio_ffmpeg.write_frames(
+        str(out_path),
+        (fig_w_px, fig_h_px),
+        fps=fps,
+        codec="libx264",
+        pix_fmt_out="yuv420p",
+        macro_block_size=16,
+        quality=7,
+    )
     writer.send(None)
     try:
         for index in tqdm(all_frames, unit=" frames", desc=out_path.name, disable=None if progress else True):
@@ -261,8 +308,10 @@ def write_video(episode: Episode, out_path: str | Path, fps: float | None = None
                 arrow.remove()
             _steering_arrow(ax_color, width, height, angular, scale)
             time_s = episode.timestamps_s[index] - episode.timestamps_s[0]
-            heading.set_text(f"{_title(episode)}\n#{index}  t={time_s:.2f} s"
-                             f"   ω {angular:+.3f} rad/s   v {episode.linear_velocity_mps[index]:.2f} m/s")
+            heading.set_text(
+                f"{_title(episode)}\n#{index}  t={time_s:.2f} s"
+                f"   ω {angular:+.3f} rad/s   v {episode.linear_velocity_mps[index]:.2f} m/s"
+            )
             fig.canvas.draw()
             writer.send(np.ascontiguousarray(np.asarray(fig.canvas.buffer_rgba())[:, :, :3]))
     finally:

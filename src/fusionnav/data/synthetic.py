@@ -37,30 +37,48 @@ def synthetic_frame(rng: np.random.Generator, height: int, width: int, gain_radp
     color = np.empty((height, width, 3), dtype=np.uint8)
     color[:] = rng.integers(90, 140, size=3, dtype=np.uint8)
     color += rng.integers(0, 12, size=(height, width, 1), dtype=np.uint8)
-    color[top:top + box_h, max(left, 0):left + box_w] = rng.integers(180, 255, size=3, dtype=np.uint8)
+    color[top : top + box_h, max(left, 0) : left + box_w] = rng.integers(180, 255, size=3, dtype=np.uint8)
     depth = np.full((height, width), 4000, dtype=np.uint16)
-    depth[top:top + box_h, max(left, 0):left + box_w] = int(rng.uniform(700, 1500))
+    depth[top : top + box_h, max(left, 0) : left + box_w] = int(rng.uniform(700, 1500))
     depth[rng.random((height, width)) < 0.02] = 0  # sensor holes
     angular_velocity = gain_radps * (0.5 - x) + rng.normal(0, 0.01)
     return color, depth, float(angular_velocity)
 
 
-def write_synthetic_dataset(root: str | Path, episodes: int = 6, frames_per_episode: int = 40,
-                            height: int = 45, width: int = 80, seed: int = 0,
-                            random_labels: bool = False, view_rays: bool = False) -> Path:
+def write_synthetic_dataset(
+    root: str | Path,
+    episodes: int = 6,
+    frames_per_episode: int = 40,
+    height: int = 45,
+    width: int = 80,
+    seed: int = 0,
+    random_labels: bool = False,
+    view_rays: bool = False,
+) -> Path:
     """Write a toy dataset; `random_labels` makes labels unrelated to images (nothing to learn);
     `view_rays` stores each frame's `synthetic_rays`."""
     rng = np.random.default_rng(seed)
-    meta = EpisodeMeta(source="synthetic", environment="toy boxes", family="synthetic",
-                       color_shape=(height, width, 3), depth_shape=(height, width),
-                       intrinsics=CameraIntrinsics.from_fov(width, height, 42.0),
-                       view_rays=dict(SYNTHETIC_RAYS) if view_rays else None)
+    meta = EpisodeMeta(
+        source="synthetic",
+        environment="toy boxes",
+        family="synthetic",
+        color_shape=(height, width, 3),
+        depth_shape=(height, width),
+        intrinsics=CameraIntrinsics.from_fov(width, height, 42.0),
+        view_rays=dict(SYNTHETIC_RAYS) if view_rays else None,
+    )
     for e in range(episodes):
         with EpisodeWriter(root, f"toy-{e:03d}", meta) as writer:
             for f in range(frames_per_episode):
                 color, depth, label = synthetic_frame(rng, height, width)
                 if random_labels:
                     label = float(rng.normal(0, 0.3))
-                writer.append(color, depth, label, 0.1, timestamp_s=f * 0.2,
-                              view_rays_m=synthetic_rays(depth) if view_rays else None)
+                writer.append(
+                    color,
+                    depth,
+                    label,
+                    0.1,
+                    timestamp_s=f * 0.2,
+                    view_rays_m=synthetic_rays(depth) if view_rays else None,
+                )
     return Path(root)

@@ -22,8 +22,9 @@ from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (re-e
 warnings.filterwarnings("ignore", "The given NumPy array is not writable")
 
 
-def preprocess(color: np.ndarray, depth: np.ndarray, depth_scale_m: float, config: InputConfig,
-               modality: str = "fused") -> tuple[torch.Tensor, torch.Tensor]:
+def preprocess(
+    color: np.ndarray, depth: np.ndarray, depth_scale_m: float, config: InputConfig, modality: str = "fused"
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Frames (H, W, 3) uint8 + (H, W) uint16, or batches (B, H, W, 3) + (B, H, W), to tensors.
 
     Returns color (3, h, w) / (B, 3, h, w) and depth (1, h, w) / (B, 1, h, w), float32.

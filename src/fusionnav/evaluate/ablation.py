@@ -22,23 +22,33 @@ def _train_one_by_one(configs: list[TrainConfig]) -> None:
         train_model(config)
 
 
-def ablate(configs: list[TrainConfig], table_dir: str | Path,
-           train: Callable[[list[TrainConfig]], None] = _train_one_by_one, with_paper: bool = False,
-           progress: bool | None = None) -> list[dict]:
+def ablate(
+    configs: list[TrainConfig],
+    table_dir: str | Path,
+    train: Callable[[list[TrainConfig]], None] = _train_one_by_one,
+    with_paper: bool = False,
+    progress: bool | None = None,
+) -> list[dict]:
     """Train the single-modality `configs` (finished runs are kept), evaluate each on its test split
     (with a progress bar unless `progress`, default each config's own, is False) and write
     TABLE_DIR/table3.{json,md}; returns the table's rows."""
     train(configs)
-    rows = [evaluate_run(config.out_dir, config.data_dir, progress=config.progress if progress is None else progress)
-            for config in configs]
+    rows = [
+        evaluate_run(config.out_dir, config.data_dir, progress=config.progress if progress is None else progress)
+        for config in configs
+    ]
     write_table(rows, Path(table_dir), "table3", table3_markdown(rows, with_paper=with_paper))
     return rows
 
 
-def run_ablation(base: TrainConfig, models: list[str], out_dir: str | Path,
-                 modalities: tuple[str, ...] = ABLATION_MODALITIES) -> list[dict]:
+def run_ablation(
+    base: TrainConfig, models: list[str], out_dir: str | Path, modalities: tuple[str, ...] = ABLATION_MODALITIES
+) -> list[dict]:
     """Train and evaluate `models` x `modalities` under OUT/<model>-<modality>; write OUT/table3.{json,md}."""
     out_dir = Path(out_dir)
-    configs = [replace(base, model=model, modality=modality, out_dir=str(out_dir / f"{model}-{modality}"))
-               for model in models for modality in modalities]
+    configs = [
+        replace(base, model=model, modality=modality, out_dir=str(out_dir / f"{model}-{modality}"))
+        for model in models
+        for modality in modalities
+    ]
     return ablate(configs, out_dir)

@@ -32,16 +32,26 @@ def regression_metrics(true_radps: np.ndarray, predicted_radps: np.ndarray) -> d
     }
 
 
-def predict_split(policy: TorchPolicy, dataset: FrameDataset, batch_size: int = 64, progress: bool = True) -> np.ndarray:
+def predict_split(
+    policy: TorchPolicy, dataset: FrameDataset, batch_size: int = 64, progress: bool = True
+) -> np.ndarray:
     """The policy's angular velocity for every frame of `dataset`, batched, in dataset order."""
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0)
-    predictions = [policy.predict_tensors(color, depth).numpy()
-                   for color, depth, _ in tqdm(loader, desc="evaluating", unit="batch", disable=not progress, leave=False)]
+    predictions = [
+        policy.predict_tensors(color, depth).numpy()
+        for color, depth, _ in tqdm(loader, desc="evaluating", unit="batch", disable=not progress, leave=False)
+    ]
     return np.concatenate(predictions)
 
 
-def evaluate_run(run_dir: str | Path, data_dir: str | Path, split: str = "test", modality: str | None = None,
-                 batch_size: int = 64, progress: bool = True) -> dict:
+def evaluate_run(
+    run_dir: str | Path,
+    data_dir: str | Path,
+    split: str = "test",
+    modality: str | None = None,
+    batch_size: int = 64,
+    progress: bool = True,
+) -> dict:
     """Metrics of a finished run on one split of its dataset; written to RUN/metrics[-MODALITY].{json,md}."""
     run_dir = Path(run_dir)
     policy = TorchPolicy.from_run(run_dir, modality)
@@ -53,9 +63,13 @@ def evaluate_run(run_dir: str | Path, data_dir: str | Path, split: str = "test",
     predicted = predict_split(policy, dataset, batch_size, progress)
     if not np.isfinite(predicted).all():
         raise UserError(f"{run_dir} predicts non-finite angular velocities; the run is broken, retrain it")
-    metrics = {"model": config.model_name, "trained_modality": config.modality,
-               "input_modality": policy.modality, "split": split,
-               **regression_metrics(dataset.angular_velocity_radps, predicted)}
+    metrics = {
+        "model": config.model_name,
+        "trained_modality": config.modality,
+        "input_modality": policy.modality,
+        "split": split,
+        **regression_metrics(dataset.angular_velocity_radps, predicted),
+    }
     suffix = "" if policy.modality == config.modality and split == "test" else f"-{split}-{policy.modality}"
     write_json_atomic(run_dir / f"metrics{suffix}.json", metrics)
     (run_dir / f"metrics{suffix}.md").write_text(table2_markdown([metrics]))
@@ -63,8 +77,12 @@ def evaluate_run(run_dir: str | Path, data_dir: str | Path, split: str = "test",
 
 
 def _cells(metrics: dict) -> list[str]:
-    return [f"{1e3 * metrics['mae_radps']:.2f}", f"{1e3 * metrics['rmse_radps']:.2f}",
-            f"{1e3 * metrics['medae_radps']:.2f}", f"{metrics['variance_score']:.2f}"]
+    return [
+        f"{1e3 * metrics['mae_radps']:.2f}",
+        f"{1e3 * metrics['rmse_radps']:.2f}",
+        f"{1e3 * metrics['medae_radps']:.2f}",
+        f"{metrics['variance_score']:.2f}",
+    ]
 
 
 INPUT_TYPES = {"color": "Color Images", "depth": "Depth Images", "fused": "Color + Depth"}
@@ -100,8 +118,9 @@ def table2_markdown(rows: list[dict], with_paper: bool = False) -> str:
 def table3_markdown(rows: list[dict], with_paper: bool = False) -> str:
     """Table 3's layout: network x input type (color-only / depth-only training)."""
     reported = (lambda m: paper.TABLE3.get((m["model"], m["trained_modality"]))) if with_paper else None
-    return _metrics_table(rows, ["Network", "Input Type"],
-                          lambda m: [_network(m), INPUT_TYPES[m["trained_modality"]]], reported)
+    return _metrics_table(
+        rows, ["Network", "Input Type"], lambda m: [_network(m), INPUT_TYPES[m["trained_modality"]]], reported
+    )
 
 
 def write_table(rows: list[dict], out_dir: Path, stem: str, markdown: str) -> None:

@@ -34,8 +34,10 @@ def attributions(policy: TorchPolicy, color: np.ndarray, depth: np.ndarray, dept
     """(color map (h, w), depth map (h, w), predicted rad/s, gate weight of color or None) for one frame."""
     from fusionnav.data.transforms import preprocess
 
-    color_t, depth_t = (t[None].clone().requires_grad_(True) for t in
-                        preprocess(color, depth, depth_scale_m, policy.input_config, policy.modality))
+    color_t, depth_t = (
+        t[None].clone().requires_grad_(True)
+        for t in preprocess(color, depth, depth_scale_m, policy.input_config, policy.modality)
+    )
     with torch.enable_grad():
         predicted = policy.model(color_t, depth_t)
         predicted.sum().backward()
@@ -60,13 +62,26 @@ def pick_frames(policy: TorchPolicy, data_dir: str | Path | None, count: int) ->
     chosen = [e for e in episodes if e.name in test] or episodes
     index = [(e, i) for e in chosen for i in range(len(e))]
     picks = np.linspace(0, len(index) - 1, num=min(count, len(index))).round().astype(int)
-    return [(index[p][0].name, index[p][1], np.array(index[p][0].color[index[p][1]]),
-             np.array(index[p][0].depth[index[p][1]]), index[p][0].meta.depth_scale_m,
-             float(index[p][0].angular_velocity_radps[index[p][1]])) for p in picks]
+    return [
+        (
+            index[p][0].name,
+            index[p][1],
+            np.array(index[p][0].color[index[p][1]]),
+            np.array(index[p][0].depth[index[p][1]]),
+            index[p][0].meta.depth_scale_m,
+            float(index[p][0].angular_velocity_radps[index[p][1]]),
+        )
+        for p in picks
+    ]
 
 
-def saliency_report(run_dir: str | Path, out_dir: str | Path, data_dir: str | Path | None = None, frames: int = 6,
-                    modality: str | None = None) -> dict:
+def saliency_report(
+    run_dir: str | Path,
+    out_dir: str | Path,
+    data_dir: str | Path | None = None,
+    frames: int = 6,
+    modality: str | None = None,
+) -> dict:
     """Write OUT/saliency.png (one row per frame) and OUT/saliency.json; return the JSON's content."""
     policy = TorchPolicy.from_run(run_dir, modality)
     picked = pick_frames(policy, data_dir, frames)
@@ -79,10 +94,14 @@ def saliency_report(run_dir: str | Path, out_dir: str | Path, data_dir: str | Pa
         rows.append((color, depth, color_map, depth_map))
     shares = [f.color_share for f in per_frame if np.isfinite(f.color_share)]
     gates = [f.gate_color for f in per_frame if f.gate_color is not None]
-    summary = {"run": str(run_dir), "model": policy.name, "modality": policy.modality,
-               "mean_color_share": float(np.mean(shares)) if shares else None,
-               "mean_gate_color": float(np.mean(gates)) if gates else None,
-               "frames": [asdict(f) for f in per_frame]}
+    summary = {
+        "run": str(run_dir),
+        "model": policy.name,
+        "modality": policy.modality,
+        "mean_color_share": float(np.mean(shares)) if shares else None,
+        "mean_gate_color": float(np.mean(gates)) if gates else None,
+        "frames": [asdict(f) for f in per_frame],
+    }
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _plot(rows, per_frame, summary, out_dir / "saliency.png", policy.input_config.max_depth_m / picked[0][4])
@@ -93,8 +112,11 @@ def saliency_report(run_dir: str | Path, out_dir: str | Path, data_dir: str | Pa
 def describe(summary: dict) -> str:
     """'color 83 % / depth 17 % of the attribution[; the gate weighs color 0.49]'."""
     share, gate = summary["mean_color_share"], summary["mean_gate_color"]
-    text = "no attribution (the output does not depend on the inputs)" if share is None else (
-        f"color {share:.0%} / depth {1 - share:.0%} of the attribution")
+    text = (
+        "no attribution (the output does not depend on the inputs)"
+        if share is None
+        else (f"color {share:.0%} / depth {1 - share:.0%} of the attribution")
+    )
     return text if gate is None else f"{text}; the gate weighs color {gate:.2f}"
 
 
@@ -108,19 +130,29 @@ def _plot(rows, per_frame: list[FrameSaliency], summary: dict, path: Path, depth
     figure, axes = plt.subplots(len(rows), 4, figsize=(12, 2.0 * len(rows) + 0.6), squeeze=False)
     for row, ((color, depth, color_map, depth_map), frame) in enumerate(zip(rows, per_frame)):
         scale = max(float(color_map.max()), float(depth_map.max()), 1e-12)  # one scale per row: shares are comparable
-        panels = [(color, None, f"{frame.episode} #{frame.index}"),
-                  (color_map / scale, "magma", f"color attribution ({frame.color_share:.0%})"),
-                  (np.clip(depth / depth_max_units, 0, 1), "gray", "depth"),
-                  (depth_map / scale, "magma", f"depth attribution ({1 - frame.color_share:.0%})")]
+        panels = [
+            (color, None, f"{frame.episode} #{frame.index}"),
+            (color_map / scale, "magma", f"color attribution ({frame.color_share:.0%})"),
+            (np.clip(depth / depth_max_units, 0, 1), "gray", "depth"),
+            (depth_map / scale, "magma", f"depth attribution ({1 - frame.color_share:.0%})"),
+        ]
         for ax, (image, cmap, title) in zip(axes[row], panels):
             ax.imshow(image, cmap=cmap, vmin=0 if cmap else None, vmax=1 if cmap else None, interpolation="nearest")
             ax.set_title(title, fontsize=8)
             ax.set_axis_off()
-        axes[row][0].text(2, 2, f"label {frame.label_radps:+.2f}, "
-                          f"predicted {frame.predicted_radps:+.2f} rad/s", color="white", fontsize=7, va="top",
-                          bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "lw": 0})
-    figure.suptitle(f"{summary['model']} ({summary['modality']} input), |gradient x input| per pixel: "
-                    f"{describe(summary)}", fontsize=10)
+        axes[row][0].text(
+            2,
+            2,
+            f"label {frame.label_radps:+.2f}, predicted {frame.predicted_radps:+.2f} rad/s",
+            color="white",
+            fontsize=7,
+            va="top",
+            bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "lw": 0},
+        )
+    figure.suptitle(
+        f"{summary['model']} ({summary['modality']} input), |gradient x input| per pixel: {describe(summary)}",
+        fontsize=10,
+    )
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)

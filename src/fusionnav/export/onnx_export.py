@@ -78,14 +78,19 @@ class RawFrameNet(nn.Module):
 
     def example_inputs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         (h, w), fw = self.input_hw, self.factors[1]
-        return (torch.zeros((1, h, w * fw * 3), dtype=torch.uint16), torch.zeros((1, h, w), dtype=torch.uint16),
-                torch.tensor([0.001], dtype=torch.float32))
+        return (
+            torch.zeros((1, h, w * fw * 3), dtype=torch.uint16),
+            torch.zeros((1, h, w), dtype=torch.uint16),
+            torch.tensor([0.001], dtype=torch.float32),
+        )
 
     def forward(self, color_row_sums: torch.Tensor, depth: torch.Tensor, depth_scale_m: torch.Tensor) -> torch.Tensor:
         (h, w), fw = self.input_hw, self.factors[1]
-        color = (color_row_sums.float().reshape(h * w, fw * 3) @ self.block_mean)  # (h * w, 3) block means
+        color = color_row_sums.float().reshape(h * w, fw * 3) @ self.block_mean  # (h * w, 3) block means
         color = color.reshape(1, h, w, 3).permute(0, 3, 1, 2)
-        depth = encode_depth(depth.float() * (depth_scale_m / self.max_depth_m), self.depth_encoding)[:, None]  # (1, 1, h, w)
+        depth = encode_depth(depth.float() * (depth_scale_m / self.max_depth_m), self.depth_encoding)[
+            :, None
+        ]  # (1, 1, h, w)
         return self.model(color, depth)
 
 
@@ -102,22 +107,32 @@ class ExportReport:
     int8_candidates: int = 0  # convolutions that could have
 
     def format(self) -> str:
-        where = (f"raw {self.frame_hw[0]}x{self.frame_hw[1]} frames, preprocessing fused: NumPy row sums, then the graph"
-                 if self.raw_frames
-                 else "preprocessed tensors in, preprocessing in Python")
+        where = (
+            f"raw {self.frame_hw[0]}x{self.frame_hw[1]} frames, preprocessing fused: NumPy row sums, then the graph"
+            if self.raw_frames
+            else "preprocessed tensors in, preprocessing in Python"
+        )
         weights = "8-bit fully connected weights" if self.quantized else "float32 weights"
         if self.int8_candidates:
             weights += f", {len(self.int8_convolutions)} of {self.int8_candidates} convolutions in int8"
-        text = (f"wrote {self.path} ({where}; {weights}); parity on {self.frames_checked} dataset frames: "
-                f"max abs error {self.max_abs_error_radps:.2e} rad/s vs torch")
+        text = (
+            f"wrote {self.path} ({where}; {weights}); parity on {self.frames_checked} dataset frames: "
+            f"max abs error {self.max_abs_error_radps:.2e} rad/s vs torch"
+        )
         if self.quantized_max_abs_error_radps is not None and not self.quantized:
             text += f" (8-bit weights were tried: {self.quantized_max_abs_error_radps:.2e} rad/s, over the tolerance)"
         return text
 
 
-def export_onnx(run_dir: str | Path, out_path: str | Path | None = None, data_dir: str | Path | None = None,
-                frames: int = 16, quantize: bool = True, tolerance_radps: float = 1e-3,
-                preprocess_in_graph: bool = True) -> ExportReport:
+def export_onnx(
+    run_dir: str | Path,
+    out_path: str | Path | None = None,
+    data_dir: str | Path | None = None,
+    frames: int = 16,
+    quantize: bool = True,
+    tolerance_radps: float = 1e-3,
+    preprocess_in_graph: bool = True,
+) -> ExportReport:
     """Export RUN's net to ONNX (default RUN/model.onnx) and check it against torch on dataset frames.
 
     The file is written only if its outputs are within `tolerance_radps` of torch's on every frame.
@@ -130,22 +145,31 @@ def export_onnx(run_dir: str | Path, out_path: str | Path | None = None, data_di
     raw_frames = preprocess_in_graph and frame_hw[0] % h == 0 and frame_hw[1] % w == 0
     out_path = Path(out_path) if out_path else Path(run_dir) / "model.onnx"
     graph = _export_graph(reference, frame_hw, raw_frames)
-    metadata = {"model": reference.name, "modality": reference.modality, "input": reference.input_config.to_json(),
-                "raw_frames": raw_frames, "frame_hw": list(frame_hw)}
+    metadata = {
+        "model": reference.name,
+        "modality": reference.modality,
+        "input": reference.input_config.to_json(),
+        "raw_frames": raw_frames,
+        "frame_hw": list(frame_hw),
+    }
     expected = np.array([reference(c, d, s) for c, d, s in checked])
 
     every_frame, selection = range(len(checked)), range(0, len(checked), 2)
 
     def error_of(model_proto, frames=every_frame, quantized: bool = False, convolutions=()) -> float:
         """Max |output - torch's| over the parity frames numbered `frames`."""
-        save_with_metadata(model_proto, {**metadata, "quantized": quantized, "int8_convolutions": len(convolutions)}, tmp)
+        save_with_metadata(
+            model_proto, {**metadata, "quantized": quantized, "int8_convolutions": len(convolutions)}, tmp
+        )
         return max_abs_error_radps(OnnxPolicy(tmp, modality=reference.modality), checked, expected, frames)
 
     with atomic_path(out_path) as tmp:
         fp32_error = error_of(graph)
         if not fp32_error <= tolerance_radps:
-            raise UserError(f"the ONNX export differs from torch by {fp32_error:.2e} rad/s "
-                            f"(tolerance {tolerance_radps:g}); nothing was written")
+            raise UserError(
+                f"the ONNX export differs from torch by {fp32_error:.2e} rad/s "
+                f"(tolerance {tolerance_radps:g}); nothing was written"
+            )
         best, error, quantized, quantized_error, convolutions = graph, fp32_error, False, None, ()
         candidates = int8_convolution_candidates(graph) if quantize else {}
         smaller = with_8bit_fully_connected(graph) if quantize else None
@@ -156,17 +180,22 @@ def export_onnx(run_dir: str | Path, out_path: str | Path | None = None, data_di
         if candidates:
             save_with_metadata(graph, {**metadata, "quantized": False, "int8_convolutions": 0}, tmp)
             feeder = OnnxPolicy(tmp, modality=reference.modality)  # feeds in the graph's own input format
-            maxima = activation_maxima(graph, sorted({t for pair in candidates.values() for t in pair}),
-                                       [feeder.feeds(*checked[i]) for i in selection],
-                                       lambda probe: inference_session(probe.SerializeToString()))
+            maxima = activation_maxima(
+                graph,
+                sorted({t for pair in candidates.values() for t in pair}),
+                [feeder.feeds(*checked[i]) for i in selection],
+                lambda probe: inference_session(probe.SerializeToString()),
+            )
 
             def rewritten(names):
                 graph_int8 = with_int8_convolutions(graph, {n: candidates[n] for n in names}, maxima)
                 return (with_8bit_fully_connected(graph_int8) if quantized else None) or graph_int8
 
             chosen, _ = choose_int8_convolutions(
-                list(candidates), lambda names: error_of(rewritten(names), selection, quantized, names),
-                SELECTION_SHARE_OF_TOLERANCE * tolerance_radps)
+                list(candidates),
+                lambda names: error_of(rewritten(names), selection, quantized, names),
+                SELECTION_SHARE_OF_TOLERANCE * tolerance_radps,
+            )
             while chosen:  # the choice was made on half the frames: it must hold on all of them
                 candidate_error = error_of(rewritten(chosen), every_frame, quantized, chosen)
                 if candidate_error <= tolerance_radps:
@@ -174,8 +203,17 @@ def export_onnx(run_dir: str | Path, out_path: str | Path | None = None, data_di
                     break
                 chosen = chosen[:-1]
         save_with_metadata(best, {**metadata, "quantized": quantized, "int8_convolutions": len(convolutions)}, tmp)
-    return ExportReport(out_path, len(checked), error, raw_frames, tuple(frame_hw), quantized, quantized_error,
-                        convolutions, len(candidates))
+    return ExportReport(
+        out_path,
+        len(checked),
+        error,
+        raw_frames,
+        tuple(frame_hw),
+        quantized,
+        quantized_error,
+        convolutions,
+        len(candidates),
+    )
 
 
 def _export_graph(reference: TorchPolicy, frame_hw: tuple[int, int], raw_frames: bool):
@@ -189,8 +227,9 @@ def _export_graph(reference: TorchPolicy, frame_hw: tuple[int, int], raw_frames:
         example = (torch.zeros((1, 3, h, w)), torch.zeros((1, 1, h, w)))
         names = list(TENSOR_INPUTS)
     with quiet_exporter():
-        program = torch.onnx.export(module, example, input_names=names, output_names=["angular_velocity"],
-                                    dynamo=True, verbose=False)
+        program = torch.onnx.export(
+            module, example, input_names=names, output_names=["angular_velocity"], dynamo=True, verbose=False
+        )
     return program.model_proto
 
 

@@ -26,11 +26,19 @@ def parity_frames(run_config, data_dir: str | Path | None, count: int) -> list[F
     chosen = [e for e in episodes if e.name in test_names] or episodes
     index = [(e, i) for e in chosen for i in range(len(e))]
     picks = np.linspace(0, len(index) - 1, num=min(count, len(index))).round().astype(int)
-    frames = [(np.array(index[p][0].color[index[p][1]]), np.array(index[p][0].depth[index[p][1]]),
-               index[p][0].meta.depth_scale_m) for p in picks]
+    frames = [
+        (
+            np.array(index[p][0].color[index[p][1]]),
+            np.array(index[p][0].depth[index[p][1]]),
+            index[p][0].meta.depth_scale_m,
+        )
+        for p in picks
+    ]
     shapes = {f[0].shape for f in frames}
     if len(shapes) > 1:
-        raise UserError(f"the parity frames come in several sizes {sorted(shapes)}; pass --data with one camera's episodes")
+        raise UserError(
+            f"the parity frames come in several sizes {sorted(shapes)}; pass --data with one camera's episodes"
+        )
     return frames
 
 

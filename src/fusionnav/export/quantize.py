@@ -56,7 +56,11 @@ def with_8bit_fully_connected(original):
     for node in graph.node:
         attributes = {a.name: helper.get_attribute_value(a) for a in node.attribute}
         weight = initializers.get(node.input[1]) if node.op_type == "Gemm" and len(node.input) > 1 else None
-        plain = attributes.get("alpha", 1.0) == 1.0 and attributes.get("beta", 1.0) == 1.0 and not attributes.get("transA", 0)
+        plain = (
+            attributes.get("alpha", 1.0) == 1.0
+            and attributes.get("beta", 1.0) == 1.0
+            and not attributes.get("transA", 0)
+        )
         if weight is None or not plain or np.prod(weight.dims) < QUANTIZE_MIN_WEIGHTS:
             nodes.append(node)
             continue
@@ -69,12 +73,28 @@ def with_8bit_fully_connected(original):
         safe = np.where(scales > 0, scales, 1.0)
         quantized = (np.clip(np.round(blocks / safe[..., None]), -127, 127) + 128).astype(np.uint8)
         base = node.name or node.output[0]
-        graph.initializer.extend([numpy_helper.from_array(quantized, f"{base}_q8"),
-                                  numpy_helper.from_array(scales.astype(np.float32).ravel(), f"{base}_q8_scales")])
+        graph.initializer.extend(
+            [
+                numpy_helper.from_array(quantized, f"{base}_q8"),
+                numpy_helper.from_array(scales.astype(np.float32).ravel(), f"{base}_q8_scales"),
+            ]
+        )
         inputs = [node.input[0], f"{base}_q8", f"{base}_q8_scales"]
         product = f"{base}_product" if len(node.input) > 2 else node.output[0]
-        nodes.append(helper.make_node("MatMulNBits", inputs, [product], name=f"{base}_q8", domain="com.microsoft",
-                                      K=k, N=n, bits=8, block_size=QUANT_BLOCK, accuracy_level=4))
+        nodes.append(
+            helper.make_node(
+                "MatMulNBits",
+                inputs,
+                [product],
+                name=f"{base}_q8",
+                domain="com.microsoft",
+                K=k,
+                N=n,
+                bits=8,
+                block_size=QUANT_BLOCK,
+                accuracy_level=4,
+            )
+        )
         if len(node.input) > 2:
             nodes.append(helper.make_node("Add", [product, node.input[2]], [node.output[0]], name=f"{base}_bias"))
         changed = True
@@ -102,7 +122,11 @@ def int8_convolution_candidates(model_proto) -> dict[str, tuple[str, str]]:
         if node.op_type != "Conv" or node.input[1] not in initializers:
             continue
         after = consumers.get(node.output[0], [])
-        if initializers[node.input[1]].dims[1] >= INT8_MIN_INPUT_CHANNELS and len(after) == 1 and after[0].op_type == "Relu":
+        if (
+            initializers[node.input[1]].dims[1] >= INT8_MIN_INPUT_CHANNELS
+            and len(after) == 1
+            and after[0].op_type == "Relu"
+        ):
             pool = producers.get(node.input[0])
             pooled = pool is not None and pool.op_type == "MaxPool" and len(consumers[pool.input[0]]) == 1
             found[node.name] = (pool.input[0] if pooled else node.input[0], after[0].output[0])
@@ -117,8 +141,9 @@ def activation_maxima(model_proto, tensors: list[str], feeds: list[dict], sessio
     probe = onnx.ModelProto()
     probe.CopyFrom(model_proto)
     known = {o.name for o in probe.graph.output}
-    probe.graph.output.extend([helper.make_tensor_value_info(t, onnx.TensorProto.FLOAT, None)
-                               for t in tensors if t not in known])
+    probe.graph.output.extend(
+        [helper.make_tensor_value_info(t, onnx.TensorProto.FLOAT, None) for t in tensors if t not in known]
+    )
     session = session_factory(probe)
     maxima = dict.fromkeys(tensors, 0.0)
     for feed in feeds:
@@ -152,8 +177,10 @@ def with_int8_convolutions(original, convolutions: dict[str, tuple[str, str]], m
     def pair(tensor: str, output: str, scale_name: str, tag: str) -> list:
         scale = constant(np.array(scale_of[scale_name], np.float32), f"{tag}_scale")
         zero = constant(np.array(0, np.uint8), f"{tag}_zero")
-        return [helper.make_node("QuantizeLinear", [tensor, scale, zero], [f"{tag}_q"], name=f"{tag}_q"),
-                helper.make_node("DequantizeLinear", [f"{tag}_q", scale, zero], [output], name=f"{tag}_dq")]
+        return [
+            helper.make_node("QuantizeLinear", [tensor, scale, zero], [f"{tag}_q"], name=f"{tag}_q"),
+            helper.make_node("DequantizeLinear", [f"{tag}_q", scale, zero], [output], name=f"{tag}_dq"),
+        ]
 
     nodes = []
     for node in graph.node:
@@ -164,15 +191,21 @@ def with_int8_convolutions(original, convolutions: dict[str, tuple[str, str]], m
             w_scale = np.abs(weight).reshape(len(weight), -1).max(axis=1) / 127.0
             w_scale = np.where(w_scale > 0, w_scale, 1.0).astype(np.float32)
             w_int8 = np.clip(np.round(weight / w_scale[:, None, None, None]), -127, 127).astype(np.int8)
-            w_names = [constant(w_int8, f"{tag}_w_int8"), constant(w_scale, f"{tag}_w_scale"),
-                       constant(np.zeros(len(weight), np.int8), f"{tag}_w_zero")]
+            w_names = [
+                constant(w_int8, f"{tag}_w_int8"),
+                constant(w_scale, f"{tag}_w_scale"),
+                constant(np.zeros(len(weight), np.int8), f"{tag}_w_zero"),
+            ]
             nodes.append(helper.make_node("DequantizeLinear", w_names, [f"{tag}_w"], name=f"{tag}_w_dq", axis=0))
             inputs = [f"{tag}_in_dq", f"{tag}_w"]
             if len(node.input) > 2 and node.input[2]:
                 bias = numpy_helper.to_array(initializers[node.input[2]])
                 b_scale = (w_scale * scale_of[source]).astype(np.float32)
-                b_names = [constant(np.round(bias / b_scale).astype(np.int32), f"{tag}_b_int32"),
-                           constant(b_scale, f"{tag}_b_scale"), constant(np.zeros(len(bias), np.int32), f"{tag}_b_zero")]
+                b_names = [
+                    constant(np.round(bias / b_scale).astype(np.int32), f"{tag}_b_int32"),
+                    constant(b_scale, f"{tag}_b_scale"),
+                    constant(np.zeros(len(bias), np.int32), f"{tag}_b_zero"),
+                ]
                 nodes.append(helper.make_node("DequantizeLinear", b_names, [f"{tag}_b"], name=f"{tag}_b_dq", axis=0))
                 inputs.append(f"{tag}_b")
             conv = onnx.NodeProto()
@@ -194,8 +227,9 @@ def with_int8_convolutions(original, convolutions: dict[str, tuple[str, str]], m
     return model_proto
 
 
-def choose_int8_convolutions(candidates: list[str], error_with: Callable[[list[str]], float],
-                             budget_radps: float) -> tuple[list[str], dict[str, float]]:
+def choose_int8_convolutions(
+    candidates: list[str], error_with: Callable[[list[str]], float], budget_radps: float
+) -> tuple[list[str], dict[str, float]]:
     """Greedy: each candidate's error alone, then candidates added least harmful first while the error of
     all chosen together stays within `budget_radps`. Returns (chosen, error alone of each candidate)."""
     alone = {name: error_with([name]) for name in candidates}

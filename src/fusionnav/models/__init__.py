@@ -10,9 +10,18 @@ import importlib
 
 from fusionnav.models.registry import DISPLAY_NAMES, MODEL_NAMES, SUMMARIES, check_model
 
-_LAZY = {"MODELS": "nets", "FusionNet": "nets", "ModelConfig": "nets", "NetConEmb": "nets", "NetEmb": "nets",
-         "NetGated": "nets", "build_model": "build", "make_config": "build", "config_from_json": "build",
-         "count_trainable_parameters": "build"}
+_LAZY = {
+    "MODELS": "nets",
+    "FusionNet": "nets",
+    "ModelConfig": "nets",
+    "NetConEmb": "nets",
+    "NetEmb": "nets",
+    "NetGated": "nets",
+    "build_model": "build",
+    "make_config": "build",
+    "config_from_json": "build",
+    "count_trainable_parameters": "build",
+}
 
 __all__ = ["DISPLAY_NAMES", "MODEL_NAMES", "SUMMARIES", "check_model", *_LAZY]
 

@@ -56,8 +56,12 @@ class Trunk(nn.Module):
         super().__init__()
         layers: list[nn.Module] = []
         for out_channels in channels:
-            layers += [nn.Conv2d(in_channels, out_channels, 3, padding=1), nn.BatchNorm2d(out_channels),
-                       nn.ReLU(inplace=True), nn.MaxPool2d(2)]
+            layers += [
+                nn.Conv2d(in_channels, out_channels, 3, padding=1),
+                nn.BatchNorm2d(out_channels),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(2),
+            ]
             in_channels = out_channels
         # channels-last runs CPU convolutions and pooling ~1.5x faster; the math is unchanged
         self.layers = nn.Sequential(*layers).to(memory_format=torch.channels_last)
@@ -171,6 +175,9 @@ class ModelSpec:
     summary: str = field(default="")
 
 
-_CLASSES = {"netemb": (NetEmbConfig, NetEmb), "netconemb": (NetConEmbConfig, NetConEmb),
-            "netgated": (NetGatedConfig, NetGated)}
+_CLASSES = {
+    "netemb": (NetEmbConfig, NetEmb),
+    "netconemb": (NetConEmbConfig, NetConEmb),
+    "netgated": (NetGatedConfig, NetGated),
+}
 MODELS: dict[str, ModelSpec] = {name: ModelSpec(*_CLASSES[name], SUMMARIES[name]) for name in MODEL_NAMES}

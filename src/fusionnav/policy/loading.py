@@ -9,8 +9,9 @@ from fusionnav.errors import UserError
 from fusionnav.policy.interface import Policy
 
 
-def load_policy(path: str | Path, modality: str | None = None, onnx_providers: list[str] | None = None,
-                onnx_threads: int = 2) -> Policy:
+def load_policy(
+    path: str | Path, modality: str | None = None, onnx_providers: list[str] | None = None, onnx_threads: int = 2
+) -> Policy:
     """A policy from a run directory (torch; its threads are torch's global setting, see
     `set_torch_threads`) or an exported `.onnx` file (ONNX Runtime with `onnx_threads` threads, on
     `onnx_providers` in order of preference, default the CPU). The ONNX path imports no torch."""
@@ -20,8 +21,10 @@ def load_policy(path: str | Path, modality: str | None = None, onnx_providers: l
 
         return OnnxPolicy(path, modality=modality, threads=onnx_threads, providers=onnx_providers)
     if onnx_providers:
-        raise UserError(f"ONNX Runtime providers were given but {path} is a run directory (torch); "
-                        "pass the .onnx file that 'fusionnav export RUN --onnx' wrote")
+        raise UserError(
+            f"ONNX Runtime providers were given but {path} is a run directory (torch); "
+            "pass the .onnx file that 'fusionnav export RUN --onnx' wrote"
+        )
     from fusionnav.policy.torch_policy import TorchPolicy
 
     return TorchPolicy.from_run(path, modality)

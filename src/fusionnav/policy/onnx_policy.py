@@ -66,23 +66,30 @@ def inference_session(model: str | Path | bytes, threads: int = 2, providers: li
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.log_severity_level = 3
     options.add_session_config_entry("session.force_spinning_stop", "1")
-    return ort.InferenceSession(model if isinstance(model, bytes) else str(model), options,
-                                providers=providers or ["CPUExecutionProvider"], disabled_optimizers=DISABLED_OPTIMIZERS)
+    return ort.InferenceSession(
+        model if isinstance(model, bytes) else str(model),
+        options,
+        providers=providers or ["CPUExecutionProvider"],
+        disabled_optimizers=DISABLED_OPTIMIZERS,
+    )
 
 
 class OnnxPolicy:
     """An exported policy on ONNX Runtime; called like every `fusionnav.policy.Policy` on raw frames."""
 
-    def __init__(self, path: str | Path, modality: str | None = None, threads: int = 2,
-                 providers: list[str] | None = None):
+    def __init__(
+        self, path: str | Path, modality: str | None = None, threads: int = 2, providers: list[str] | None = None
+    ):
         ort = import_onnxruntime()
         path = Path(path)
         if not path.is_file():
             raise UserError(f"ONNX policy {path} does not exist; export one with 'fusionnav export RUN --onnx'")
         missing = [p for p in providers or [] if p not in ort.get_available_providers()]
         if missing:  # ONNX Runtime would only warn and fall back to the CPU, which may miss every deadline
-            raise UserError(f"ONNX Runtime provider {', '.join(missing)} is not available in this onnxruntime "
-                            f"build (available: {', '.join(ort.get_available_providers())})")
+            raise UserError(
+                f"ONNX Runtime provider {', '.join(missing)} is not available in this onnxruntime "
+                f"build (available: {', '.join(ort.get_available_providers())})"
+            )
         try:
             self.session = inference_session(path, threads, providers)
         except Exception as err:  # onnxruntime raises its own exception types for unreadable models
@@ -90,8 +97,10 @@ class OnnxPolicy:
         self.providers = self.session.get_providers()
         raw = self.session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
         if raw is None:
-            raise UserError(f"{path} was not exported by fusionnav (no '{METADATA_KEY}' metadata); "
-                            "export it with 'fusionnav export RUN --onnx'")
+            raise UserError(
+                f"{path} was not exported by fusionnav (no '{METADATA_KEY}' metadata); "
+                "export it with 'fusionnav export RUN --onnx'"
+            )
         self.metadata = json.loads(raw)
         self.path = path
         self.name = self.metadata["model"]
@@ -119,9 +128,11 @@ class OnnxPolicy:
             color_in, depth_in = preprocess_numpy(color, depth, depth_scale_m, self.input_config)
             return dict(zip(TENSOR_INPUTS, (color_in[None], depth_in[None])))
         if color.shape != (*self.frame_hw, 3) or color.dtype != np.uint8 or depth.shape != self.frame_hw:
-            raise UserError(f"{self.path} takes {self.frame_hw[0]}x{self.frame_hw[1]} frames (uint8 RGB color, uint16 "
-                            f"depth); got color {color.shape} {color.dtype} and depth {depth.shape}; export again "
-                            "with a dataset recorded at this camera size")
+            raise UserError(
+                f"{self.path} takes {self.frame_hw[0]}x{self.frame_hw[1]} frames (uint8 RGB color, uint16 "
+                f"depth); got color {color.shape} {color.dtype} and depth {depth.shape}; export again "
+                "with a dataset recorded at this camera size"
+            )
         color_row_sums, depth_picked = frame_step(color, depth, self.factors)
         return dict(zip(RAW_FRAME_INPUTS, (color_row_sums, depth_picked, np.array([depth_scale_m], np.float32))))
 

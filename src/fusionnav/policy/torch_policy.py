@@ -16,8 +16,9 @@ from fusionnav.train.run_config import RunConfig
 class TorchPolicy:
     """A trained net (torch backend) behind the sensor-frame interface."""
 
-    def __init__(self, model: FusionNet, input_config: InputConfig, modality: str = "fused",
-                 run_config: RunConfig | None = None):
+    def __init__(
+        self, model: FusionNet, input_config: InputConfig, modality: str = "fused", run_config: RunConfig | None = None
+    ):
         self.model = model.eval()
         self.input_config = input_config
         self.modality = check_modality(modality)

@@ -8,16 +8,24 @@ from fusionnav.reproduce.profiles import PROFILES, resolve_profile
 def register(subparsers, formatter_class) -> None:
     profiles = "\n".join(f"  {name}: {p.description}" for name, p in PROFILES.items())
     parser = subparsers.add_parser(
-        "reproduce", formatter_class=formatter_class, help="run the paper's whole study in simulation, with a report",
+        "reproduce",
+        formatter_class=formatter_class,
+        help="run the paper's whole study in simulation, with a report",
         description="Record demonstrations, grid-search learning rates (Table 1), train the three nets (Fig. 7), "
-                    "evaluate them (Table 2), run the single-modality ablation (Table 3), run closed-loop trials "
-                    "with fused, color-only and depth-only input in known and unknown worlds (Fig. 8-10), train "
-                    "modality-dropout variants, time control latency, and write DIR/report.md. Rerunning with "
-                    f"the same --out skips finished stages.\n\nprofiles:\n{profiles}")
+        "evaluate them (Table 2), run the single-modality ablation (Table 3), run closed-loop trials "
+        "with fused, color-only and depth-only input in known and unknown worlds (Fig. 8-10), train "
+        "modality-dropout variants, time control latency, and write DIR/report.md. Rerunning with "
+        f"the same --out skips finished stages.\n\nprofiles:\n{profiles}",
+    )
     parser.add_argument("--profile", default="quick", choices=list(PROFILES), help="scale of the study")
     parser.add_argument("--out", default="reproduce-out", help="study directory")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                        help="override a profile value, e.g. --set trials.per_cell=20 (see profiles.py); repeatable")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override a profile value, e.g. --set trials.per_cell=20 (see profiles.py); repeatable",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)
 

@@ -1,16 +1,16 @@
 """The paper's study end to end, as resumable stages that each leave files in the study directory.
 
-    DIR/profile.json               the profile that made this directory (a rerun must match it)
-    DIR/stages/<stage>.json        written when a stage finishes: rerunning skips it
-    DIR/data/                      demonstrations (episodes)
-    DIR/lr_search/<net>/           Table 1 rows
-    DIR/runs/<net>[-color|-depth|-dropout]/   trained runs
-    DIR/tables/                    Table 1, 2, 3 as JSON and Markdown
-    DIR/trials/<run>/<family>-<modality>/     closed-loop trials (results, path plots, failure classes)
-    DIR/trials-full/<net>/<family>-fused/     the same in each family's full-length default worlds
-    DIR/dagger/                    DAgger rounds: data-round-<k>/, <net>-round-<k>/, trials/<run>/
-    DIR/latency.json               control latency per net
-    DIR/report.md + DIR/figures/   the report
+DIR/profile.json               the profile that made this directory (a rerun must match it)
+DIR/stages/<stage>.json        written when a stage finishes: rerunning skips it
+DIR/data/                      demonstrations (episodes)
+DIR/lr_search/<net>/           Table 1 rows
+DIR/runs/<net>[-color|-depth|-dropout]/   trained runs
+DIR/tables/                    Table 1, 2, 3 as JSON and Markdown
+DIR/trials/<run>/<family>-<modality>/     closed-loop trials (results, path plots, failure classes)
+DIR/trials-full/<net>/<family>-fused/     the same in each family's full-length default worlds
+DIR/dagger/                    DAgger rounds: data-round-<k>/, <net>-round-<k>/, trials/<run>/
+DIR/latency.json               control latency per net
+DIR/report.md + DIR/figures/   the report
 """
 
 from __future__ import annotations
@@ -55,14 +55,26 @@ class Study:
         sizes = dict(p.nets.sizes)
         if net == "netconemb":
             sizes["fusion_dims"] = list(p.nets.netconemb_fusion_dims)
-        values = dict(model=net, data_dir=str(self.data_dir), out_dir=str(out_dir), model_overrides=sizes,
-                      input_hw=tuple(p.nets.input_hw), batch_size=p.train.batch_size, max_epochs=p.train.max_epochs,
-                      lr_grid=tuple(p.train.lr_grid), lr_search_epochs=p.train.lr_search_epochs,
-                      plateau_patience=p.train.plateau_patience, mirror_augment=p.train.mirror_augment,
-                      early_stopping_patience=p.train.early_stopping_patience, keep_weights=p.train.keep_weights,
-                      view_ray_weight=p.train.view_ray_weight, turn_weight_per_radps=p.train.turn_weight_per_radps,
-                      num_workers=p.train.workers, threads=p.train.threads,
-                      progress=self.progress and p.train.parallel <= 1)  # side-by-side runs would mix their bars
+        values = dict(
+            model=net,
+            data_dir=str(self.data_dir),
+            out_dir=str(out_dir),
+            model_overrides=sizes,
+            input_hw=tuple(p.nets.input_hw),
+            batch_size=p.train.batch_size,
+            max_epochs=p.train.max_epochs,
+            lr_grid=tuple(p.train.lr_grid),
+            lr_search_epochs=p.train.lr_search_epochs,
+            plateau_patience=p.train.plateau_patience,
+            mirror_augment=p.train.mirror_augment,
+            early_stopping_patience=p.train.early_stopping_patience,
+            keep_weights=p.train.keep_weights,
+            view_ray_weight=p.train.view_ray_weight,
+            turn_weight_per_radps=p.train.turn_weight_per_radps,
+            num_workers=p.train.workers,
+            threads=p.train.threads,
+            progress=self.progress and p.train.parallel <= 1,
+        )  # side-by-side runs would mix their bars
         values.update(overrides)
         return TrainConfig(**values)
 
@@ -72,8 +84,10 @@ class Study:
         bar = tqdm(total=len(configs), unit="run", desc=what, disable=not self.progress or parallel <= 1)
         for config, run in run_side_by_side(train_model, configs, parallel):
             summary = RunConfig.read(run)
-            bar.write(f"{run.name}: best val loss {summary.best_val_loss:.6g} at epoch {summary.best_epoch} "
-                      f"of {summary.epochs_run}")
+            bar.write(
+                f"{run.name}: best val loss {summary.best_val_loss:.6g} at epoch {summary.best_epoch} "
+                f"of {summary.epochs_run}"
+            )
             bar.update()
         bar.close()
 
@@ -83,23 +97,36 @@ class Study:
     def trial_runs(self) -> list[tuple[str, str, tuple[str, ...]]]:
         """(label, run directory name, inputs it is driven with) of every net that goes into closed-loop trials."""
         t = self.profile.trials
-        return ([(net, net, t.modalities) for net in NETS]
-                + [(f"{net}+dropout", f"{net}-dropout", t.dropout_modalities) for net in NETS])
+        return [(net, net, t.modalities) for net in NETS] + [
+            (f"{net}+dropout", f"{net}-dropout", t.dropout_modalities) for net in NETS
+        ]
 
 
 # ---- stages -------------------------------------------------------------------------------------
+
 
 def stage_record(study: Study) -> dict:
     from fusionnav.sim.demonstrator import DemonstratorParams
     from fusionnav.sim.record import record_dataset
 
     p = study.profile.record
-    summary = record_dataset(study.data_dir, family="known", episodes=p.episodes, seed_start=p.seed_start,
-                             workers=p.workers, world=study.profile.worlds.get("known"), camera=_camera(study),
-                             demonstrator=DemonstratorParams(noise_probability=p.noise_injection),
-                             progress=study.progress)
-    return {"episodes": len(summary.episodes), "frames": summary.frames, "outcomes": summary.outcomes,
-            "seconds": round(summary.seconds, 1)}
+    summary = record_dataset(
+        study.data_dir,
+        family="known",
+        episodes=p.episodes,
+        seed_start=p.seed_start,
+        workers=p.workers,
+        world=study.profile.worlds.get("known"),
+        camera=_camera(study),
+        demonstrator=DemonstratorParams(noise_probability=p.noise_injection),
+        progress=study.progress,
+    )
+    return {
+        "episodes": len(summary.episodes),
+        "frames": summary.frames,
+        "outcomes": summary.outcomes,
+        "seconds": round(summary.seconds, 1),
+    }
 
 
 def _camera(study: Study):
@@ -118,8 +145,10 @@ def stage_lr_search(study: Study) -> dict:
         result = run_lr_search(study.train_config(net, out), out, processes=study.profile.train.parallel)
         state = json.loads((out / "lr_search.json").read_text())
         write_json_atomic(out / "lr_search.json", {**state, "best_lr": result.best_lr})
-        rows[net] = {"train_loss_by_lr": {f"{lr:g}": v for lr, v in result.train_loss_by_lr.items()},
-                     "best_lr": result.best_lr}
+        rows[net] = {
+            "train_loss_by_lr": {f"{lr:g}": v for lr, v in result.train_loss_by_lr.items()},
+            "best_lr": result.best_lr,
+        }
     (study.out_dir / "tables").mkdir(parents=True, exist_ok=True)
     write_json_atomic(study.out_dir / "tables" / "table1.json", rows)
     return rows
@@ -139,23 +168,44 @@ def stage_evaluate(study: Study) -> dict:
 def stage_ablate(study: Study) -> dict:
     from fusionnav.evaluate.ablation import ABLATION_MODALITIES, ablate
 
-    configs = [study.train_config(net, study.run_dir(net, modality), lr=study.best_lr(net), modality=modality)
-               for net in NETS for modality in ABLATION_MODALITIES]
-    rows = ablate(configs, study.out_dir / "tables", lambda todo: study.train_runs(todo, "single-modality training"),
-                  with_paper=True, progress=study.progress)
+    configs = [
+        study.train_config(net, study.run_dir(net, modality), lr=study.best_lr(net), modality=modality)
+        for net in NETS
+        for modality in ABLATION_MODALITIES
+    ]
+    rows = ablate(
+        configs,
+        study.out_dir / "tables",
+        lambda todo: study.train_runs(todo, "single-modality training"),
+        with_paper=True,
+        progress=study.progress,
+    )
     return {"rows": rows}
 
 
 def stage_train_dropout(study: Study) -> dict:
-    study.train_runs([study.train_config(net, study.run_dir(net, "dropout"), lr=study.best_lr(net),
-                                         modality_dropout=study.profile.train.modality_dropout) for net in NETS],
-                     "modality-dropout training")
+    study.train_runs(
+        [
+            study.train_config(
+                net,
+                study.run_dir(net, "dropout"),
+                lr=study.best_lr(net),
+                modality_dropout=study.profile.train.modality_dropout,
+            )
+            for net in NETS
+        ],
+        "modality-dropout training",
+    )
     results = {}
     for net in NETS:
         run = study.run_dir(net, "dropout")
-        results[net] = {**_run_summary(run), "offline": {
-            modality: evaluate_run(run, study.data_dir, modality=modality, progress=study.progress)
-            for modality in ("fused", "color", "depth")}}
+        results[net] = {
+            **_run_summary(run),
+            "offline": {
+                modality: evaluate_run(run, study.data_dir, modality=modality, progress=study.progress)
+                for modality in ("fused", "color", "depth")
+            },
+        }
     return results
 
 
@@ -168,9 +218,18 @@ def _trial_cell(task: tuple) -> dict:
 
     run_dir, out_dir, family, modality, trials, seed_start, world, camera, label, progress = task
     torch.set_num_threads(1)
-    summary = run_trials(load_policy(run_dir), family=family, trials=trials, seed_start=seed_start,
-                         modality=modality, out_dir=out_dir, world=world, camera=camera, policy_name=label,
-                         progress=progress)
+    summary = run_trials(
+        load_policy(run_dir),
+        family=family,
+        trials=trials,
+        seed_start=seed_start,
+        modality=modality,
+        out_dir=out_dir,
+        world=world,
+        camera=camera,
+        policy_name=label,
+        progress=progress,
+    )
     return {"line": f"{summary.line()}; {summary.failures_line()}"}
 
 
@@ -184,8 +243,20 @@ def stage_navigate(study: Study) -> dict:
                 out = study.out_dir / "trials" / run_name / f"{family}-{modality}"
                 cells.append((label, run_name, family, modality, out))
                 if not (out / "trials.json").exists():  # finished cells survive a crash
-                    tasks.append((study.out_dir / "runs" / run_name, out, family, modality, p.per_cell,
-                                  p.seed_start, study.profile.worlds.get(family), camera, label, False))
+                    tasks.append(
+                        (
+                            study.out_dir / "runs" / run_name,
+                            out,
+                            family,
+                            modality,
+                            p.per_cell,
+                            p.seed_start,
+                            study.profile.worlds.get(family),
+                            camera,
+                            label,
+                            False,
+                        )
+                    )
     return {"cells": _run_trial_cells(study, tasks, cells, "closed-loop trials")}
 
 
@@ -202,8 +273,20 @@ def stage_navigate_full(study: Study) -> dict:
             out = study.out_dir / "trials-full" / net / f"{family}-fused"
             cells.append((net, net, family, "fused", out))
             if not (out / "trials.json").exists():
-                tasks.append((study.run_dir(net), out, family, "fused", p.full_length_trials, p.seed_start, None,
-                              camera, net, False))
+                tasks.append(
+                    (
+                        study.run_dir(net),
+                        out,
+                        family,
+                        "fused",
+                        p.full_length_trials,
+                        p.seed_start,
+                        None,
+                        camera,
+                        net,
+                        False,
+                    )
+                )
     return {"cells": _run_trial_cells(study, tasks, cells, "full-length trials")}
 
 
@@ -220,12 +303,22 @@ def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what:
     rows = []
     for label, run_name, family, modality, out in cells:
         summary = json.loads((out / "trials.json").read_text())
-        rows.append({"net": label, "run": run_name, "family": family, "modality": modality,
-                     "successes": summary["successes"], "trials": summary["trials"],
-                     "success_rate": summary["success_rate"], "ci95": summary["ci95"],
-                     "collisions": summary["collisions"], "timeouts": summary["timeouts"],
-                     "failures": summary.get("failures"),  # absent in trial files from before failures were classified
-                     "plot": str((out / "paths.png").relative_to(study.out_dir))})
+        rows.append(
+            {
+                "net": label,
+                "run": run_name,
+                "family": family,
+                "modality": modality,
+                "successes": summary["successes"],
+                "trials": summary["trials"],
+                "success_rate": summary["success_rate"],
+                "ci95": summary["ci95"],
+                "collisions": summary["collisions"],
+                "timeouts": summary["timeouts"],
+                "failures": summary.get("failures"),  # absent in trial files from before failures were classified
+                "plot": str((out / "paths.png").relative_to(study.out_dir)),
+            }
+        )
     return rows
 
 
@@ -251,31 +344,64 @@ def stage_dagger(study: Study) -> dict:
         round_data = root / f"data-round-{k}"
         if not round_data.exists():
             _link_dataset(data, round_data)
-        episodes = aggregate(load_policy(runs[-1][1]), round_data, "known", d.episodes_per_round,
-                             d.seed_start + (k - 1) * d.episodes_per_round, d.beta, p.worlds.get("known"),
-                             _camera(study), policy_name=f"{d.net} ({runs[-1][0]})", progress=study.progress)
+        episodes = aggregate(
+            load_policy(runs[-1][1]),
+            round_data,
+            "known",
+            d.episodes_per_round,
+            d.seed_start + (k - 1) * d.episodes_per_round,
+            d.beta,
+            p.worlds.get("known"),
+            _camera(study),
+            policy_name=f"{d.net} ({runs[-1][0]})",
+            progress=study.progress,
+        )
         rounds.append(summarize(episodes))
         run = root / f"{d.net}-round-{k}"
-        study.train_runs([study.train_config(d.net, run, lr=study.best_lr(d.net), data_dir=str(round_data))],
-                         f"DAgger round {k} training")
+        study.train_runs(
+            [study.train_config(d.net, run, lr=study.best_lr(d.net), data_dir=str(round_data))],
+            f"DAgger round {k} training",
+        )
         runs.append((f"DAgger round {k}", run))
         data = round_data
     rows, by_seed = [], []
     for label, run in runs:
         out = root / "trials" / run.name
-        if run == study.run_dir(d.net) and d.trials == p.trials.per_cell and "known" in p.trials.families \
-                and "fused" in p.trials.modalities:
+        if (
+            run == study.run_dir(d.net)
+            and d.trials == p.trials.per_cell
+            and "known" in p.trials.families
+            and "fused" in p.trials.modalities
+        ):
             out = study.out_dir / "trials" / d.net / "known-fused"  # the same net on the same worlds: trials done
         if not (out / "trials.json").exists():
-            run_trials_in_processes(functools.partial(load_policy, run, modality="fused"), p.trials.workers, "known",
-                                    d.trials, p.trials.seed_start, "fused", out, p.worlds.get("known"), _camera(study),
-                                    policy_name=f"{d.net} ({label})", progress=study.progress)
+            run_trials_in_processes(
+                functools.partial(load_policy, run, modality="fused"),
+                p.trials.workers,
+                "known",
+                d.trials,
+                p.trials.seed_start,
+                "fused",
+                out,
+                p.worlds.get("known"),
+                _camera(study),
+                policy_name=f"{d.net} ({label})",
+                progress=study.progress,
+            )
         trials = json.loads((out / "trials.json").read_text())
         config = RunConfig.read(run)
-        rows.append({"label": label, "run": str(run.relative_to(study.out_dir)), "successes": trials["successes"],
-                     "trials": trials["trials"], "ci95": trials["ci95"], "collisions": trials["collisions"],
-                     "frames": sum(config.data.frames.values()),
-                     "plot": str((out / "paths.png").relative_to(study.out_dir))})
+        rows.append(
+            {
+                "label": label,
+                "run": str(run.relative_to(study.out_dir)),
+                "successes": trials["successes"],
+                "trials": trials["trials"],
+                "ci95": trials["ci95"],
+                "collisions": trials["collisions"],
+                "frames": sum(config.data.frames.values()),
+                "plot": str((out / "paths.png").relative_to(study.out_dir)),
+            }
+        )
         by_seed.append(successes_by_seed(trials))
     for row, successes in zip(rows[1:], by_seed[1:]):
         row["only_this"], row["only_base"], row["mcnemar_p"] = paired_comparison(successes, by_seed[0])
@@ -309,16 +435,22 @@ def stage_latency(study: Study) -> dict:
     for net in NETS:
         policy = load_policy(study.run_dir(net))
         dataset = FrameDataset(study.data_dir, policy.run_config.data.episodes("test"), policy.input_config)
-        frames = [dataset.raw_frame(i) for i in np.linspace(0, len(dataset) - 1, study.profile.latency_frames, dtype=int)]
+        frames = [
+            dataset.raw_frame(i) for i in np.linspace(0, len(dataset) - 1, study.profile.latency_frames, dtype=int)
+        ]
         policy(*frames[0])  # warm-up
         times_ms = []
         for color, depth, scale in frames:
             started = time.perf_counter()
             policy(color, depth, scale)
             times_ms.append(1e3 * (time.perf_counter() - started))
-        results[net] = {"p50_ms": float(np.percentile(times_ms, 50)), "p99_ms": float(np.percentile(times_ms, 99)),
-                        "frames": len(times_ms), "torch_threads": torch.get_num_threads(),
-                        "parameters": policy.run_config.trainable_parameters}
+        results[net] = {
+            "p50_ms": float(np.percentile(times_ms, 50)),
+            "p99_ms": float(np.percentile(times_ms, 99)),
+            "frames": len(times_ms),
+            "torch_threads": torch.get_num_threads(),
+            "parameters": policy.run_config.trainable_parameters,
+        }
     write_json_atomic(study.out_dir / "latency.json", results)
     return results
 
@@ -332,8 +464,18 @@ def stage_report(study: Study) -> dict:
 
 def _run_summary(run: Path) -> dict:
     config = RunConfig.read(run).to_json()
-    return {key: config[key] for key in ("best_epoch", "best_val_loss", "epochs_run", "stopped_early",
-                                          "final_lr", "train_seconds", "trainable_parameters")}
+    return {
+        key: config[key]
+        for key in (
+            "best_epoch",
+            "best_val_loss",
+            "epochs_run",
+            "stopped_early",
+            "final_lr",
+            "train_seconds",
+            "trainable_parameters",
+        )
+    }
 
 
 @dataclass(frozen=True)
@@ -372,8 +514,10 @@ def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> P
     if profile_file.exists():
         previous = json.loads(profile_file.read_text())
         if previous != json.loads(json.dumps(profile.to_json())):
-            raise UserError(f"{out_dir} was made with different settings (profile {previous['name']!r}); "
-                            "rerun with the same --profile and --set values, or use a new --out")
+            raise UserError(
+                f"{out_dir} was made with different settings (profile {previous['name']!r}); "
+                "rerun with the same --profile and --set values, or use a new --out"
+            )
     elif out_dir.exists() and any(out_dir.iterdir()):
         raise UserError(f"{out_dir} exists and is not a fusionnav study directory; use a new --out")
     (out_dir / "stages").mkdir(parents=True, exist_ok=True)
@@ -394,7 +538,11 @@ def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> P
             total_weight -= stage.weight
             continue
         elapsed = time.perf_counter() - started
-        eta = f", about {_format_minutes(elapsed / weight_done * (total_weight - weight_done))} left" if weight_done else ""
+        eta = (
+            f", about {_format_minutes(elapsed / weight_done * (total_weight - weight_done))} left"
+            if weight_done
+            else ""
+        )
         log.info(f"{head} (elapsed {_format_minutes(elapsed)}{eta})")
         stage_started = time.perf_counter()
         result = stage.run(study)

@@ -43,7 +43,9 @@ class TrainSettings:
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)
-    view_ray_weight: float = 0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)
+    view_ray_weight: float = (
+        0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)
+    )
     turn_weight_per_radps: float = 0.0  # > 0: samples weigh 1 + this x |label| (beyond the paper; train --turn-weight)
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
@@ -64,8 +66,10 @@ class TrialSettings:
 
     def validate(self) -> None:
         if self.per_cell < 1 or self.full_length_trials < 0:
-            raise UserError(f"trials.per_cell must be >= 1 and trials.full_length_trials >= 0, "
-                            f"got {self.per_cell} and {self.full_length_trials}")
+            raise UserError(
+                f"trials.per_cell must be >= 1 and trials.full_length_trials >= 0, "
+                f"got {self.per_cell} and {self.full_length_trials}"
+            )
         check_trial_seeds(self.seed_start, self.per_cell)
         for family in self.families:
             check_family(family)
@@ -80,6 +84,7 @@ class TrialSettings:
 @dataclass(frozen=True)
 class DaggerSettings:
     """Beyond the paper: DAgger rounds for one net, compared in closed loop on the same worlds."""
+
     net: str = "netemb"
     rounds: int = 2  # 0 skips the stage
     episodes_per_round: int = 10  # driven by the previous round's net, labelled by the demonstrator
@@ -107,31 +112,42 @@ class Profile:
         """UserError on settings that no study could run with, before anything is recorded or trained."""
         self.trials.validate()
         if self.record.episodes < 3:
-            raise UserError(f"record.episodes must be >= 3 (a train/val/test split by episode), got {self.record.episodes}")
+            raise UserError(
+                f"record.episodes must be >= 3 (a train/val/test split by episode), got {self.record.episodes}"
+            )
         if self.train.keep_weights not in KEEP_WEIGHTS_CHOICES:
-            raise UserError(f"train.keep_weights must be one of {', '.join(KEEP_WEIGHTS_CHOICES)}, "
-                            f"got {self.train.keep_weights!r}")
+            raise UserError(
+                f"train.keep_weights must be one of {', '.join(KEEP_WEIGHTS_CHOICES)}, got {self.train.keep_weights!r}"
+            )
         if not (math.isfinite(self.train.view_ray_weight) and self.train.view_ray_weight >= 0):
             raise UserError(f"train.view_ray_weight must be a finite number >= 0, got {self.train.view_ray_weight}")
         if not (math.isfinite(self.train.turn_weight_per_radps) and self.train.turn_weight_per_radps >= 0):
-            raise UserError(f"train.turn_weight_per_radps must be a finite number >= 0, "
-                            f"got {self.train.turn_weight_per_radps}")
+            raise UserError(
+                f"train.turn_weight_per_radps must be a finite number >= 0, got {self.train.turn_weight_per_radps}"
+            )
         if self.dagger.net not in NETS:
             raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {self.dagger.net!r}")
-        if self.dagger.rounds < 0 or (self.dagger.rounds and (self.dagger.episodes_per_round < 1 or self.dagger.trials < 1)):
+        if self.dagger.rounds < 0 or (
+            self.dagger.rounds and (self.dagger.episodes_per_round < 1 or self.dagger.trials < 1)
+        ):
             raise UserError("dagger.rounds must be >= 0, and with rounds, episodes_per_round and trials >= 1")
 
 
-_SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
-                 "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]}}
-_SMALL_NETS = NetSettings(input_hw=(45, 80), sizes={"trunk_channels": [8, 16, 32, 32], "embed_dim": 128,
-                                                    "head_dims": [64, 32]}, netconemb_fusion_dims=(256,))
+_SHORT_WORLDS = {
+    "known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
+    "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]},
+}
+_SMALL_NETS = NetSettings(
+    input_hw=(45, 80),
+    sizes={"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]},
+    netconemb_fusion_dims=(256,),
+)
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile(
         name="paper",
         description="the paper's input size (90x160) and reference nets, a data set of the paper's scale "
-                    "(~3,500 frames at 424x240, ≈1.8 GB like the paper's 1.745 GB), 50 trials per cell; for a GPU",
+        "(~3,500 frames at 424x240, ≈1.8 GB like the paper's 1.745 GB), 50 trials per cell; for a GPU",
         record=RecordSettings(episodes=120, camera_hw=(240, 424)),
         nets=NetSettings(),
         train=TrainSettings(parallel=1),  # one GPU: one run at a time
@@ -141,13 +157,19 @@ PROFILES: dict[str, Profile] = {
     "quick": Profile(
         name="quick",
         description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
-                    "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, left-right mirroring, 50 trials per cell "
-                    "(30 per net and family in full-length worlds)",
+        "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, left-right mirroring, 50 trials per cell "
+        "(30 per net and family in full-length worlds)",
         record=RecordSettings(episodes=20, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
-        train=TrainSettings(batch_size=64, max_epochs=8, lr_search_epochs=2, plateau_patience=2,
-                            early_stopping_patience=3, mirror_augment=0.5),
+        train=TrainSettings(
+            batch_size=64,
+            max_epochs=8,
+            lr_search_epochs=2,
+            plateau_patience=2,
+            early_stopping_patience=3,
+            mirror_augment=0.5,
+        ),
         trials=TrialSettings(per_cell=50, full_length_trials=30),
         dagger=DaggerSettings(rounds=1, trials=50),
     ),
@@ -155,11 +177,24 @@ PROFILES: dict[str, Profile] = {
         name="tiny",
         description="a smoke-test scale for the test suite: a few episodes, a few epochs, 1 trial per cell",
         record=RecordSettings(episodes=4, camera_hw=(36, 64)),
-        worlds={"known": {"length_m": [3.6, 4.0], "turns": [0, 0]}, "unknown": {"length_m": [5.0, 5.2], "turns": [1, 1]}},
-        nets=NetSettings(input_hw=(36, 64), sizes={"trunk_channels": [4, 8, 8, 8], "embed_dim": 16,
-                                                   "head_dims": [16, 8]}, netconemb_fusion_dims=(16,)),
-        train=TrainSettings(batch_size=32, max_epochs=2, lr_grid=(1e-4, 1e-3), lr_search_epochs=1,
-                            plateau_patience=1, early_stopping_patience=2, workers=0),
+        worlds={
+            "known": {"length_m": [3.6, 4.0], "turns": [0, 0]},
+            "unknown": {"length_m": [5.0, 5.2], "turns": [1, 1]},
+        },
+        nets=NetSettings(
+            input_hw=(36, 64),
+            sizes={"trunk_channels": [4, 8, 8, 8], "embed_dim": 16, "head_dims": [16, 8]},
+            netconemb_fusion_dims=(16,),
+        ),
+        train=TrainSettings(
+            batch_size=32,
+            max_epochs=2,
+            lr_grid=(1e-4, 1e-3),
+            lr_search_epochs=1,
+            plateau_patience=1,
+            early_stopping_patience=2,
+            workers=0,
+        ),
         trials=TrialSettings(per_cell=1, full_length_trials=1, workers=2),
         dagger=DaggerSettings(rounds=1, episodes_per_round=2, trials=2),
         latency_frames=5,
@@ -214,8 +249,9 @@ def resolve_profile(name: str, settings: list[str] | None = None) -> Profile:
         if section is None or not hasattr(section, "__dataclass_fields__"):
             raise UserError(f"unknown profile section {section_name!r}; use record, nets, train, trials or dagger")
         if field_name not in section.__dataclass_fields__:
-            raise UserError(f"{section_name} has no setting {field_name!r}; it has "
-                            f"{', '.join(section.__dataclass_fields__)}")
+            raise UserError(
+                f"{section_name} has no setting {field_name!r}; it has {', '.join(section.__dataclass_fields__)}"
+            )
         section = replace(section, **{field_name: _coerce(text, getattr(section, field_name))})
         profile = replace(profile, **{section_name: section})
     return profile

@@ -27,13 +27,26 @@ from fusionnav.train.curves import read_loss_curve_csv  # noqa: E402
 QUICK_TARGET = 0.95  # the quick profile's best net, known family, fused input
 # The quick profile's closed-loop targets: (what, which cells, least success rate of each cell).
 TARGETS = (
-    ("every net, known family, fused", lambda c: c["worlds"] == "profile" and "+" not in c["net"]
-     and c["family"] == "known" and c["modality"] == "fused", 0.90),
-    ("every net, unknown family, fused", lambda c: c["worlds"] == "profile" and "+" not in c["net"]
-     and c["family"] == "unknown" and c["modality"] == "fused", 0.85),
+    (
+        "every net, known family, fused",
+        lambda c: (
+            c["worlds"] == "profile" and "+" not in c["net"] and c["family"] == "known" and c["modality"] == "fused"
+        ),
+        0.90,
+    ),
+    (
+        "every net, unknown family, fused",
+        lambda c: (
+            c["worlds"] == "profile" and "+" not in c["net"] and c["family"] == "unknown" and c["modality"] == "fused"
+        ),
+        0.85,
+    ),
     ("every net, full-length worlds, fused", lambda c: c["worlds"] == "full-length", 0.80),
-    ("modality-dropout nets, depth only", lambda c: c["worlds"] == "profile" and "+" in c["net"]
-     and c["modality"] == "depth", 0.85),
+    (
+        "modality-dropout nets, depth only",
+        lambda c: c["worlds"] == "profile" and "+" in c["net"] and c["modality"] == "depth",
+        0.85,
+    ),
 )
 
 
@@ -48,14 +61,17 @@ def _display(label: str) -> str:
 
 def table1_markdown(rows: dict) -> str:
     rates = sorted({float(lr) for row in rows.values() for lr in row["train_loss_by_lr"]} | set(paper.TABLE1["netemb"]))
-    lines = ["| Network / LR | " + " | ".join(f"{lr:.0e}" for lr in rates) + " |",
-             "|" + "---|" * (len(rates) + 1)]
-    for source, table in (("ours (sim)", {n: {float(k): v for k, v in r["train_loss_by_lr"].items()} for n, r in rows.items()}),
-                          ("paper (real robot)", paper.TABLE1)):
+    lines = ["| Network / LR | " + " | ".join(f"{lr:.0e}" for lr in rates) + " |", "|" + "---|" * (len(rates) + 1)]
+    for source, table in (
+        ("ours (sim)", {n: {float(k): v for k, v in r["train_loss_by_lr"].items()} for n, r in rows.items()}),
+        ("paper (real robot)", paper.TABLE1),
+    ):
         for net in NETS:
             losses = table.get(net, {})
             best = min(losses, key=losses.get) if losses else None
-            cells = [("**{:.6f}**" if lr == best else "{:.6f}").format(losses[lr]) if lr in losses else "–" for lr in rates]
+            cells = [
+                ("**{:.6f}**" if lr == best else "{:.6f}").format(losses[lr]) if lr in losses else "–" for lr in rates
+            ]
             lines.append(f"| {DISPLAY_NAMES[net]}, {source} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -86,16 +102,29 @@ def plot_success_rates(cells: list[dict], families: list[str], path: Path) -> No
     width = 0.8 / len(modalities)
     for ax, family in zip(axes[0], families):
         for m, modality in enumerate(modalities):
-            chosen = [(i, next((c for c in cells if c["net"] == label and c["family"] == family
-                                and c["modality"] == modality), None)) for i, label in enumerate(labels)]
+            chosen = [
+                (
+                    i,
+                    next(
+                        (c for c in cells if c["net"] == label and c["family"] == family and c["modality"] == modality),
+                        None,
+                    ),
+                )
+                for i, label in enumerate(labels)
+            ]
             chosen = [(i, c) for i, c in chosen if c is not None]  # not every net is driven with every input
             rates = [c["success_rate"] for _, c in chosen]
-            errors = [[r - c["ci95"][0] for r, (_, c) in zip(rates, chosen)],
-                      [c["ci95"][1] - r for r, (_, c) in zip(rates, chosen)]]
+            errors = [
+                [r - c["ci95"][0] for r, (_, c) in zip(rates, chosen)],
+                [c["ci95"][1] - r for r, (_, c) in zip(rates, chosen)],
+            ]
             xs = [i + (m - (len(modalities) - 1) / 2) * width for i, _ in chosen]
             ax.bar(xs, rates, width, yerr=errors, capsize=2, label=f"{modality} input")
-        ax.set_xticks(range(len(labels)), [_display(label).replace(" + modality dropout", "\n+ dropout") for label in labels],
-                      fontsize=8)
+        ax.set_xticks(
+            range(len(labels)),
+            [_display(label).replace(" + modality dropout", "\n+ dropout") for label in labels],
+            fontsize=8,
+        )
         ax.set_title(f"{family} family ({chosen[0][1]['trials']} trials per bar, 95% CI)")
         ax.set_ylim(0, 1.05)
         ax.grid(axis="y", alpha=0.3)
@@ -112,9 +141,15 @@ def success_markdown(cells: list[dict], with_paper: bool) -> str:
         header += " Paper (real robot) |"
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for c in cells:
-        row = [_display(c["net"]), c["modality"], c["family"], f"{c['successes']}/{c['trials']}",
-               f"{100 * c['success_rate']:.0f}%", f"{100 * c['ci95'][0]:.0f}–{100 * c['ci95'][1]:.0f}%",
-               str(c.get("collisions", "–"))]
+        row = [
+            _display(c["net"]),
+            c["modality"],
+            c["family"],
+            f"{c['successes']}/{c['trials']}",
+            f"{100 * c['success_rate']:.0f}%",
+            f"{100 * c['ci95'][0]:.0f}–{100 * c['ci95'][1]:.0f}%",
+            str(c.get("collisions", "–")),
+        ]
         if with_paper:
             reported = paper.SUCCESS.get((c["net"], c["modality"]), {})
             row.append(reported.get(c["family"], f"{reported['pooled']} (both environments)" if reported else "–"))
@@ -125,20 +160,29 @@ def success_markdown(cells: list[dict], with_paper: bool) -> str:
 def failures_markdown(cells: list[dict]) -> list[str]:
     """Report lines: per net x input x family, how many trials failed for each reason, from each
     cell's `failures` counts (its trials.json's; `fusionnav.sim.failures` says how each is decided)."""
-    lines = ["## Why closed-loop trials failed", "",
-             "Each failed trial's class is decided from the world where it ended: the wall (on a straight, or "
-             "within one corridor width of a corner or bend), standing obstacle or walking person it touched; "
-             f"for a timeout, `stuck` when the robot got less than {STUCK_PROGRESS_M:g} m further along the corridor "
-             f"in its last {STUCK_WINDOW_S:g} s; "
-             "`nonfinite_command` when the net output NaN or inf. Replay and film failures with "
-             "`fusionnav navigate RUN --video K`.", "",
-             "| Network | Input | Family | failed / trials | " + " | ".join(FAILURE_CLASSES) + " |",
-             "|" + "---|" * (4 + len(FAILURE_CLASSES))]
+    lines = [
+        "## Why closed-loop trials failed",
+        "",
+        "Each failed trial's class is decided from the world where it ended: the wall (on a straight, or "
+        "within one corridor width of a corner or bend), standing obstacle or walking person it touched; "
+        f"for a timeout, `stuck` when the robot got less than {STUCK_PROGRESS_M:g} m further along the corridor "
+        f"in its last {STUCK_WINDOW_S:g} s; "
+        "`nonfinite_command` when the net output NaN or inf. Replay and film failures with "
+        "`fusionnav navigate RUN --video K`.",
+        "",
+        "| Network | Input | Family | failed / trials | " + " | ".join(FAILURE_CLASSES) + " |",
+        "|" + "---|" * (4 + len(FAILURE_CLASSES)),
+    ]
     for c in cells:
         counts = c.get("failures")  # absent in trial files written before failures were classified
         family = c["family"] + (" (full length)" if c.get("worlds") == "full-length" else "")
-        row = [_display(c["net"]), c["modality"], family, f"{c['trials'] - c['successes']}/{c['trials']}",
-               *(str(counts[kind]) if counts else "–" for kind in FAILURE_CLASSES)]
+        row = [
+            _display(c["net"]),
+            c["modality"],
+            family,
+            f"{c['trials'] - c['successes']}/{c['trials']}",
+            *(str(counts[kind]) if counts else "–" for kind in FAILURE_CLASSES),
+        ]
         lines.append("| " + " | ".join(row) + " |")
     return [*lines, ""]
 
@@ -146,13 +190,19 @@ def failures_markdown(cells: list[dict]) -> list[str]:
 def full_length_markdown(cells: list[dict], profile) -> list[str]:
     if not cells:
         return []
-    sizes = "; ".join(f"{family}: {p.length_m[0]:g}–{p.length_m[1]:g} m, {p.turns[0]}–{p.turns[1]} turns"
-                      for family, p in ((f, world_params(f)) for f in profile.trials.families))
-    return ["## Closed-loop trials in full-length worlds", "",
-            f"Every net with fused input in each family's default worlds ({sizes}), "
-            f"{profile.trials.full_length_trials} trials each, the worlds `fusionnav navigate` drives without "
-            "`--world-param`; the nets were trained on the profile's own worlds.", "",
-            success_markdown(cells, with_paper=False)]
+    sizes = "; ".join(
+        f"{family}: {p.length_m[0]:g}–{p.length_m[1]:g} m, {p.turns[0]}–{p.turns[1]} turns"
+        for family, p in ((f, world_params(f)) for f in profile.trials.families)
+    )
+    return [
+        "## Closed-loop trials in full-length worlds",
+        "",
+        f"Every net with fused input in each family's default worlds ({sizes}), "
+        f"{profile.trials.full_length_trials} trials each, the worlds `fusionnav navigate` drives without "
+        "`--world-param`; the nets were trained on the profile's own worlds.",
+        "",
+        success_markdown(cells, with_paper=False),
+    ]
 
 
 def _top_failures(cell: dict, count: int = 3) -> str:
@@ -163,24 +213,32 @@ def _top_failures(cell: dict, count: int = 3) -> str:
 def _target_row(what: str, cell: dict, rate: float) -> tuple[str, bool]:
     met = cell["success_rate"] >= rate
     verdict = "yes" if met else f"no, {100 * (rate - cell['success_rate']):.0f} points short"
-    return (f"| {what} | {_display(cell['net'])}, {cell['family']} | {cell['successes']}/{cell['trials']} | "
-            f"{100 * cell['success_rate']:.0f}% | ≥ {100 * rate:.0f}% | {verdict} | "
-            f"{'' if met else _top_failures(cell)} |"), met
+    return (
+        f"| {what} | {_display(cell['net'])}, {cell['family']} | {cell['successes']}/{cell['trials']} | "
+        f"{100 * cell['success_rate']:.0f}% | ≥ {100 * rate:.0f}% | {verdict} | "
+        f"{'' if met else _top_failures(cell)} |"
+    ), met
 
 
 def targets_markdown(cells: list[dict]) -> list[str]:
     """The quick profile's closed-loop targets against the measured cells; a missed one says by how much
     and how its trials failed."""
-    lines = ["## Closed-loop targets (quick profile)", "",
-             "| target | cell | successes | rate | target rate | met | failures where missed |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "## Closed-loop targets (quick profile)",
+        "",
+        "| target | cell | successes | rate | target rate | met | failures where missed |",
+        "|---|---|---|---|---|---|---|",
+    ]
     results = []
     for what, chosen, rate in TARGETS:
         results += [_target_row(what, c, rate) for c in cells if chosen(c)]
     known_fused = [c for c in cells if TARGETS[0][1](c)]
     if known_fused:
-        results.append(_target_row("the best net, known family, fused",
-                                   max(known_fused, key=lambda c: c["success_rate"]), QUICK_TARGET))
+        results.append(
+            _target_row(
+                "the best net, known family, fused", max(known_fused, key=lambda c: c["success_rate"]), QUICK_TARGET
+            )
+        )
     missed = sum(not met for _, met in results)
     lines += [row for row, _ in results]
     lines += ["", f"{missed} of {len(results)} target cells missed." if missed else "Every target met.", ""]
@@ -191,14 +249,17 @@ def saliency_markdown(out_dir: Path, figures: Path, frames: int = 4) -> list[str
     """Report lines: each fused net's saliency figure and its color share (`fusionnav saliency`)."""
     from fusionnav.evaluate.saliency import describe, saliency_report
 
-    lines = ["## Beyond the paper: where each net looks", "",
-             "|gradient × input| of the predicted angular velocity per pixel, on test frames "
-             "(`fusionnav saliency`). The color share of the total attribution depends on input scaling "
-             "(near depth is small), so compare nets with one another.", ""]
+    lines = [
+        "## Beyond the paper: where each net looks",
+        "",
+        "|gradient × input| of the predicted angular velocity per pixel, on test frames "
+        "(`fusionnav saliency`). The color share of the total attribution depends on input scaling "
+        "(near depth is small), so compare nets with one another.",
+        "",
+    ]
     for net in NETS:
         summary = saliency_report(out_dir / "runs" / net, figures / f"saliency-{net}", frames=frames)
-        lines += [f"- {DISPLAY_NAMES[net]}: {describe(summary)} — "
-                  f"[figure](figures/saliency-{net}/saliency.png)"]
+        lines += [f"- {DISPLAY_NAMES[net]}: {describe(summary)} — [figure](figures/saliency-{net}/saliency.png)"]
     return [*lines, ""]
 
 
@@ -209,23 +270,28 @@ def dagger_markdown(result: dict, settings) -> list[str]:
         return []
     name = DISPLAY_NAMES.get(result["net"], result["net"])
     lines = [
-        "## Beyond the paper: DAgger", "",
+        "## Beyond the paper: DAgger",
+        "",
         f"{name} retrained after each of {settings.rounds} DAgger round{'s' if settings.rounds > 1 else ''}: "
         f"{settings.episodes_per_round} episodes per "
         f"round driven by the previous round's net (the demonstrator's command executed instead with probability "
         f"{settings.beta:g}) and labelled by the demonstrator in the states the net reached. Every net drives the same "
         f"{rows[0]['trials']} known-family worlds with fused input. *Only this / only base* counts the worlds one of "
         "the two nets succeeded in and the other did not; McNemar's exact test asks whether that split could be "
-        "chance. Each row is a single training run, so these p-values leave out how much training runs vary.", "",
+        "chance. Each row is a single training run, so these p-values leave out how much training runs vary.",
+        "",
         "| Network | train + val frames | success | 95% CI | only this / only base | McNemar p | paths |",
         "|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         low, high = row["ci95"]
-        versus = (f"{row['only_this']} / {row['only_base']} | {row['mcnemar_p']:.3f}" if "mcnemar_p" in row
-                  else "(base) | –")
-        lines.append(f"| {name}, {row['label']} | {row['frames']:,} | {row['successes']}/{row['trials']} | "
-                     f"{100 * low:.0f}–{100 * high:.0f}% | {versus} | [paths]({row['plot']}) |")
+        versus = (
+            f"{row['only_this']} / {row['only_base']} | {row['mcnemar_p']:.3f}" if "mcnemar_p" in row else "(base) | –"
+        )
+        lines.append(
+            f"| {name}, {row['label']} | {row['frames']:,} | {row['successes']}/{row['trials']} | "
+            f"{100 * low:.0f}–{100 * high:.0f}% | {versus} | [paths]({row['plot']}) |"
+        )
     lines += ["", *[f"- round {k}: {line}" for k, line in enumerate(result.get("rounds", []), 1)], ""]
     return lines
 
@@ -240,8 +306,11 @@ def write_report(study) -> Path:
     trained = _stage(out_dir, "train")
     dropout = _stage(out_dir, "train_dropout")
     cells = [{**c, "worlds": "profile"} for c in _stage(out_dir, "navigate")["cells"]]
-    full_cells = ([{**c, "worlds": "full-length"} for c in _stage(out_dir, "navigate_full")["cells"]]
-                  if (out_dir / "stages" / "navigate_full.json").exists() else [])
+    full_cells = (
+        [{**c, "worlds": "full-length"} for c in _stage(out_dir, "navigate_full")["cells"]]
+        if (out_dir / "stages" / "navigate_full.json").exists()
+        else []
+    )
     latency = json.loads((out_dir / "latency.json").read_text())
     record = _stage(out_dir, "record")
     plot_loss_curves(out_dir, figures / "loss_curves.png")
@@ -266,10 +335,12 @@ def write_report(study) -> Path:
         f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]}, known family.",
         "",
         f"Trial worlds: seeds from {profile.trials.seed_start:,}, the **{profile.trials.seed_block}** block "
-        + (f"({HEADLINE_SEED_START:,} up), which no tuning of data, demonstrator or recipe ever used."
-           if profile.trials.seed_block == "headline" else
-           f"({TUNING_SEED_START:,}–{HEADLINE_SEED_START - 1:,}), the block recipes were tuned on: these figures are "
-           "not a held-out result.")
+        + (
+            f"({HEADLINE_SEED_START:,} up), which no tuning of data, demonstrator or recipe ever used."
+            if profile.trials.seed_block == "headline"
+            else f"({TUNING_SEED_START:,}–{HEADLINE_SEED_START - 1:,}), the block recipes were tuned on: these figures are "
+            "not a held-out result."
+        )
         + f" No trial world was recorded for training (recording seeds stay below {TRIAL_SEED_START:,}).",
         "",
     ]
@@ -279,56 +350,99 @@ def write_report(study) -> Path:
             f"**Closed-loop headline:** best known-family success with fused input is {_display(best['net'])} at "
             f"{best['successes']}/{best['trials']} ({100 * best['success_rate']:.0f}%); this {verdict} the "
             f"{100 * QUICK_TARGET:.0f}% bar set for the quick profile. Per net (known, fused): "
-            + "; ".join(f"{_display(n)} {100 * c['success_rate']:.0f}% "
-                        f"({100 * (c['success_rate'] - QUICK_TARGET):+.0f} points from the bar)" for n, c in known_fused.items())
-            + ".", ""]
+            + "; ".join(
+                f"{_display(n)} {100 * c['success_rate']:.0f}% "
+                f"({100 * (c['success_rate'] - QUICK_TARGET):+.0f} points from the bar)"
+                for n, c in known_fused.items()
+            )
+            + ".",
+            "",
+        ]
     lines += [
         "## Table 1 — initial learning-rate grid search (final training loss after "
-        f"{profile.train.lr_search_epochs} epochs; paper: 5)", "", table1_markdown(table1),
-        "## Fig. 7 — loss curves", "", "![loss curves](figures/loss_curves.png)", "",
+        f"{profile.train.lr_search_epochs} epochs; paper: 5)",
+        "",
+        table1_markdown(table1),
+        "## Fig. 7 — loss curves",
+        "",
+        "![loss curves](figures/loss_curves.png)",
+        "",
         "| Network | best epoch | epochs run | stopped early | best val loss | final LR | train time (s) |",
         "|---|---|---|---|---|---|---|",
-        *[f"| {DISPLAY_NAMES[n]} | {t['best_epoch']} | {t['epochs_run']} | {t['stopped_early']} | "
-          f"{t['best_val_loss']:.6f} | {t['final_lr']:.1e} | {t['train_seconds']} |" for n, t in trained.items()],
+        *[
+            f"| {DISPLAY_NAMES[n]} | {t['best_epoch']} | {t['epochs_run']} | {t['stopped_early']} | "
+            f"{t['best_val_loss']:.6f} | {t['final_lr']:.1e} | {t['train_seconds']} |"
+            for n, t in trained.items()
+        ],
         "",
-        "## Table 2 — test-split metrics (fused input)", "", table2_markdown(table2, with_paper=True),
-        "## Table 3 — single-modality training", "", table3_markdown(table3, with_paper=True),
-        "## Closed-loop trials (cf. the paper's Fig. 8–10)", "",
+        "## Table 2 — test-split metrics (fused input)",
+        "",
+        table2_markdown(table2, with_paper=True),
+        "## Table 3 — single-modality training",
+        "",
+        table3_markdown(table3, with_paper=True),
+        "## Closed-loop trials (cf. the paper's Fig. 8–10)",
+        "",
         "A trial succeeds when the robot crosses the goal line with no collision before the time limit. "
         "Color-only and depth-only rows zero the other input at run time (a failed sensor), as the paper does. "
         "Intervals are Wilson 95% intervals. Each net is one training run: training seeds alone move a cell "
         "by several worlds (measure it with `scripts/seed_spread.py`, which trains each net with 3 seeds), so a "
-        "gap between two nets smaller than that spread does not make one better.", "",
+        "gap between two nets smaller than that spread does not make one better.",
+        "",
         success_markdown(paper_cells, with_paper=True),
-        "![success rates](figures/success_rates.png)", "",
-        "Path plots (top-down over the world map):", "",
-        *[f"- {_display(c['net'])}, {c['modality']} input, {c['family']} family: [{c['plot']}]({c['plot']})"
-          for c in paper_cells],
+        "![success rates](figures/success_rates.png)",
+        "",
+        "Path plots (top-down over the world map):",
+        "",
+        *[
+            f"- {_display(c['net'])}, {c['modality']} input, {c['family']} family: [{c['plot']}]({c['plot']})"
+            for c in paper_cells
+        ],
         "",
         *full_length_markdown(full_cells, profile),
         "## Beyond the paper: modality dropout",
         "",
         f"The same nets trained with modality dropout p = {profile.train.modality_dropout} (one input zeroed "
-        "at random per training sample). Offline test MAE ×10³ by input at evaluation time:", "",
-        "| Network | fused | color only | depth only |", "|---|---|---|---|",
-        *[f"| {DISPLAY_NAMES[n]} + dropout | " + " | ".join(f"{1e3 * d['offline'][m]['mae_radps']:.2f}"
-                                                            for m in ("fused", "color", "depth")) + " |"
-          for n, d in dropout.items()],
-        "", success_markdown(dropout_cells, with_paper=False),
+        "at random per training sample). Offline test MAE ×10³ by input at evaluation time:",
+        "",
+        "| Network | fused | color only | depth only |",
+        "|---|---|---|---|",
+        *[
+            f"| {DISPLAY_NAMES[n]} + dropout | "
+            + " | ".join(f"{1e3 * d['offline'][m]['mae_radps']:.2f}" for m in ("fused", "color", "depth"))
+            + " |"
+            for n, d in dropout.items()
+        ],
+        "",
+        success_markdown(dropout_cells, with_paper=False),
         *failures_markdown(cells + full_cells),
         *(targets_markdown(cells + full_cells) if profile.name == "quick" else []),
-        *(dagger_markdown(_stage(out_dir, "dagger"), profile.dagger) if (out_dir / "stages" / "dagger.json").exists()
-          else []),
-        "## Control latency (raw frames → angular velocity, batch 1, this machine's CPU)", "",
-        "| Network | parameters | p50 (ms) | p99 (ms) | frames | torch threads |", "|---|---|---|---|---|---|",
-        *[f"| {DISPLAY_NAMES[n]} | {v['parameters']:,} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['frames']} | "
-          f"{v['torch_threads']} |" for n, v in latency.items()],
-        "", "The paper's robot published a command about every 0.2 s (5 Hz) from a Jetson Nano.", "",
+        *(
+            dagger_markdown(_stage(out_dir, "dagger"), profile.dagger)
+            if (out_dir / "stages" / "dagger.json").exists()
+            else []
+        ),
+        "## Control latency (raw frames → angular velocity, batch 1, this machine's CPU)",
+        "",
+        "| Network | parameters | p50 (ms) | p99 (ms) | frames | torch threads |",
+        "|---|---|---|---|---|---|",
+        *[
+            f"| {DISPLAY_NAMES[n]} | {v['parameters']:,} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['frames']} | "
+            f"{v['torch_threads']} |"
+            for n, v in latency.items()
+        ],
+        "",
+        "The paper's robot published a command about every 0.2 s (5 Hz) from a Jetson Nano.",
+        "",
         *saliency_markdown(out_dir, figures),
-        "## Stage times", "",
-        "| stage | seconds |", "|---|---|",
-        *[f"| {p.stem} | {json.loads(p.read_text())['seconds']} |" for p in sorted((out_dir / "stages").glob("*.json"),
-                                                                             key=lambda p: p.stat().st_mtime)],
+        "## Stage times",
+        "",
+        "| stage | seconds |",
+        "|---|---|",
+        *[
+            f"| {p.stem} | {json.loads(p.read_text())['seconds']} |"
+            for p in sorted((out_dir / "stages").glob("*.json"), key=lambda p: p.stat().st_mtime)
+        ],
         "",
     ]
     path = out_dir / "report.md"

@@ -23,8 +23,9 @@ class DriveCommand:
 
     @property
     def is_stop(self) -> bool:
-        return not (self.linear_velocity_mps or self.angular_velocity_radps
-                    or self.left_wheel_radps or self.right_wheel_radps)
+        return not (
+            self.linear_velocity_mps or self.angular_velocity_radps or self.left_wheel_radps or self.right_wheel_radps
+        )
 
 
 STOP = DriveCommand(0.0, 0.0, 0.0, 0.0)

@@ -16,33 +16,51 @@ EMULATOR_PORT = "emulator"
 
 def register(subparsers, formatter_class) -> None:
     drive = subparsers.add_parser(
-        "drive", help="run a policy on the robot directly: RealSense camera (or a replay) -> Arduino base",
+        "drive",
+        help="run a policy on the robot directly: RealSense camera (or a replay) -> Arduino base",
         description="Run a trained policy in a fixed-rate control loop: newest color + depth pair -> policy -> "
-                    "clamped angular velocity -> wheel velocities (Eq. 9) -> the Arduino base in firmware/ over "
-                    "serial. A watchdog stops the base when frames are stale, the output is not finite or the base "
-                    "stops answering. Ctrl-C or SIGTERM stops the base and exits.", formatter_class=formatter_class)
+        "clamped angular velocity -> wheel velocities (Eq. 9) -> the Arduino base in firmware/ over "
+        "serial. A watchdog stops the base when frames are stale, the output is not finite or the base "
+        "stops answering. Ctrl-C or SIGTERM stops the base and exits.",
+        formatter_class=formatter_class,
+    )
     drive.add_argument("run", metavar="RUN", help="run directory (torch) or an exported .onnx file (ONNX Runtime)")
     source = drive.add_argument_group("frame source")
     source.add_argument("--replay", metavar="DATA", help="replay the episodes of a dataset instead of the camera")
     source.add_argument("--episode", help="with --replay: only this episode")
     source.add_argument("--speed", type=float, default=1.0, help="with --replay: playback speed factor")
-    source.add_argument("--camera-size", type=_size, default="360x640", metavar="HxW",
-                        help="RealSense color and depth resolution (a whole multiple of the net's input is fastest)")
+    source.add_argument(
+        "--camera-size",
+        type=_size,
+        default="360x640",
+        metavar="HxW",
+        help="RealSense color and depth resolution (a whole multiple of the net's input is fastest)",
+    )
     source.add_argument("--fps", type=int, default=30, help="RealSense frame rate")
-    source.add_argument("--camera-serial", metavar="SERIAL", help="serial number of the RealSense to use; none: the first one found")
+    source.add_argument(
+        "--camera-serial", metavar="SERIAL", help="serial number of the RealSense to use; none: the first one found"
+    )
     base = drive.add_argument_group("base")
-    base.add_argument("--port", default="/dev/ttyACM0",
-                      help=f"serial port of the Arduino base, or '{EMULATOR_PORT}' for a simulated one on a pty")
-    base.add_argument("--ack-timeout", type=float, default=0.05, metavar="S",
-                      help="seconds to wait for the base's acknowledgement")
+    base.add_argument(
+        "--port",
+        default="/dev/ttyACM0",
+        help=f"serial port of the Arduino base, or '{EMULATOR_PORT}' for a simulated one on a pty",
+    )
+    base.add_argument(
+        "--ack-timeout", type=float, default=0.05, metavar="S", help="seconds to wait for the base's acknowledgement"
+    )
     add_loop_arguments(drive)
     drive.set_defaults(func=run_drive)
 
 
-LOOP_DEFAULTS = {"rate": PAPER_ROBOT.control_hz, "linear_velocity": PAPER_ROBOT.linear_velocity_mps,
-                 "max_angular_velocity": PAPER_ROBOT.max_angular_velocity_radps,
-                 "frame_timeout": PAPER_ROBOT.frame_timeout_s, "wheel_radius": PAPER_ROBOT.wheel_radius_m,
-                 "half_track": PAPER_ROBOT.half_track_m}
+LOOP_DEFAULTS = {
+    "rate": PAPER_ROBOT.control_hz,
+    "linear_velocity": PAPER_ROBOT.linear_velocity_mps,
+    "max_angular_velocity": PAPER_ROBOT.max_angular_velocity_radps,
+    "frame_timeout": PAPER_ROBOT.frame_timeout_s,
+    "wheel_radius": PAPER_ROBOT.wheel_radius_m,
+    "half_track": PAPER_ROBOT.half_track_m,
+}
 
 
 def add_loop_arguments(parser, ros_params: bool = False) -> None:
@@ -60,17 +78,24 @@ def add_loop_arguments(parser, ros_params: bool = False) -> None:
                 kwargs["default"] = LOOP_DEFAULTS[name]
         group.add_argument(flag, help=help_text, **kwargs)
 
-    option("--modality", "zero an input at run time (sensor-failure test); none: the run's own",
-           choices=("fused", "color", "depth"))
+    option(
+        "--modality",
+        "zero an input at run time (sensor-failure test); none: the run's own",
+        choices=("fused", "color", "depth"),
+    )
     option("--rate", "control rate, Hz", type=float)
     option("--linear-velocity", "fixed forward speed, m/s", type=float)
     option("--max-angular-velocity", "angular velocity bound, rad/s", type=float)
     option("--frame-timeout", "frames older than this stop the base, s", type=float)
     option("--wheel-radius", "wheel radius R, m", type=float)
     option("--half-track", "half the wheel track L, m", type=float)
-    option("--onnx-providers", "with an .onnx file: ONNX Runtime execution providers, comma-separated, in order of "
-           "preference, e.g. TensorrtExecutionProvider,CUDAExecutionProvider,CPUExecutionProvider on a Jetson "
-           "(default: CPUExecutionProvider)", metavar="P1,P2")
+    option(
+        "--onnx-providers",
+        "with an .onnx file: ONNX Runtime execution providers, comma-separated, in order of "
+        "preference, e.g. TensorrtExecutionProvider,CUDAExecutionProvider,CPUExecutionProvider on a Jetson "
+        "(default: CPUExecutionProvider)",
+        metavar="P1,P2",
+    )
     option("--duration", "stop after this many seconds; none: run until stopped", type=float)
     option("--stats", "print frame->command latency p50/p99 and missed deadlines at the end", action="store_true")
 
@@ -143,8 +168,13 @@ def run_drive(args) -> int:
         stop = stack.enter_context(stop_on_sigterm())
         where = f"replay of {args.replay}" if args.replay else "the RealSense camera"
         logging.getLogger("fusionnav.robot").info(
-            "driving with %s (%s) from %s at %g Hz, base on %s; Ctrl-C stops", args.run, policy.modality, where,
-            config.rate_hz, args.port)
+            "driving with %s (%s) from %s at %g Hz, base on %s; Ctrl-C stops",
+            args.run,
+            policy.modality,
+            where,
+            config.rate_hz,
+            args.port,
+        )
         stats = ControlLoop(source, policy, base, drive, config).run(duration_s=args.duration, stop=stop)
     if args.stats:
         print(stats.format())

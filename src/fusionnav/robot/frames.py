@@ -81,8 +81,13 @@ class ReplayFrameSource:
     `finished` turns true once the last frame has been handed out.
     """
 
-    def __init__(self, dataset_root: str | Path, episode: str | None = None, speed: float = 1.0,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        dataset_root: str | Path,
+        episode: str | None = None,
+        speed: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         from fusionnav.data.episodes import list_episodes
 
         if speed <= 0:
@@ -119,8 +124,13 @@ class ReplayFrameSource:
         self._last_index = max(self._last_index, index)
         episode, i = self._frames[index]
         # Copies, as a camera hands over fresh buffers; the episode's memory map stays read-only.
-        return Frame(np.array(episode.color[i]), np.array(episode.depth[i]), episode.meta.depth_scale_m,
-                     self._start_s + float(self._offsets_s[index]), index + 1)
+        return Frame(
+            np.array(episode.color[i]),
+            np.array(episode.depth[i]),
+            episode.meta.depth_scale_m,
+            self._start_s + float(self._offsets_s[index]),
+            index + 1,
+        )
 
     @property
     def finished(self) -> bool:

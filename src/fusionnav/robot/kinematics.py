@@ -59,8 +59,9 @@ class DiffDrive:
         angular = self.wheel_radius_m / (2 * self.half_track_m) * (right_wheel_radps - left_wheel_radps)
         return linear, angular
 
-    def global_velocity(self, theta_rad: float, right_wheel_radps: float,
-                        left_wheel_radps: float) -> tuple[float, float, float]:
+    def global_velocity(
+        self, theta_rad: float, right_wheel_radps: float, left_wheel_radps: float
+    ) -> tuple[float, float, float]:
         """Eq. 8: (φ̇R, φ̇L) rad/s at heading θ → (x̂̇, ŷ̇ in m/s, θ̂̇ in rad/s) in the global frame."""
         linear, angular = self.body_twist(right_wheel_radps, left_wheel_radps)
         return linear * math.cos(theta_rad), linear * math.sin(theta_rad), angular
@@ -83,8 +84,7 @@ class DiffDrive:
             y -= radius * (math.cos(theta + turn) - math.cos(theta))
         return Pose(x, y, wrap_angle(theta + turn))
 
-    def step_twist(self, pose: Pose, linear_velocity_mps: float, angular_velocity_radps: float,
-                   dt_s: float) -> Pose:
+    def step_twist(self, pose: Pose, linear_velocity_mps: float, angular_velocity_radps: float, dt_s: float) -> Pose:
         """Drive `pose` with a body twist for `dt_s` seconds through the wheels (Eq. 9, then Eq. 8)."""
         right, left = self.wheel_velocities(linear_velocity_mps, angular_velocity_radps)
         return self.integrate(pose, right, left, dt_s)

@@ -59,9 +59,12 @@ def loop_parts_from(settings) -> tuple[LoopConfig, DiffDrive]:
     """(LoopConfig, DiffDrive) from the options `drive` and `ros node` share (`rate`, `linear_velocity`,
     `max_angular_velocity`, `frame_timeout`, `wheel_radius`, `half_track`: parsed flags or node settings)."""
     try:
-        config = LoopConfig(rate_hz=settings.rate, linear_velocity_mps=settings.linear_velocity,
-                            max_angular_velocity_radps=settings.max_angular_velocity,
-                            frame_timeout_s=settings.frame_timeout)
+        config = LoopConfig(
+            rate_hz=settings.rate,
+            linear_velocity_mps=settings.linear_velocity,
+            max_angular_velocity_radps=settings.max_angular_velocity,
+            frame_timeout_s=settings.frame_timeout,
+        )
     except ValueError as err:
         raise UserError(str(err)) from None
     return config, DiffDrive(settings.wheel_radius, settings.half_track)
@@ -110,9 +113,11 @@ class LoopStats:
 
     def format(self) -> str:
         s = self.summary()
-        return (f"{s['ticks']} periods, {s['commands_from_policy']} policy commands, {s['stopped_ticks']} stopped by "
-                f"the watchdog; frame->command latency p50 {s['latency_p50_ms']:.1f} ms, p99 "
-                f"{s['latency_p99_ms']:.1f} ms; {s['missed_deadlines']} missed {s['deadline_ms']:.0f} ms deadlines")
+        return (
+            f"{s['ticks']} periods, {s['commands_from_policy']} policy commands, {s['stopped_ticks']} stopped by "
+            f"the watchdog; frame->command latency p50 {s['latency_p50_ms']:.1f} ms, p99 "
+            f"{s['latency_p99_ms']:.1f} ms; {s['missed_deadlines']} missed {s['deadline_ms']:.0f} ms deadlines"
+        )
 
 
 class ControlLoop:
@@ -120,9 +125,17 @@ class ControlLoop:
     waits for the next period instead of waiting on `run`'s stop event (the simulator's clock runs
     the simulation there); `logger` takes the watchdog's lines."""
 
-    def __init__(self, source: FrameSource, policy: Policy, base: Base, drive: DiffDrive | None = None,
-                 config: LoopConfig | None = None, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] | None = None, logger: logging.Logger = log):
+    def __init__(
+        self,
+        source: FrameSource,
+        policy: Policy,
+        base: Base,
+        drive: DiffDrive | None = None,
+        config: LoopConfig | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] | None = None,
+        logger: logging.Logger = log,
+    ):
         self.source = source
         self.policy = policy
         self.base = base
@@ -166,13 +179,18 @@ class ControlLoop:
                 self.base.send(STOP)
         self.watchdog.update(fault)
         latency = sent - frame.timestamp_s if new_output is not None and fault is None and not probing else None
-        tick = Tick(start, command if acknowledged else STOP, acknowledged, fault[0] if fault else None,
-                    new_output, latency)
+        tick = Tick(
+            start, command if acknowledged else STOP, acknowledged, fault[0] if fault else None, new_output, latency
+        )
         self.stats.record(tick, sent)
         return tick
 
-    def run(self, duration_s: float | None = None, stop: threading.Event | None = None,
-            on_tick: Callable[[Tick], None] | None = None) -> LoopStats:
+    def run(
+        self,
+        duration_s: float | None = None,
+        stop: threading.Event | None = None,
+        on_tick: Callable[[Tick], None] | None = None,
+    ) -> LoopStats:
         """Run at the configured rate until `duration_s` passes, `stop` is set or the source finishes.
 
         A period that overruns is not made up by bursting: the next one starts at once and the

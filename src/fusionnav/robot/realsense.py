@@ -20,22 +20,30 @@ def _import_realsense():
     try:
         import pyrealsense2 as rs
     except ImportError as err:
-        raise UserError(f"pyrealsense2 is unavailable ({err}); pip install 'fusionnav[realsense]' and "
-                        "apt-get install libusb-1.0-0") from None
+        raise UserError(
+            f"pyrealsense2 is unavailable ({err}); pip install 'fusionnav[realsense]' and apt-get install libusb-1.0-0"
+        ) from None
     return rs
 
 
 class RealSenseSource:
     """Streams `width`x`height` RGB + Z16 at `fps` from the first camera (or the one with `serial_number`)."""
 
-    def __init__(self, width: int = 640, height: int = 480, fps: int = 30, serial_number: str | None = None,
-                 frame_timeout_ms: int = 1000):
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 480,
+        fps: int = 30,
+        serial_number: str | None = None,
+        frame_timeout_ms: int = 1000,
+    ):
         rs = _import_realsense()
         devices = rs.context().query_devices()
         serials = [d.get_info(rs.camera_info.serial_number) for d in devices]
         if not serials:
-            raise UserError("no RealSense camera found; plug the D415 into a USB 3 port and check it with "
-                            "rs-enumerate-devices")
+            raise UserError(
+                "no RealSense camera found; plug the D415 into a USB 3 port and check it with rs-enumerate-devices"
+            )
         if serial_number is not None and serial_number not in serials:
             raise UserError(f"no RealSense camera with serial number {serial_number}; found {', '.join(serials)}")
         config = rs.config()
@@ -47,8 +55,10 @@ class RealSenseSource:
         try:
             profile = self._pipeline.start(config)
         except RuntimeError as err:
-            raise UserError(f"the RealSense camera cannot stream {width}x{height} at {fps} fps ({err}); "
-                            "pick a mode rs-enumerate-devices lists") from None
+            raise UserError(
+                f"the RealSense camera cannot stream {width}x{height} at {fps} fps ({err}); "
+                "pick a mode rs-enumerate-devices lists"
+            ) from None
         self.depth_scale_m = float(profile.get_device().first_depth_sensor().get_depth_scale())
         self._align = rs.align(rs.stream.color)
         self._frame_timeout_ms = frame_timeout_ms
@@ -70,8 +80,12 @@ class RealSenseSource:
             color, depth = frames.get_color_frame(), frames.get_depth_frame()
             if not color or not depth:
                 continue
-            self._mailbox.put(np.asanyarray(color.get_data()).copy(), np.asanyarray(depth.get_data()).copy(),
-                              self.depth_scale_m, arrived)
+            self._mailbox.put(
+                np.asanyarray(color.get_data()).copy(),
+                np.asanyarray(depth.get_data()).copy(),
+                self.depth_scale_m,
+                arrived,
+            )
 
     def latest(self) -> Frame | None:
         return self._mailbox.latest()

@@ -34,8 +34,7 @@ class SerialBase:
     when the port opens). A port that disappears raises BaseLostError.
     """
 
-    def __init__(self, port: str, baudrate: int = BAUDRATE, ack_timeout_s: float = 0.05,
-                 ready_timeout_s: float = 3.0):
+    def __init__(self, port: str, baudrate: int = BAUDRATE, ack_timeout_s: float = 0.05, ready_timeout_s: float = 3.0):
         serial = _import_serial()
         self._errors = (serial.SerialException, OSError)
         self.port = port
@@ -59,14 +58,17 @@ class SerialBase:
         while time.monotonic() < deadline:
             if self._request("H", min(0.25, max(0.0, deadline - time.monotonic()))):
                 return
-        raise UserError(f"no fusionnav base answered on {self.port} within {timeout_s:g} s; "
-                        "is firmware/fusionnav_base flashed and the baud rate 115200?")
+        raise UserError(
+            f"no fusionnav base answered on {self.port} within {timeout_s:g} s; "
+            "is firmware/fusionnav_base flashed and the baud rate 115200?"
+        )
 
     def send(self, command: DriveCommand) -> bool:
         if command.is_stop:
             return self._request("S", self.ack_timeout_s)
-        return self._request("V", self.ack_timeout_s,
-                             f" {command.left_wheel_radps:.4f} {command.right_wheel_radps:.4f}")
+        return self._request(
+            "V", self.ack_timeout_s, f" {command.left_wheel_radps:.4f} {command.right_wheel_radps:.4f}"
+        )
 
     def _request(self, verb: str, timeout_s: float, arguments: str = "") -> bool:
         self._seq = (self._seq + 1) % 65536
@@ -80,8 +82,12 @@ class SerialBase:
                     return True
                 if fields[:2] == ["E", seq]:
                     self.rejections += 1
-                    log.warning("base on %s rejected %r: %s", self.port, f"{verb} {seq}{arguments}",
-                                " ".join(fields[2:]) or "no reason given")
+                    log.warning(
+                        "base on %s rejected %r: %s",
+                        self.port,
+                        f"{verb} {seq}{arguments}",
+                        " ".join(fields[2:]) or "no reason given",
+                    )
                     return False
                 self._note(fields)
             if time.monotonic() >= deadline:
@@ -90,8 +96,10 @@ class SerialBase:
     def _note(self, fields: list[str]) -> None:
         if fields[:2] == ["READY", "fusionnav-base"] and len(fields) >= 4:
             if fields[2] != str(PROTOCOL_VERSION):
-                raise UserError(f"the base on {self.port} speaks protocol {fields[2]}, this fusionnav speaks "
-                                f"{PROTOCOL_VERSION}; flash firmware/fusionnav_base from this release")
+                raise UserError(
+                    f"the base on {self.port} speaks protocol {fields[2]}, this fusionnav speaks "
+                    f"{PROTOCOL_VERSION}; flash firmware/fusionnav_base from this release"
+                )
             self.max_wheel_radps = float(fields[3])
         elif fields == ["T"]:
             log.warning("base on %s: its command timeout stopped the motors", self.port)
@@ -100,18 +108,22 @@ class SerialBase:
         try:
             self._serial.write(payload)
         except self._errors as err:
-            raise BaseLostError(f"serial port {self.port} is gone ({err}); the base stops by its own command timeout") from None
+            raise BaseLostError(
+                f"serial port {self.port} is gone ({err}); the base stops by its own command timeout"
+            ) from None
 
     def _read_lines(self) -> list[str]:
         try:
             chunk = self._serial.read(max(1, self._serial.in_waiting))
         except self._errors as err:
-            raise BaseLostError(f"serial port {self.port} is gone ({err}); the base stops by its own command timeout") from None
+            raise BaseLostError(
+                f"serial port {self.port} is gone ({err}); the base stops by its own command timeout"
+            ) from None
         self._buffer += chunk
         lines = []
         while (end := self._buffer.find(b"\n")) >= 0:
             raw = bytes(self._buffer[:end]).decode("ascii", errors="replace").strip()
-            del self._buffer[:end + 1]
+            del self._buffer[: end + 1]
             if raw:
                 lines.append(raw)
         return lines

@@ -88,13 +88,18 @@ class BagScan:
 
     def describe(self) -> str:
         topics = self.options.topics
-        info = (f"intrinsics from {topics.camera_info}" if self.intrinsics
-                else f"no intrinsics (no usable camera_info on {topics.camera_info or '(none)'})")
+        info = (
+            f"intrinsics from {topics.camera_info}"
+            if self.intrinsics
+            else f"no intrinsics (no usable camera_info on {topics.camera_info or '(none)'})"
+        )
         height, width = self.depth_shape
         plan = replace(self.counts, written=len(self.frames)).describe(self.options.max_command_age_s, "to import")
-        return (f"{self.path}: {self.counts.color} color ({self.encodings['color']}), "
-                f"{self.counts.depth} depth ({self.encodings['depth']}, {width}x{height}) and "
-                f"{self.counts.commands} commands over {self.duration_s:.1f} s, {info}; {plan}")
+        return (
+            f"{self.path}: {self.counts.color} color ({self.encodings['color']}), "
+            f"{self.counts.depth} depth ({self.encodings['depth']}, {width}x{height}) and "
+            f"{self.counts.commands} commands over {self.duration_s:.1f} s, {info}; {plan}"
+        )
 
 
 def episode_name_for(bag: str | Path, prefix: str = "") -> str:
@@ -116,8 +121,10 @@ def _opened(path: Path):
     if path.is_dir() and not (path / "metadata.yaml").is_file():
         raise UserError(f"{path} is a directory but not a ROS 2 bag (it has no metadata.yaml)")
     if path.suffix == ".active":
-        raise UserError(f"{path} is an unfinished recording (rosbag record did not close it); "
-                        f"'rosbag reindex {path}' can recover it, then rename it to end in .bag")
+        raise UserError(
+            f"{path} is an unfinished recording (rosbag record did not close it); "
+            f"'rosbag reindex {path}' can recover it, then rename it to end in .bag"
+        )
     if path.is_file() and path.suffix not in BAG_FILE_SUFFIXES:
         raise UserError(f"{path} is not a ROS bag: pass a ROS 1 .bag file, a ROS 2 bag directory, or a .db3/.mcap file")
     reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
@@ -135,8 +142,9 @@ def _opened(path: Path):
 def _topic_listing(found: dict[str, tuple[str | None, int]]) -> str:
     if not found:
         return "it holds no topics"
-    return "it holds " + ", ".join(f"{topic} ({msgtype or 'mixed types'}, {count})"
-                                   for topic, (msgtype, count) in sorted(found.items()))
+    return "it holds " + ", ".join(
+        f"{topic} ({msgtype or 'mixed types'}, {count})" for topic, (msgtype, count) in sorted(found.items())
+    )
 
 
 def _check_topics(path: Path, topics: CameraTopics, found: dict[str, tuple[str | None, int]]) -> dict[str, str]:
@@ -147,8 +155,10 @@ def _check_topics(path: Path, topics: CameraTopics, found: dict[str, tuple[str |
         if count == 0:
             if role == "camera_info":
                 continue  # optional: the episode then has no intrinsics
-            raise UserError(f"{path} has no messages on the {role} topic {topic}; {_topic_listing(found)}; "
-                            f"pass {OPTION_FOR_ROLE[role]}")
+            raise UserError(
+                f"{path} has no messages on the {role} topic {topic}; {_topic_listing(found)}; "
+                f"pass {OPTION_FOR_ROLE[role]}"
+            )
         try:
             check_topic_type(role, topic, msgtype or "mixed types")
         except UserError as err:
@@ -197,8 +207,9 @@ def scan_bag(bag: str | Path, options: ImportOptions | None = None, progress: bo
         intrinsics, unreadable_other = None, 0
         ordinal = -1
         total = sum(found[topic][1] for topic in role_of)
-        bar = tqdm(total=total, unit=" messages", desc=f"checking {path.name}", disable=None if progress else True,
-                   leave=False)
+        bar = tqdm(
+            total=total, unit=" messages", desc=f"checking {path.name}", disable=None if progress else True, leave=False
+        )
         try:
             for ordinal, (connection, time_ns, raw) in enumerate(reader.messages(connections=connections)):
                 bar.update()
@@ -221,8 +232,10 @@ def scan_bag(bag: str | Path, options: ImportOptions | None = None, progress: bo
         except UserError:
             raise
         except Exception as err:
-            raise UserError(f"{path} is truncated or damaged: reading stopped after {ordinal + 1} messages "
-                            f"({type(err).__name__}: {err})") from None
+            raise UserError(
+                f"{path} is truncated or damaged: reading stopped after {ordinal + 1} messages "
+                f"({type(err).__name__}: {err})"
+            ) from None
         finally:
             bar.close()
         duration_s = reader.duration * 1e-9
@@ -245,32 +258,49 @@ def _scan_image(seen: _SeenImages, role: str, msg, ordinal: int, received_s: flo
     seen.shapes.append(shape)
 
 
-def _plan(path: Path, options: ImportOptions, topic_roles: dict[str, str], images: dict[str, _SeenImages],
-          history: CommandHistory,
-          intrinsics: CameraIntrinsics | None, unreadable_other: int, duration_s: float) -> BagScan:
+def _plan(
+    path: Path,
+    options: ImportOptions,
+    topic_roles: dict[str, str],
+    images: dict[str, _SeenImages],
+    history: CommandHistory,
+    intrinsics: CameraIntrinsics | None,
+    unreadable_other: int,
+    duration_s: float,
+) -> BagScan:
     topics = options.topics
     for role, seen in images.items():
         if not seen.ordinals:
-            raise UserError(f"{path}: none of the {seen.unreadable} images on {getattr(topics, role)} "
-                            f"could be read ({seen.last_error})")
+            raise UserError(
+                f"{path}: none of the {seen.unreadable} images on {getattr(topics, role)} "
+                f"could be read ({seen.last_error})"
+            )
     if len(history) == 0:
         raise UserError(f"{path}: none of the messages on the command topic {topics.command} could be read")
     color, depth = images["color"], images["depth"]
-    counts = FrameCounts(color=len(color.ordinals), depth=len(depth.ordinals), commands=len(history),
-                         unreadable=color.unreadable + depth.unreadable + unreadable_other)
+    counts = FrameCounts(
+        color=len(color.ordinals),
+        depth=len(depth.ordinals),
+        commands=len(history),
+        unreadable=color.unreadable + depth.unreadable + unreadable_other,
+    )
     pairs = match_color_depth(color.stamps(), depth.stamps(), options.slop_s)
     counts.pairs = len(pairs)
     if not pairs:
         offset = nearest_offset_s(color.stamps(), depth.stamps())
-        raise UserError(f"{path}: no color image on {topics.color} has a depth image on {topics.depth} "
-                        f"within --slop {options.slop_s:g} s (typically {offset * 1000:.0f} ms apart); "
-                        "raise --slop or check the topics")
+        raise UserError(
+            f"{path}: no color image on {topics.color} has a depth image on {topics.depth} "
+            f"within --slop {options.slop_s:g} s (typically {offset * 1000:.0f} ms apart); "
+            "raise --slop or check the topics"
+        )
     depth_shape = depth.shapes[pairs[0][1]]
     color_hw = next((color.shapes[ci] for ci, _ in pairs if color.shapes[ci] is not None), depth_shape)
     if color_hw != depth_shape:
-        raise UserError(f"{path}: depth images are {depth_shape[1]}x{depth_shape[0]} but color images are "
-                        f"{color_hw[1]}x{color_hw[0]}; record depth aligned to color "
-                        "(realsense-ros align_depth:=true, /camera/aligned_depth_to_color/image_raw)")
+        raise UserError(
+            f"{path}: depth images are {depth_shape[1]}x{depth_shape[0]} but color images are "
+            f"{color_hw[1]}x{color_hw[0]}; record depth aligned to color "
+            "(realsense-ros align_depth:=true, /camera/aligned_depth_to_color/image_raw)"
+        )
     frames = []
     for ci, di in pairs:
         if depth.shapes[di] != depth_shape or color.shapes[ci] not in (None, depth_shape):
@@ -283,14 +313,24 @@ def _plan(path: Path, options: ImportOptions, topic_roles: dict[str, str], image
         stamp_s = color.stamps_s[ci] or color.received_s[ci]
         frames.append(PlannedFrame(color.ordinals[ci], depth.ordinals[di], stamp_s, command))
     if not frames:
-        raise UserError(f"{path}: none of the {counts.pairs} color+depth pairs has a command on {topics.command} "
-                        f"in the {options.max_command_age_s:g} s before it "
-                        f"({counts.describe(options.max_command_age_s)}); "
-                        "raise --max-command-age or check --command-topic")
-    return BagScan(path=path, options=options, topic_roles=topic_roles, counts=counts, frames=frames,
-                   color_shape=(*depth_shape, 3), depth_shape=depth_shape,
-                   encodings={"color": color.encoding, "depth": depth.encoding},
-                   intrinsics=intrinsics, duration_s=duration_s)
+        raise UserError(
+            f"{path}: none of the {counts.pairs} color+depth pairs has a command on {topics.command} "
+            f"in the {options.max_command_age_s:g} s before it "
+            f"({counts.describe(options.max_command_age_s)}); "
+            "raise --max-command-age or check --command-topic"
+        )
+    return BagScan(
+        path=path,
+        options=options,
+        topic_roles=topic_roles,
+        counts=counts,
+        frames=frames,
+        color_shape=(*depth_shape, 3),
+        depth_shape=depth_shape,
+        encodings={"color": color.encoding, "depth": depth.encoding},
+        intrinsics=intrinsics,
+        duration_s=duration_s,
+    )
 
 
 def write_episode(scan: BagScan, dataset_root: str | Path, name: str, progress: bool = True) -> FrameCounts:
@@ -300,20 +340,36 @@ def write_episode(scan: BagScan, dataset_root: str | Path, name: str, progress: 
     if target.exists():
         raise DatasetError(f"episode {target} already exists; pass --prefix or choose another --out")
     meta = EpisodeMeta(
-        source="bag", environment=scan.options.environment or scan.path.stem, family=scan.options.family,
-        color_shape=scan.color_shape, depth_shape=scan.depth_shape, depth_scale_m=0.001,
+        source="bag",
+        environment=scan.options.environment or scan.path.stem,
+        family=scan.options.family,
+        color_shape=scan.color_shape,
+        depth_shape=scan.depth_shape,
+        depth_scale_m=0.001,
         intrinsics=scan.intrinsics,
-        extra={"bag": str(scan.path.resolve()), "topics": {role: t for t, role in scan.topic_roles.items()},
-               "encodings": scan.encodings, "max_command_age_s": scan.options.max_command_age_s,
-               "slop_s": scan.options.slop_s})
+        extra={
+            "bag": str(scan.path.resolve()),
+            "topics": {role: t for t, role in scan.topic_roles.items()},
+            "encodings": scan.encodings,
+            "max_command_age_s": scan.options.max_command_age_s,
+            "slop_s": scan.options.slop_s,
+        },
+    )
     counts = replace(scan.counts)
     staging = root / f".import-{os.getpid()}-{name}"
     try:
-        with EpisodeWriter(staging, name, meta) as writer, \
-                tqdm(total=len(scan.frames), unit=" frames", desc=name, disable=None if progress else True) as bar:
+        with (
+            EpisodeWriter(staging, name, meta) as writer,
+            tqdm(total=len(scan.frames), unit=" frames", desc=name, disable=None if progress else True) as bar,
+        ):
             for frame, color, depth in _decoded_frames(scan, counts):
-                writer.append(color, depth, frame.command.angular_velocity_radps,
-                              frame.command.linear_velocity_mps, frame.timestamp_s)
+                writer.append(
+                    color,
+                    depth,
+                    frame.command.angular_velocity_radps,
+                    frame.command.linear_velocity_mps,
+                    frame.timestamp_s,
+                )
                 counts.written += 1
                 bar.update()
         os.rename(staging / "episodes" / name, target)
@@ -352,8 +408,14 @@ def _decoded_frames(scan: BagScan, counts: FrameCounts):
                 frame = next(pending, None)
 
 
-def import_bags(bags: list[str | Path], dataset_root: str | Path, options: ImportOptions | None = None,
-                prefix: str = "", progress: bool = True, on_scanned=None) -> list[tuple[BagScan, str, FrameCounts]]:
+def import_bags(
+    bags: list[str | Path],
+    dataset_root: str | Path,
+    options: ImportOptions | None = None,
+    prefix: str = "",
+    progress: bool = True,
+    on_scanned=None,
+) -> list[tuple[BagScan, str, FrameCounts]]:
     """Scan every bag, then write one episode per bag; returns (scan, episode name, counts) per bag.
 
     Nothing is written unless every bag scans cleanly and no episode name is taken.
@@ -366,8 +428,9 @@ def import_bags(bags: list[str | Path], dataset_root: str | Path, options: Impor
     names = [episode_name_for(bag, prefix) for bag in bags]
     if len(set(names)) != len(names):
         twice = sorted({n for n in names if names.count(n) > 1})
-        raise UserError(f"several bags would become the same episode {', '.join(twice)}; "
-                        "import them separately with --prefix")
+        raise UserError(
+            f"several bags would become the same episode {', '.join(twice)}; import them separately with --prefix"
+        )
     scans = []
     for bag in bags:
         scans.append(scan_bag(bag, options, progress))
@@ -376,6 +439,8 @@ def import_bags(bags: list[str | Path], dataset_root: str | Path, options: Impor
     root = init_dataset(root)
     taken = [n for n in names if (root / "episodes" / n).exists()]
     if taken:
-        raise DatasetError(f"{root} already holds episode {', '.join(taken)} (imported before?); "
-                           "pass --prefix to import again under new names")
+        raise DatasetError(
+            f"{root} already holds episode {', '.join(taken)} (imported before?); "
+            "pass --prefix to import again under new names"
+        )
     return [(scan, name, write_episode(scan, root, name, progress)) for scan, name in zip(scans, names, strict=True)]

@@ -57,11 +57,20 @@ any is written, and an episode appears in DATA only once complete.
 
 def register(subparsers, formatter_class) -> None:
     """Add `import-bag`, and the `ros` command group with its subcommands."""
-    bags = subparsers.add_parser("import-bag", help="ROS 1 / ROS 2 bags -> episodes", description=IMPORT_DESCRIPTION,
-                                 formatter_class=formatter_class)
+    bags = subparsers.add_parser(
+        "import-bag",
+        help="ROS 1 / ROS 2 bags -> episodes",
+        description=IMPORT_DESCRIPTION,
+        formatter_class=formatter_class,
+    )
     bags.add_argument("bags", nargs="+", type=Path, metavar="BAG", help="bag files or ROS 2 bag directories")
-    bags.add_argument("--out", required=True, type=Path, metavar="DATA",
-                      help="dataset directory (created if new; an existing fusionnav dataset gains episodes)")
+    bags.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        metavar="DATA",
+        help="dataset directory (created if new; an existing fusionnav dataset gains episodes)",
+    )
     bags.add_argument("--prefix", default="", help="put this before each episode name (the bag's name)")
     bags.add_argument("--environment", default=None, help="free text stored with each episode; default: the bag's name")
     bags.add_argument("--family", default="real", help="environment family stored with each episode")
@@ -70,8 +79,11 @@ def register(subparsers, formatter_class) -> None:
     bags.set_defaults(func=_run_import)
 
     ros = subparsers.add_parser(
-        "ros", help="ROS 1: record teleoperation on a robot, or drive it with a policy", formatter_class=formatter_class,
-        description="ROS 1 commands for a real robot. See 'fusionnav ros SUBCOMMAND --help'.")
+        "ros",
+        help="ROS 1: record teleoperation on a robot, or drive it with a policy",
+        formatter_class=formatter_class,
+        description="ROS 1 commands for a real robot. See 'fusionnav ros SUBCOMMAND --help'.",
+    )
     commands = ros.add_subparsers(dest="ros_command", metavar="SUBCOMMAND")
     commands.required = True
     _add_record(commands, formatter_class)
@@ -88,51 +100,107 @@ def positive_float(text: str) -> float:
 def add_pairing_arguments(parser: argparse.ArgumentParser) -> None:
     """Topic and pairing options, shared by `ros record` and `import-bag`."""
     group = parser.add_argument_group("topics and pairing")
-    group.add_argument("--color-topic", default=DEFAULT_COLOR_TOPIC, metavar="TOPIC",
-                       help="sensor_msgs/Image (rgb8, bgr8) or CompressedImage (JPEG/PNG)")
-    group.add_argument("--depth-topic", default=DEFAULT_DEPTH_TOPIC, metavar="TOPIC",
-                       help="sensor_msgs/Image aligned to color: 16UC1 millimetres or 32FC1 metres")
-    group.add_argument("--command-topic", default=DEFAULT_COMMAND_TOPIC, metavar="TOPIC",
-                       help="geometry_msgs/Twist or TwistStamped; angular.z and linear.x are the labels")
-    group.add_argument("--camera-info-topic", default=None, metavar="TOPIC",
-                       help="sensor_msgs/CameraInfo for the intrinsics; default: beside the color topic; '' for none")
-    group.add_argument("--max-command-age", type=positive_float, default=DEFAULT_MAX_COMMAND_AGE_S, metavar="S",
-                       help="a frame takes the latest command only if it is at most this old (seconds)")
-    group.add_argument("--slop", type=positive_float, default=DEFAULT_SLOP_S, metavar="S",
-                       help="color and depth header stamps may differ by this much to pair (seconds)")
+    group.add_argument(
+        "--color-topic",
+        default=DEFAULT_COLOR_TOPIC,
+        metavar="TOPIC",
+        help="sensor_msgs/Image (rgb8, bgr8) or CompressedImage (JPEG/PNG)",
+    )
+    group.add_argument(
+        "--depth-topic",
+        default=DEFAULT_DEPTH_TOPIC,
+        metavar="TOPIC",
+        help="sensor_msgs/Image aligned to color: 16UC1 millimetres or 32FC1 metres",
+    )
+    group.add_argument(
+        "--command-topic",
+        default=DEFAULT_COMMAND_TOPIC,
+        metavar="TOPIC",
+        help="geometry_msgs/Twist or TwistStamped; angular.z and linear.x are the labels",
+    )
+    group.add_argument(
+        "--camera-info-topic",
+        default=None,
+        metavar="TOPIC",
+        help="sensor_msgs/CameraInfo for the intrinsics; default: beside the color topic; '' for none",
+    )
+    group.add_argument(
+        "--max-command-age",
+        type=positive_float,
+        default=DEFAULT_MAX_COMMAND_AGE_S,
+        metavar="S",
+        help="a frame takes the latest command only if it is at most this old (seconds)",
+    )
+    group.add_argument(
+        "--slop",
+        type=positive_float,
+        default=DEFAULT_SLOP_S,
+        metavar="S",
+        help="color and depth header stamps may differ by this much to pair (seconds)",
+    )
 
 
 def topics_from_args(args: argparse.Namespace) -> CameraTopics:
-    return CameraTopics(color=args.color_topic, depth=args.depth_topic, command=args.command_topic,
-                        camera_info=args.camera_info_topic)
+    return CameraTopics(
+        color=args.color_topic, depth=args.depth_topic, command=args.command_topic, camera_info=args.camera_info_topic
+    )
 
 
 def _add_record(commands, formatter_class) -> None:
-    record = commands.add_parser("record", help="record teleoperation episodes from live topics",
-                                 description=RECORD_DESCRIPTION, formatter_class=formatter_class)
-    record.add_argument("--out", required=True, type=Path, metavar="DATA",
-                        help="dataset directory (created if new; an existing fusionnav dataset gains episodes)")
+    record = commands.add_parser(
+        "record",
+        help="record teleoperation episodes from live topics",
+        description=RECORD_DESCRIPTION,
+        formatter_class=formatter_class,
+    )
+    record.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        metavar="DATA",
+        help="dataset directory (created if new; an existing fusionnav dataset gains episodes)",
+    )
     record.add_argument("--environment", default="", help="free text stored with each episode, e.g. 'lab corridor 2'")
     record.add_argument("--family", default="real", help="environment family stored with each episode")
     record.add_argument("--idle", action="store_true", help="do not record until a start service call or topic message")
     add_pairing_arguments(record)
     node = record.add_argument_group("node")
-    node.add_argument("--node-name", default="fusionnav_recorder",
-                      help="ROS node name; its services and topic live under it")
-    node.add_argument("--queue-size", type=int, default=10, metavar="N",
-                      help="images per topic the synchronizer holds while matching stamps")
-    node.add_argument("--fsync-every", type=int, default=30, metavar="N",
-                      help="force frames to the disk every N frames (0: only when an episode ends)")
+    node.add_argument(
+        "--node-name", default="fusionnav_recorder", help="ROS node name; its services and topic live under it"
+    )
+    node.add_argument(
+        "--queue-size",
+        type=int,
+        default=10,
+        metavar="N",
+        help="images per topic the synchronizer holds while matching stamps",
+    )
+    node.add_argument(
+        "--fsync-every",
+        type=int,
+        default=30,
+        metavar="N",
+        help="force frames to the disk every N frames (0: only when an episode ends)",
+    )
     record.set_defaults(func=_run_record, takes_ros_arguments=True)
 
 
 def _run_record(args: argparse.Namespace) -> int:
     from fusionnav.ros.recorder import RecorderConfig, run_recorder
 
-    config = RecorderConfig(out=args.out, topics=topics_from_args(args), max_command_age_s=args.max_command_age,
-                            slop_s=args.slop, queue_size=args.queue_size, environment=args.environment,
-                            family=args.family, start_idle=args.idle, node_name=args.node_name,
-                            fsync_every=args.fsync_every, ros_arguments=tuple(getattr(args, "ros_arguments", ())))
+    config = RecorderConfig(
+        out=args.out,
+        topics=topics_from_args(args),
+        max_command_age_s=args.max_command_age,
+        slop_s=args.slop,
+        queue_size=args.queue_size,
+        environment=args.environment,
+        family=args.family,
+        start_idle=args.idle,
+        node_name=args.node_name,
+        fsync_every=args.fsync_every,
+        ros_arguments=tuple(getattr(args, "ros_arguments", ())),
+    )
     summaries = run_recorder(config)
     written = [s for s in summaries if s.written]
     frames = sum(s.counts.written for s in written)
@@ -144,28 +212,44 @@ def _run_record(args: argparse.Namespace) -> int:
 def _add_node(commands, formatter_class) -> None:
     """`fusionnav ros node RUN`: the control loop of `fusionnav drive` as a ROS 1 node."""
     node = commands.add_parser(
-        "node", help="run a policy on a robot over ROS 1: camera topics in, /cmd_vel out",
+        "node",
+        help="run a policy on a robot over ROS 1: camera topics in, /cmd_vel out",
         description="A ROS 1 node running the control loop of 'fusionnav drive': it synchronizes the color and "
-                    "aligned depth topics, runs the policy on the newest pair at a fixed rate and publishes "
-                    "geometry_msgs/Twist on the command topic (and, if asked, [left, right] wheel velocities in "
-                    "rad/s as std_msgs/Float32MultiArray). Options not given fall back to the node's private ROS "
-                    "parameters of the same name (e.g. 'rosparam set /fusionnav_node/rate 5'). A zero Twist "
-                    "goes out when frames go stale, the output is not finite, and on every exit. ROS remapping "
-                    "arguments (__name:=NAME, /cmd_vel:=/base/cmd_vel), as roslaunch and rosrun pass them, go to rospy.",
-        formatter_class=formatter_class)
+        "aligned depth topics, runs the policy on the newest pair at a fixed rate and publishes "
+        "geometry_msgs/Twist on the command topic (and, if asked, [left, right] wheel velocities in "
+        "rad/s as std_msgs/Float32MultiArray). Options not given fall back to the node's private ROS "
+        "parameters of the same name (e.g. 'rosparam set /fusionnav_node/rate 5'). A zero Twist "
+        "goes out when frames go stale, the output is not finite, and on every exit. ROS remapping "
+        "arguments (__name:=NAME, /cmd_vel:=/base/cmd_vel), as roslaunch and rosrun pass them, go to rospy.",
+        formatter_class=formatter_class,
+    )
     node.add_argument("run", metavar="RUN", help="run directory (torch) or an exported .onnx file (ONNX Runtime)")
     topics = node.add_argument_group("topics")
-    for flag, default, what in (("--color-topic", DEFAULT_COLOR_TOPIC, "sensor_msgs/Image rgb8 or bgr8"),
-                                ("--depth-topic", DEFAULT_DEPTH_TOPIC, "sensor_msgs/Image 16UC1 mm or 32FC1 m, aligned to color"),
-                                ("--cmd-vel-topic", DEFAULT_COMMAND_TOPIC, "geometry_msgs/Twist out"),
-                                ("--wheel-velocities-topic", "", "std_msgs/Float32MultiArray [left, right] rad/s out; '' for none")):
+    for flag, default, what in (
+        ("--color-topic", DEFAULT_COLOR_TOPIC, "sensor_msgs/Image rgb8 or bgr8"),
+        ("--depth-topic", DEFAULT_DEPTH_TOPIC, "sensor_msgs/Image 16UC1 mm or 32FC1 m, aligned to color"),
+        ("--cmd-vel-topic", DEFAULT_COMMAND_TOPIC, "geometry_msgs/Twist out"),
+        ("--wheel-velocities-topic", "", "std_msgs/Float32MultiArray [left, right] rad/s out; '' for none"),
+    ):
         name = flag[2:].replace("-", "_")
-        topics.add_argument(flag, default=argparse.SUPPRESS, metavar="TOPIC",
-                            help=f"{what} (default {default!r}, or the ROS param ~{name})")
-    topics.add_argument("--slop", type=float, default=argparse.SUPPRESS,
-                        help="largest color/depth stamp difference of a pair, s (default 0.02, or ~slop)")
-    topics.add_argument("--queue-size", type=int, default=argparse.SUPPRESS,
-                        help="messages per topic the synchronizer holds (default 10, or ~queue_size)")
+        topics.add_argument(
+            flag,
+            default=argparse.SUPPRESS,
+            metavar="TOPIC",
+            help=f"{what} (default {default!r}, or the ROS param ~{name})",
+        )
+    topics.add_argument(
+        "--slop",
+        type=float,
+        default=argparse.SUPPRESS,
+        help="largest color/depth stamp difference of a pair, s (default 0.02, or ~slop)",
+    )
+    topics.add_argument(
+        "--queue-size",
+        type=int,
+        default=argparse.SUPPRESS,
+        help="messages per topic the synchronizer holds (default 10, or ~queue_size)",
+    )
     topics.add_argument("--node-name", default="fusionnav_node", help="ROS node name")
     add_loop_arguments(node, ros_params=True)
     node.set_defaults(func=_run_node, takes_ros_arguments=True)
@@ -178,8 +262,14 @@ def _run_node(args) -> int:
     internal = ("run", "node_name", "duration", "stats", "func", "takes_ros_arguments", "ros_arguments")
     flags = {k: v for k, v in vars(args).items() if k not in internal}
     with stop_on_sigterm() as stop:
-        stats = run_node(args.run, flags, node_name=args.node_name, duration_s=args.duration, stop=stop,
-                         ros_arguments=getattr(args, "ros_arguments", []))
+        stats = run_node(
+            args.run,
+            flags,
+            node_name=args.node_name,
+            duration_s=args.duration,
+            stop=stop,
+            ros_arguments=getattr(args, "ros_arguments", []),
+        )
     if args.stats:
         print(stats.format())
     return 0
@@ -188,14 +278,20 @@ def _run_node(args) -> int:
 def _run_import(args: argparse.Namespace) -> int:
     from fusionnav.ros.bags import ImportOptions, import_bags, scan_bag
 
-    options = ImportOptions(topics=topics_from_args(args), max_command_age_s=args.max_command_age,
-                            slop_s=args.slop, environment=args.environment, family=args.family)
+    options = ImportOptions(
+        topics=topics_from_args(args),
+        max_command_age_s=args.max_command_age,
+        slop_s=args.slop,
+        environment=args.environment,
+        family=args.family,
+    )
     if args.dry_run:
         for bag in args.bags:
             print(scan_bag(bag, options).describe())
         return 0
-    results = import_bags(args.bags, args.out, options, prefix=args.prefix,
-                          on_scanned=lambda scan: print(f"checked {scan.describe()}"))
+    results = import_bags(
+        args.bags, args.out, options, prefix=args.prefix, on_scanned=lambda scan: print(f"checked {scan.describe()}")
+    )
     for scan, name, counts in results:
         print(f"{scan.path} -> episode {name}: {counts.describe(options.max_command_age_s)}")
     total = sum(counts.written for _, _, counts in results)

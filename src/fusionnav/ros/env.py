@@ -28,8 +28,15 @@ DEBIAN_ROS_PYTHON = Path("/usr/lib/python3/dist-packages")
 
 # Debian packages that provide everything fusionnav's ROS commands import.
 ROS_APT_PACKAGES = (
-    "python3-rospy", "python3-sensor-msgs", "python3-geometry-msgs", "python3-std-msgs",
-    "python3-std-srvs", "python3-message-filters", "python3-rosmaster", "python3-roslaunch", "rosout",
+    "python3-rospy",
+    "python3-sensor-msgs",
+    "python3-geometry-msgs",
+    "python3-std-msgs",
+    "python3-std-srvs",
+    "python3-message-filters",
+    "python3-rosmaster",
+    "python3-roslaunch",
+    "rosout",
 )
 
 
@@ -50,7 +57,8 @@ def import_ros(module_name: str) -> ModuleType:
     except ImportError as err:
         raise UserError(
             f"cannot import ROS 1's {module_name} ({err}); install ROS 1's Python packages with "
-            f"'apt-get install {' '.join(ROS_APT_PACKAGES)}' or source your ROS setup.bash") from None
+            f"'apt-get install {' '.join(ROS_APT_PACKAGES)}' or source your ROS setup.bash"
+        ) from None
 
 
 def master_uri() -> str:
@@ -64,7 +72,8 @@ def require_master() -> None:
     if not rosgraph.is_master_online(master_uri=master_uri()):
         raise UserError(
             f"no ROS master answers at {master_uri()}; start 'roscore' or set ROS_MASTER_URI "
-            "(and ROS_IP) to the robot's master")
+            "(and ROS_IP) to the robot's master"
+        )
 
 
 def message_class(type_name: str) -> type:

@@ -52,7 +52,8 @@ def image_to_array(msg, dtype: np.dtype, channels: int) -> np.ndarray:
     data = np.frombuffer(msg.data, dtype=np.uint8)
     if data.size < step * height:
         raise ImageError(
-            f"{msg.encoding} image {width}x{height} needs {step * height} bytes of data but holds {data.size}")
+            f"{msg.encoding} image {width}x{height} needs {step * height} bytes of data but holds {data.size}"
+        )
     rows = data[: step * height].reshape(height, step)[:, :row_bytes]
     pixel = dtype.newbyteorder(">" if msg.is_bigendian else "<")
     return np.ascontiguousarray(rows).view(pixel).reshape(height, width, channels).astype(dtype, copy=False)
@@ -64,7 +65,8 @@ def color_to_rgb(msg) -> np.ndarray:
         return _decompress_rgb(msg)
     if msg.encoding not in COLOR_ENCODINGS:
         raise ImageError(
-            f"color image encoding {msg.encoding!r} is not supported; publish one of {', '.join(COLOR_ENCODINGS)}")
+            f"color image encoding {msg.encoding!r} is not supported; publish one of {', '.join(COLOR_ENCODINGS)}"
+        )
     channels, rgb_order = COLOR_ENCODINGS[msg.encoding]
     pixels = image_to_array(msg, np.dtype(np.uint8), channels)
     if channels == 3 and rgb_order == (0, 1, 2):
@@ -80,10 +82,12 @@ def depth_to_millimetres(msg) -> np.ndarray:
     if is_compressed(msg):
         raise ImageError(
             f"depth arrives as a CompressedImage ({msg.format!r}); record the raw depth topic "
-            "(e.g. /camera/aligned_depth_to_color/image_raw), compressed depth is not supported")
+            "(e.g. /camera/aligned_depth_to_color/image_raw), compressed depth is not supported"
+        )
     if msg.encoding not in DEPTH_ENCODINGS:
         raise ImageError(
-            f"depth image encoding {msg.encoding!r} is not supported; publish one of {', '.join(DEPTH_ENCODINGS)}")
+            f"depth image encoding {msg.encoding!r} is not supported; publish one of {', '.join(DEPTH_ENCODINGS)}"
+        )
     pixels = image_to_array(msg, DEPTH_ENCODINGS[msg.encoding], 1)[:, :, 0]
     if pixels.dtype == np.uint16:
         return pixels
@@ -108,8 +112,14 @@ def _decompress_rgb(msg) -> np.ndarray:
 def _fields(pixels: np.ndarray, encoding: str) -> dict:
     height, width = pixels.shape[:2]
     data = np.ascontiguousarray(pixels, dtype=pixels.dtype.newbyteorder("<")).tobytes()
-    return {"height": height, "width": width, "encoding": encoding, "is_bigendian": 0,
-            "step": len(data) // height if height else 0, "data": data}
+    return {
+        "height": height,
+        "width": width,
+        "encoding": encoding,
+        "is_bigendian": 0,
+        "step": len(data) // height if height else 0,
+        "data": data,
+    }
 
 
 def color_image_fields(rgb: np.ndarray, encoding: str = "rgb8") -> dict:
@@ -139,5 +149,6 @@ def camera_info_to_intrinsics(msg) -> CameraIntrinsics | None:
     k = np.asarray(msg.K if hasattr(msg, "K") else msg.k, dtype=np.float64).reshape(-1)
     if k.size != 9 or k[0] <= 0 or k[4] <= 0:
         return None
-    return CameraIntrinsics(width=int(msg.width), height=int(msg.height),
-                            fx=float(k[0]), fy=float(k[4]), cx=float(k[2]), cy=float(k[5]))
+    return CameraIntrinsics(
+        width=int(msg.width), height=int(msg.height), fx=float(k[0]), fy=float(k[4]), cx=float(k[2]), cy=float(k[5])
+    )

@@ -72,9 +72,11 @@ class RosFrameSource:
         self._decoded: Frame | None = None
         self._error: str | None = None
         types = resolve_topic_types(CameraTopics(settings.color_topic, settings.depth_topic, "", ""))
-        options = {"queue_size": settings.queue_size, "buff_size": 2 ** 24, "tcp_nodelay": True}
-        self._subscribers = [message_filters.Subscriber(settings.color_topic, message_class(types["color"]), **options),
-                             message_filters.Subscriber(settings.depth_topic, message_class(types["depth"]), **options)]
+        options = {"queue_size": settings.queue_size, "buff_size": 2**24, "tcp_nodelay": True}
+        self._subscribers = [
+            message_filters.Subscriber(settings.color_topic, message_class(types["color"]), **options),
+            message_filters.Subscriber(settings.depth_topic, message_class(types["depth"]), **options),
+        ]
         self._sync = message_filters.ApproximateTimeSynchronizer(self._subscribers, settings.queue_size, settings.slop)
         self._sync.registerCallback(self._on_pair)
         self._rosgraph = import_ros("rosgraph")
@@ -150,8 +152,14 @@ class RosTwistBase:
         time.sleep(FINAL_STOP_FLUSH_S)
 
 
-def run_node(run: str, flags: dict, node_name: str = "fusionnav_node", duration_s: float | None = None,
-             stop: threading.Event | None = None, ros_arguments: list[str] = ()):
+def run_node(
+    run: str,
+    flags: dict,
+    node_name: str = "fusionnav_node",
+    duration_s: float | None = None,
+    stop: threading.Event | None = None,
+    ros_arguments: list[str] = (),
+):
     """Run the control node until stopped; returns the loop's LoopStats. Raises UserError on failure.
 
     `ros_arguments` are remappings as roslaunch passes them (`__name:=NAME`, `/cmd_vel:=/base/cmd_vel`)."""
@@ -170,8 +178,16 @@ def run_node(run: str, flags: dict, node_name: str = "fusionnav_node", duration_
         try:
             source = RosFrameSource(rospy, settings)
             try:
-                log.info("%s: %s (%s) on %s + %s -> %s at %g Hz", rospy.get_name(), run, policy.modality,
-                         settings.color_topic, settings.depth_topic, settings.cmd_vel_topic, config.rate_hz)
+                log.info(
+                    "%s: %s (%s) on %s + %s -> %s at %g Hz",
+                    rospy.get_name(),
+                    run,
+                    policy.modality,
+                    settings.color_topic,
+                    settings.depth_topic,
+                    settings.cmd_vel_topic,
+                    config.rate_hz,
+                )
                 return ControlLoop(source, policy, base, drive, config).run(duration_s=duration_s, stop=stop)
             finally:
                 source.close()

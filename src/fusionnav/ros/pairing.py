@@ -66,8 +66,9 @@ class CommandHistory:
         del self._times[:keep_from], self._commands[:keep_from]
 
 
-def match_color_depth(color_stamps_s: np.ndarray, depth_stamps_s: np.ndarray,
-                      slop_s: float = DEFAULT_SLOP_S) -> list[tuple[int, int]]:
+def match_color_depth(
+    color_stamps_s: np.ndarray, depth_stamps_s: np.ndarray, slop_s: float = DEFAULT_SLOP_S
+) -> list[tuple[int, int]]:
     """Pair color and depth images whose stamps are each other's nearest and within `slop_s`.
 
     Returns (color index, depth index) pairs in color-stamp order; every image is used at most once.

@@ -125,17 +125,20 @@ class EpisodeRecorder:
                 return None
             if self._writer is not None:
                 self._writer.close()
-            summary = EpisodeSummary(self._name, replace(self._counts), time.monotonic() - self._started_at,
-                                     written=self._writer is not None)
+            summary = EpisodeSummary(
+                self._name, replace(self._counts), time.monotonic() - self._started_at, written=self._writer is not None
+            )
             self._writer, self._name = None, None
             self.summaries.append(summary)
             counts = summary.counts.describe(self.config.max_command_age_s)
             if summary.written:
                 self._say(f"episode {summary.name}: stopped after {summary.duration_s:.1f} s; {counts}")
             else:
-                self._say(f"episode {summary.name}: nothing recorded in {summary.duration_s:.1f} s "
-                          f"({summary.counts.color} color, {summary.counts.depth} depth images and "
-                          f"{summary.counts.commands} commands received; {counts})")
+                self._say(
+                    f"episode {summary.name}: nothing recorded in {summary.duration_s:.1f} s "
+                    f"({summary.counts.color} color, {summary.counts.depth} depth images and "
+                    f"{summary.counts.commands} commands received; {counts})"
+                )
             return summary
 
     def _new_name(self) -> str:
@@ -182,16 +185,22 @@ class EpisodeRecorder:
                 return
             if rgb.shape[:2] != depth_mm.shape:
                 counts.size_mismatch += 1
-                self._warn_once("aligned", f"dropping frames: depth images are {depth_mm.shape[1]}x{depth_mm.shape[0]} "
-                                           f"but color images are {rgb.shape[1]}x{rgb.shape[0]}; record depth aligned "
-                                           "to color (realsense-ros align_depth:=true)")
+                self._warn_once(
+                    "aligned",
+                    f"dropping frames: depth images are {depth_mm.shape[1]}x{depth_mm.shape[0]} "
+                    f"but color images are {rgb.shape[1]}x{rgb.shape[0]}; record depth aligned "
+                    "to color (realsense-ros align_depth:=true)",
+                )
                 return
             if self._writer is None:
                 self._writer = self._open_episode(rgb.shape, color_msg, depth_msg)
             elif rgb.shape != self._writer.meta.color_shape:
                 counts.size_mismatch += 1
-                self._warn_once("resized", f"dropping frames: images changed size to {rgb.shape[1]}x{rgb.shape[0]} "
-                                           "mid-episode; stop and start a new episode")
+                self._warn_once(
+                    "resized",
+                    f"dropping frames: images changed size to {rgb.shape[1]}x{rgb.shape[0]} "
+                    "mid-episode; stop and start a new episode",
+                )
                 return
             stamp_s = _stamp_s(color_msg) or received_s
             self._writer.append(rgb, depth_mm, command.angular_velocity_radps, command.linear_velocity_mps, stamp_s)
@@ -200,13 +209,24 @@ class EpisodeRecorder:
     def _open_episode(self, color_shape, color_msg, depth_msg) -> EpisodeWriter:
         topics = self.config.topics
         meta = EpisodeMeta(
-            source="ros", environment=self.config.environment, family=self.config.family,
-            color_shape=tuple(color_shape), depth_shape=tuple(color_shape[:2]), depth_scale_m=0.001,
+            source="ros",
+            environment=self.config.environment,
+            family=self.config.family,
+            color_shape=tuple(color_shape),
+            depth_shape=tuple(color_shape[:2]),
+            depth_scale_m=0.001,
             intrinsics=self._intrinsics,
-            extra={"topics": topics.by_role(), "max_command_age_s": self.config.max_command_age_s,
-                   "slop_s": self.config.slop_s, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                   "encodings": {"color": color_msg.format if is_compressed(color_msg) else color_msg.encoding,
-                                 "depth": depth_msg.encoding}})
+            extra={
+                "topics": topics.by_role(),
+                "max_command_age_s": self.config.max_command_age_s,
+                "slop_s": self.config.slop_s,
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "encodings": {
+                    "color": color_msg.format if is_compressed(color_msg) else color_msg.encoding,
+                    "depth": depth_msg.encoding,
+                },
+            },
+        )
         return EpisodeWriter(self.root, self._name, meta, fsync_every=self.config.fsync_every)
 
     def _warn_once(self, key: str, text: str) -> None:
@@ -220,8 +240,11 @@ class EpisodeRecorder:
             if self._name is None or time.monotonic() - self._started_at < self.config.silence_warning_s:
                 return []
             counts = self._counts
-            return [role for role, n in (("color", counts.color), ("depth", counts.depth),
-                                         ("command", counts.commands)) if n == 0]
+            return [
+                role
+                for role, n in (("color", counts.color), ("depth", counts.depth), ("command", counts.commands))
+                if n == 0
+            ]
 
 
 # ---------------------------------------------------------------- ROS wiring
@@ -240,18 +263,24 @@ def run_recorder(config: RecorderConfig, say=tqdm.write) -> list[EpisodeSummary]
     topics = config.topics
     types = resolve_topic_types(topics)
 
-    big = {"buff_size": 2 ** 24, "tcp_nodelay": True}
-    color_sub = message_filters.Subscriber(topics.color, message_class(types["color"]),
-                                           queue_size=config.queue_size, **big)
-    depth_sub = message_filters.Subscriber(topics.depth, message_class(types["depth"]),
-                                           queue_size=config.queue_size, **big)
+    big = {"buff_size": 2**24, "tcp_nodelay": True}
+    color_sub = message_filters.Subscriber(
+        topics.color, message_class(types["color"]), queue_size=config.queue_size, **big
+    )
+    depth_sub = message_filters.Subscriber(
+        topics.depth, message_class(types["depth"]), queue_size=config.queue_size, **big
+    )
     sync = message_filters.ApproximateTimeSynchronizer([color_sub, depth_sub], config.queue_size, config.slop_s)
     sync.registerCallback(_guarded(say, lambda c, d: recorder.on_pair(c, d, rospy.get_time())))
     color_sub.registerCallback(lambda _: recorder.on_message("color"))
     depth_sub.registerCallback(lambda _: recorder.on_message("depth"))
-    rospy.Subscriber(topics.command, message_class(types["command"]),
-                     lambda msg: recorder.on_command(twist_to_command(msg, rospy.get_time())),
-                     queue_size=10, tcp_nodelay=True)
+    rospy.Subscriber(
+        topics.command,
+        message_class(types["command"]),
+        lambda msg: recorder.on_command(twist_to_command(msg, rospy.get_time())),
+        queue_size=10,
+        tcp_nodelay=True,
+    )
     if topics.camera_info:
         rospy.Subscriber(topics.camera_info, message_class(types["camera_info"]), recorder.on_camera_info, queue_size=1)
 
@@ -275,13 +304,20 @@ def run_recorder(config: RecorderConfig, say=tqdm.write) -> list[EpisodeSummary]
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     say(f"{node} on {master_uri()}: color {topics.color}, depth {topics.depth}, command {topics.command}")
-    if topics.camera_info and not _wait(lambda: recorder.has_intrinsics, CAMERA_INFO_WAIT_S, stop) \
-            and not stop.is_set():
-        say(f"no camera_info on {topics.camera_info} within {CAMERA_INFO_WAIT_S:g} s; "
-            "episodes record no intrinsics until it comes")
+    if (
+        topics.camera_info
+        and not _wait(lambda: recorder.has_intrinsics, CAMERA_INFO_WAIT_S, stop)
+        and not stop.is_set()
+    ):
+        say(
+            f"no camera_info on {topics.camera_info} within {CAMERA_INFO_WAIT_S:g} s; "
+            "episodes record no intrinsics until it comes"
+        )
     if config.start_idle:
-        say(f"idle: start an episode with 'rosservice call {node}/start' or "
-            f"'rostopic pub -1 {node}/recording std_msgs/Bool true'")
+        say(
+            f"idle: start an episode with 'rosservice call {node}/start' or "
+            f"'rostopic pub -1 {node}/recording std_msgs/Bool true'"
+        )
     else:
         recorder.start()
     say(f"stop an episode with 'rosservice call {node}/stop'; Ctrl-C ends the recorder")
@@ -307,11 +343,13 @@ def _wait(condition, timeout_s: float, stop: threading.Event) -> bool:
 
 def _guarded(say, callback):
     """message_filters calls back while holding its lock and never releases it on an exception."""
+
     def call(*args):
         try:
             callback(*args)
         except Exception as err:  # report and keep recording; the frame is lost, not the node
             say(f"error writing a frame: {type(err).__name__}: {err}")
+
     return call
 
 
@@ -334,8 +372,11 @@ def _watch(recorder: EpisodeRecorder, rospy, topics: CameraTopics, stop: threadi
             if silent and warned_for != name:
                 warned_for = name
                 resolve_topic_types(topics)  # a topic published with the wrong type ends the recorder here
-                say(f"episode {name}: nothing received yet on " +
-                    ", ".join(getattr(topics, role) for role in silent) + "; is the camera / teleop running?")
+                say(
+                    f"episode {name}: nothing received yet on "
+                    + ", ".join(getattr(topics, role) for role in silent)
+                    + "; is the camera / teleop running?"
+                )
     finally:
         if bar is not None:
             bar.close()

@@ -17,8 +17,12 @@ ACCEPTED_TYPES = {
     "command": ("geometry_msgs/Twist", "geometry_msgs/TwistStamped"),
     "camera_info": ("sensor_msgs/CameraInfo",),
 }
-OPTION_FOR_ROLE = {"color": "--color-topic", "depth": "--depth-topic", "command": "--command-topic",
-                   "camera_info": "--camera-info-topic"}
+OPTION_FOR_ROLE = {
+    "color": "--color-topic",
+    "depth": "--depth-topic",
+    "command": "--command-topic",
+    "camera_info": "--camera-info-topic",
+}
 
 
 @dataclass
@@ -57,5 +61,6 @@ def check_topic_type(role: str, topic: str, msgtype: str) -> str:
     if name not in ACCEPTED_TYPES[role]:
         raise UserError(
             f"topic {topic} carries {name}, but the {role.replace('_', ' ')} topic takes "
-            f"{' or '.join(ACCEPTED_TYPES[role])}; pass {OPTION_FOR_ROLE[role]} to pick another topic")
+            f"{' or '.join(ACCEPTED_TYPES[role])}; pass {OPTION_FOR_ROLE[role]} to pick another topic"
+        )
     return name

@@ -26,12 +26,23 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 _EXPORTS = {
-    "generate_world": "worlds", "world_params": "world_params", "WorldParams": "world_params", "FAMILIES": "world_params",
-    "CameraParams": "camera", "SensorParams": "camera", "RobotParams": "robot",
-    "DemonstratorParams": "demonstrator", "DemonstratorPolicy": "demonstrator",
-    "record_dataset": "record", "TRIAL_SEED_START": "seeds",
-    "run_trials": "trials", "wilson_interval": "trials", "MODALITIES": "trials",
-    "classify_failure": "failures", "FAILURE_CLASSES": "failures", "write_failure_videos": "failure_videos",
+    "generate_world": "worlds",
+    "world_params": "world_params",
+    "WorldParams": "world_params",
+    "FAMILIES": "world_params",
+    "CameraParams": "camera",
+    "SensorParams": "camera",
+    "RobotParams": "robot",
+    "DemonstratorParams": "demonstrator",
+    "DemonstratorPolicy": "demonstrator",
+    "record_dataset": "record",
+    "TRIAL_SEED_START": "seeds",
+    "run_trials": "trials",
+    "wilson_interval": "trials",
+    "MODALITIES": "trials",
+    "classify_failure": "failures",
+    "FAILURE_CLASSES": "failures",
+    "write_failure_videos": "failure_videos",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -39,8 +39,12 @@ class CameraParams:
     pitch_down_deg: float = 10.0  # tilted down so obstacles close ahead stay in view
 
     def __post_init__(self):
-        if not (isinstance(self.width, int) and isinstance(self.height, int) and 16 <= self.width <= 4096
-                and 16 <= self.height <= 4096):
+        if not (
+            isinstance(self.width, int)
+            and isinstance(self.height, int)
+            and 16 <= self.width <= 4096
+            and 16 <= self.height <= 4096
+        ):
             raise UserError(f"camera resolution {self.width}x{self.height} is not usable; use e.g. 424x240 or 160x90")
         if not 10 <= self.vertical_fov_deg <= 120:
             raise UserError(f"vertical field of view {self.vertical_fov_deg}° is outside 10–120°")
@@ -87,8 +91,15 @@ class SensorParams:
     @classmethod
     def ideal(cls) -> SensorParams:
         """A perfect sensor: no range limits beyond the far plane, no noise, no holes, fixed exposure."""
-        return cls(min_range_m=0.0, max_range_m=None, depth_noise_per_m2=0.0, edge_hole_probability=0.0,
-                   exposure_range=(1.0, 1.0), exposure_jitter=0.0, color_noise_std=0.0)
+        return cls(
+            min_range_m=0.0,
+            max_range_m=None,
+            depth_noise_per_m2=0.0,
+            edge_hole_probability=0.0,
+            exposure_range=(1.0, 1.0),
+            exposure_jitter=0.0,
+            color_noise_std=0.0,
+        )
 
     def to_json(self) -> dict:
         raw = asdict(self)
@@ -108,18 +119,25 @@ class SensorModel:
         self.exposure = float(rng.uniform(*params.exposure_range))
         shape = (height + _BANK_PAD, width + _BANK_PAD)
         self._depth_bank = rng.standard_normal((2, *shape), dtype=np.float32) if params.depth_noise_per_m2 > 0 else None
-        self._color_bank = (rng.normal(0, params.color_noise_std, (2, *shape, 3)).astype(np.float32)
-                            if params.color_noise_std > 0 else None)
+        self._color_bank = (
+            rng.normal(0, params.color_noise_std, (2, *shape, 3)).astype(np.float32)
+            if params.color_noise_std > 0
+            else None
+        )
         self._hole_bank = rng.random((2, *shape), dtype=np.float32) if 0 < params.edge_hole_probability < 1 else None
         self._hw = (height, width)
 
     def _noise(self, bank: np.ndarray) -> np.ndarray:
         k, dy, dx = self.rng.integers(len(bank)), self.rng.integers(_BANK_PAD), self.rng.integers(_BANK_PAD)
-        return bank[k, dy:dy + self._hw[0], dx:dx + self._hw[1]]
+        return bank[k, dy : dy + self._hw[0], dx : dx + self._hw[1]]
 
     def color(self, rgb: np.ndarray) -> np.ndarray:
         p = self.params
-        gain = self.exposure * (1 + p.exposure_jitter * float(self.rng.standard_normal())) if p.exposure_jitter else self.exposure
+        gain = (
+            self.exposure * (1 + p.exposure_jitter * float(self.rng.standard_normal()))
+            if p.exposure_jitter
+            else self.exposure
+        )
         if gain == 1.0 and self._color_bank is None:
             return rgb
         out = rgb.astype(np.float32)

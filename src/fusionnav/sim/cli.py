@@ -43,12 +43,20 @@ def _describe(text: str, *blocks: str) -> str:
 
 def _add_world_flags(parser, default_width: int = 424, default_height: int = 240) -> None:
     parser.add_argument("--family", default="known", help="world family: known or unknown")
-    parser.add_argument("--world-param", action="append", default=[], metavar="KEY=VALUE",
-                        help="change a world parameter, e.g. length_m=6 or width_m=1.2,1.6 (repeatable)")
+    parser.add_argument(
+        "--world-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change a world parameter, e.g. length_m=6 or width_m=1.2,1.6 (repeatable)",
+    )
     parser.add_argument("--width", type=int, default=default_width, help="camera image width (pixels)")
     parser.add_argument("--height", type=int, default=default_height, help="camera image height (pixels)")
-    parser.add_argument("--ideal-sensor", action="store_true",
-                        help="switch off every sensor trait (range limits, noise, edge holes, exposure)")
+    parser.add_argument(
+        "--ideal-sensor",
+        action="store_true",
+        help="switch off every sensor trait (range limits, noise, edge holes, exposure)",
+    )
 
 
 def _settings(args):
@@ -64,73 +72,106 @@ def _settings(args):
 
 def register(subparsers, formatter_class) -> None:
     sim = subparsers.add_parser(
-        "sim", help="simulator: record demonstrations, aggregate DAgger data, look at a world",
-        description=_describe("The simulated robot, D415 camera and worlds (docs/simulator.md in the repository).", WORLD_HELP),
-        formatter_class=formatter_class)
+        "sim",
+        help="simulator: record demonstrations, aggregate DAgger data, look at a world",
+        description=_describe(
+            "The simulated robot, D415 camera and worlds (docs/simulator.md in the repository).", WORLD_HELP
+        ),
+        formatter_class=formatter_class,
+    )
     sim_commands = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
     sim_commands.required = True
 
     record = sim_commands.add_parser(
-        "record", help="record demonstrations into a dataset directory",
+        "record",
+        help="record demonstrations into a dataset directory",
         description=_describe(
             "Record one episode per world: the demonstrator drives from the start to the goal line at 5 Hz and "
             "0.1 m/s, with noise injection, and every frame stores colour, depth (uint16 mm) and the "
             "demonstrator's angular velocity. Rerunning into the same --out keeps finished episodes and "
-            "re-records interrupted ones.", WORLD_HELP,
-            "example:\n  fusionnav sim record --family known --episodes 40 --out data --workers 2"),
-        formatter_class=formatter_class)
+            "re-records interrupted ones.",
+            WORLD_HELP,
+            "example:\n  fusionnav sim record --family known --episodes 40 --out data --workers 2",
+        ),
+        formatter_class=formatter_class,
+    )
     record.add_argument("--episodes", type=int, required=True, help="how many episodes (one world each)")
     record.add_argument("--out", required=True, help="dataset directory to create or add to")
     record.add_argument("--seed-start", type=int, default=0, help="world seed of the first episode")
     record.add_argument("--workers", type=int, default=1, help="recording processes")
-    record.add_argument("--noise-probability", type=float, default=0.04,
-                        help="chance per control step that the demonstrator's command is perturbed for a moment "
-                             "(labels stay clean); 0 switches noise injection off")
+    record.add_argument(
+        "--noise-probability",
+        type=float,
+        default=0.04,
+        help="chance per control step that the demonstrator's command is perturbed for a moment "
+        "(labels stay clean); 0 switches noise injection off",
+    )
     _add_steering_flag(record)
     _add_world_flags(record)
     record.add_argument("--no-progress", action="store_true", help="no progress bar")
     record.set_defaults(func=run_record)
 
     dagger = sim_commands.add_parser(
-        "dagger", help="DAgger: the trained policy drives, the demonstrator labels every state it reaches",
+        "dagger",
+        help="DAgger: the trained policy drives, the demonstrator labels every state it reaches",
         description=_describe(
             "One round of DAgger-style data aggregation: the policy of RUN drives seeded worlds (each step, with "
             "probability --beta, the demonstrator's command is executed instead) and every frame is stored with "
             "the demonstrator's noise-free decision in that state, so the data holds the states the policy's "
             "own mistakes lead to. The episodes (dagger-FAMILY-sSEED) go into --out, in the core format: "
             "retrain on the dataset that holds them and the demonstrations. An episode ends at the goal, a "
-            "collision or the time limit.", WORLD_HELP,
+            "collision or the time limit.",
+            WORLD_HELP,
             "example (one round):\n  fusionnav sim dagger runs/netemb --family known --episodes 20 --out data\n"
-            "  fusionnav train --model netemb --data data --out runs/netemb-dagger1"),
-        formatter_class=formatter_class)
+            "  fusionnav train --model netemb --data data --out runs/netemb-dagger1",
+        ),
+        formatter_class=formatter_class,
+    )
     dagger.add_argument("run", metavar="RUN", help="run directory of a trained net, or an exported .onnx")
     dagger.add_argument("--episodes", type=int, required=True, help="how many episodes (one world each)")
     dagger.add_argument("--out", required=True, help="dataset directory to create or add to")
-    dagger.add_argument("--seed-start", type=int, default=DAGGER_SEED_START,
-                        help="world seed of the first episode; use new seeds for every round")
-    dagger.add_argument("--beta", type=float, default=0.3,
-                        help="chance per step that the demonstrator's command is executed instead of the policy's")
-    dagger.add_argument("--time-limit-factor", type=float, default=1.5,
-                        help="time limit = this x the demonstrator route's duration + 10 s")
+    dagger.add_argument(
+        "--seed-start",
+        type=int,
+        default=DAGGER_SEED_START,
+        help="world seed of the first episode; use new seeds for every round",
+    )
+    dagger.add_argument(
+        "--beta",
+        type=float,
+        default=0.3,
+        help="chance per step that the demonstrator's command is executed instead of the policy's",
+    )
+    dagger.add_argument(
+        "--time-limit-factor",
+        type=float,
+        default=1.5,
+        help="time limit = this x the demonstrator route's duration + 10 s",
+    )
     dagger.add_argument("--threads", type=int, default=1, help="CPU threads for the net's inference")
     _add_world_flags(dagger)
     dagger.add_argument("--no-progress", action="store_true", help="no progress bar")
     dagger.set_defaults(func=run_dagger)
 
     show = sim_commands.add_parser(
-        "show", help="draw a world: map with the route, and what the camera sees at the start",
+        "show",
+        help="draw a world: map with the route, and what the camera sees at the start",
         description=_describe(
             "Write one PNG: the world's top-down map with walls, obstacles, walkers, start, goal line and the "
-            "demonstrator's route, next to the colour and depth images from the start pose.", WORLD_HELP,
-            "example:\n  fusionnav sim show --family unknown --seed 1000003 --out world.png"),
-        formatter_class=formatter_class)
+            "demonstrator's route, next to the colour and depth images from the start pose.",
+            WORLD_HELP,
+            "example:\n  fusionnav sim show --family unknown --seed 1000003 --out world.png",
+        ),
+        formatter_class=formatter_class,
+    )
     show.add_argument("--seed", type=int, default=0, help="world seed")
     show.add_argument("--out", required=True, help="PNG file to write")
     _add_world_flags(show)
     show.set_defaults(func=run_show)
 
     navigate = subparsers.add_parser(
-        "navigate", help="closed-loop trials of a trained policy in simulated worlds",
+        "navigate",
+        help="closed-loop trials of a trained policy in simulated worlds",
         description=_describe(
             f"Drive a trained policy in --trials seeded worlds (seeds from {TRIAL_SEED_START:,} up, never used for "
             "recording) "
@@ -139,37 +180,69 @@ def register(subparsers, formatter_class) -> None:
             "interval, every trial with its path and, when it failed, why), trials.csv and paths.png (paths over "
             "the world maps). --video K replays the first K failed trials and films each into OUT/videos: the "
             "frames the policy got, its angular velocity beside the demonstrator's at the same poses, and the path "
-            "over the map.", WORLD_HELP, _failure_help(),
+            "over the map.",
+            WORLD_HELP,
+            _failure_help(),
             "examples:\n  fusionnav navigate runs/netemb --family unknown --trials 20 --modality depth\n"
-            "  fusionnav navigate --demonstrator --family known --trials 100 --out demo-check"),
-        formatter_class=formatter_class)
+            "  fusionnav navigate --demonstrator --family known --trials 100 --out demo-check",
+        ),
+        formatter_class=formatter_class,
+    )
     navigate.add_argument("run", nargs="?", metavar="RUN", help="run directory of a trained net, or an exported .onnx")
-    navigate.add_argument("--demonstrator", action="store_true",
-                          help="drive the demonstrator instead of a net (it sees the true geometry): a check of the "
-                               "worlds and the harness")
+    navigate.add_argument(
+        "--demonstrator",
+        action="store_true",
+        help="drive the demonstrator instead of a net (it sees the true geometry): a check of the "
+        "worlds and the harness",
+    )
     _add_steering_flag(navigate)
     navigate.add_argument("--trials", type=int, default=10, help="how many trials (one world each)")
-    navigate.add_argument("--modality", default="fused",
-                          help="fused, or color / depth to zero the other input at run time (a failed sensor)")
+    navigate.add_argument(
+        "--modality",
+        default="fused",
+        help="fused, or color / depth to zero the other input at run time (a failed sensor)",
+    )
     navigate.add_argument("--out", metavar="DIR", help="results directory; without it, RUN/navigate/FAMILY-MODALITY")
-    navigate.add_argument("--seed-start", type=int, default=TRIAL_SEED_START,
-                          help=f"world seed of the first trial: {TUNING_SEED_START:,}-{HEADLINE_SEED_START - 1:,} is "
-                               f"the block for tuning recipes, {HEADLINE_SEED_START:,} up the block for figures "
-                               "you report")
-    navigate.add_argument("--time-limit-factor", type=float, default=1.5,
-                          help="time limit = this x the demonstrator route's duration + 10 s")
+    navigate.add_argument(
+        "--seed-start",
+        type=int,
+        default=TRIAL_SEED_START,
+        help=f"world seed of the first trial: {TUNING_SEED_START:,}-{HEADLINE_SEED_START - 1:,} is "
+        f"the block for tuning recipes, {HEADLINE_SEED_START:,} up the block for figures "
+        "you report",
+    )
+    navigate.add_argument(
+        "--time-limit-factor",
+        type=float,
+        default=1.5,
+        help="time limit = this x the demonstrator route's duration + 10 s",
+    )
     navigate.add_argument("--plot-trials", type=int, default=12, help="how many trials paths.png draws")
-    navigate.add_argument("--video", type=int, default=0, metavar="K",
-                          help="replay the first K failed trials and write one MP4 each into OUT/videos "
-                               "(needs imageio-ffmpeg; default 0: no videos)")
-    navigate.add_argument("--failure-filter", metavar="CLASS",
-                          help="film only failures of this class (see below), with --video")
-    navigate.add_argument("--workers", type=int, default=1,
-                          help="trial processes, each with its own copy of the policy and renderer; 2 on a 2-core "
-                               "machine finish in about 0.6x the time of 1, with the same results trial for trial")
-    navigate.add_argument("--threads", type=int, default=1,
-                          help="CPU threads for the net's inference; more than 1 slows batch-1 inference down many "
-                               "times over when rendering or other work shares a small machine's cores")
+    navigate.add_argument(
+        "--video",
+        type=int,
+        default=0,
+        metavar="K",
+        help="replay the first K failed trials and write one MP4 each into OUT/videos "
+        "(needs imageio-ffmpeg; default 0: no videos)",
+    )
+    navigate.add_argument(
+        "--failure-filter", metavar="CLASS", help="film only failures of this class (see below), with --video"
+    )
+    navigate.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="trial processes, each with its own copy of the policy and renderer; 2 on a 2-core "
+        "machine finish in about 0.6x the time of 1, with the same results trial for trial",
+    )
+    navigate.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="CPU threads for the net's inference; more than 1 slows batch-1 inference down many "
+        "times over when rendering or other work shares a small machine's cores",
+    )
     _add_world_flags(navigate)
     navigate.add_argument("--no-progress", action="store_true", help="no progress bar")
     navigate.set_defaults(func=run_navigate)
@@ -178,8 +251,12 @@ def register(subparsers, formatter_class) -> None:
 def _add_steering_flag(parser) -> None:
     from fusionnav.sim.demonstrator import STEERING_MODES
 
-    parser.add_argument("--steering", choices=list(STEERING_MODES), default="route",
-                        help="how the demonstrator steers: " + "; ".join(f"{k}: {v}" for k, v in STEERING_MODES.items()))
+    parser.add_argument(
+        "--steering",
+        choices=list(STEERING_MODES),
+        default="route",
+        help="how the demonstrator steers: " + "; ".join(f"{k}: {v}" for k, v in STEERING_MODES.items()),
+    )
 
 
 def run_record(args) -> int:
@@ -188,11 +265,23 @@ def run_record(args) -> int:
 
     params, camera, sensor = _settings(args)
     demonstrator = DemonstratorParams(noise_probability=args.noise_probability, steering=args.steering)
-    summary = record_dataset(args.out, args.family, args.episodes, args.seed_start, args.workers, params, camera,
-                             sensor, demonstrator=demonstrator, progress=not args.no_progress)
+    summary = record_dataset(
+        args.out,
+        args.family,
+        args.episodes,
+        args.seed_start,
+        args.workers,
+        params,
+        camera,
+        sensor,
+        demonstrator=demonstrator,
+        progress=not args.no_progress,
+    )
     outcomes = ", ".join(f"{count} {name}" for name, count in sorted(summary.outcomes.items()))
-    print(f"recorded {len(summary.episodes)} {args.family} episodes ({summary.frames} frames; {outcomes}) "
-          f"into {summary.out_dir} in {summary.seconds:.0f} s")
+    print(
+        f"recorded {len(summary.episodes)} {args.family} episodes ({summary.frames} frames; {outcomes}) "
+        f"into {summary.out_dir} in {summary.seconds:.0f} s"
+    )
     return 0
 
 
@@ -215,9 +304,11 @@ def run_show(args) -> int:
     depth = model.depth(depth_m).astype(np.float32) * DEPTH_SCALE_M
     save_world_view(world, model.color(rgb), depth, out, max_range_m=sensor.max_range_m)
     summary = world.summary()
-    print(f"{args.family} world {args.seed}: {summary['length_m']} m long, {summary['width_m']} m wide, "
-          f"{summary['turns']} turns, obstacles {summary['obstacles'] or 'none'}, {summary['walkers']} walkers; "
-          f"wrote {out}")
+    print(
+        f"{args.family} world {args.seed}: {summary['length_m']} m long, {summary['width_m']} m wide, "
+        f"{summary['turns']} turns, obstacles {summary['obstacles'] or 'none'}, {summary['walkers']} walkers; "
+        f"wrote {out}"
+    )
     return 0
 
 
@@ -233,9 +324,20 @@ def run_dagger(args) -> int:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     policy = load_policy(run, onnx_threads=args.threads)
     set_torch_threads(args.threads)
-    episodes = aggregate(policy, args.out, args.family, args.episodes, args.seed_start, args.beta, params, camera,
-                         sensor, time_limit_factor=args.time_limit_factor, policy_name=str(run),
-                         progress=not args.no_progress)
+    episodes = aggregate(
+        policy,
+        args.out,
+        args.family,
+        args.episodes,
+        args.seed_start,
+        args.beta,
+        params,
+        camera,
+        sensor,
+        time_limit_factor=args.time_limit_factor,
+        policy_name=str(run),
+        progress=not args.no_progress,
+    )
     print(f"{summarize(episodes)}; into {args.out}")
     return 0
 
@@ -266,7 +368,10 @@ def run_navigate(args) -> int:
     if args.demonstrator:
         if not args.out:
             raise UserError("--demonstrator needs --out DIR for its results")
-        make_policy, out = functools.partial(DemonstratorPolicy, DemonstratorParams(steering=args.steering)), Path(args.out)
+        make_policy, out = (
+            functools.partial(DemonstratorPolicy, DemonstratorParams(steering=args.steering)),
+            Path(args.out),
+        )
     else:
         from fusionnav.policy import load_policy
 
@@ -274,17 +379,32 @@ def run_navigate(args) -> int:
         if not run.exists():
             raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
         make_policy = functools.partial(load_policy, run, modality=args.modality, onnx_threads=args.threads)
-        out = Path(args.out) if args.out else (run if run.is_dir() else run.parent) / "navigate" / f"{args.family}-{args.modality}"
+        out = (
+            Path(args.out)
+            if args.out
+            else (run if run.is_dir() else run.parent) / "navigate" / f"{args.family}-{args.modality}"
+        )
     policy = make_policy()  # also in the parent with --workers: a bad run fails here, in one line
-    common = dict(family=args.family, trials=args.trials, seed_start=args.seed_start, modality=args.modality,
-                  out_dir=out, world=params, camera=camera, sensor=sensor, time_limit_factor=args.time_limit_factor,
-                  plot_trials=args.plot_trials, progress=not args.no_progress)
+    common = dict(
+        family=args.family,
+        trials=args.trials,
+        seed_start=args.seed_start,
+        modality=args.modality,
+        out_dir=out,
+        world=params,
+        camera=camera,
+        sensor=sensor,
+        time_limit_factor=args.time_limit_factor,
+        plot_trials=args.plot_trials,
+        progress=not args.no_progress,
+    )
     from fusionnav.policy import set_torch_threads
 
     set_torch_threads(args.threads)  # this process drives the trials, or with --workers the video replays
     if args.workers > 1:
-        summary = run_trials_in_processes(make_policy, args.workers, policy_name=policy.name, threads=args.threads,
-                                          **common)
+        summary = run_trials_in_processes(
+            make_policy, args.workers, policy_name=policy.name, threads=args.threads, **common
+        )
     else:
         summary = run_trials(policy, **common)
     print(summary.line())
@@ -300,13 +420,25 @@ def _film_failures(args, policy, summary, out_dir: Path, params, camera, sensor)
 
     from fusionnav.sim.failure_videos import write_failure_videos
 
-    videos = write_failure_videos(policy, summary, out_dir, args.video, args.failure_filter, world=params,
-                                  camera=camera, sensor=sensor, time_limit_factor=args.time_limit_factor,
-                                  progress=not args.no_progress)
+    videos = write_failure_videos(
+        policy,
+        summary,
+        out_dir,
+        args.video,
+        args.failure_filter,
+        world=params,
+        camera=camera,
+        sensor=sensor,
+        time_limit_factor=args.time_limit_factor,
+        progress=not args.no_progress,
+    )
     for video in videos:
         if not video.reproduced:
-            print(f"fusionnav: warning: the replay of seed {video.seed} did not end as its trial did (is the policy "
-                  f"deterministic?); {video.path} shows the replay", file=sys.stderr)
+            print(
+                f"fusionnav: warning: the replay of seed {video.seed} did not end as its trial did (is the policy "
+                f"deterministic?); {video.path} shows the replay",
+                file=sys.stderr,
+            )
     wanted = f" {args.failure_filter}" if args.failure_filter else ""
     failed = sum(r.failure is not None and args.failure_filter in (None, r.failure) for r in summary.results)
     if videos:

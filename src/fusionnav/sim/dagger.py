@@ -51,11 +51,21 @@ class DaggerEpisode:
     mean_disagreement_radps: float  # mean |policy - demonstrator| over the episode
 
 
-def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int = 10,
-              seed_start: int = DAGGER_SEED_START, beta: float = 0.3, world: WorldParams | dict | None = None,
-              camera: CameraParams | None = None, sensor: SensorParams | None = None,
-              robot: RobotParams | None = None, time_limit_factor: float = 1.5, policy_name: str = "",
-              progress: bool = True) -> list[DaggerEpisode]:
+def aggregate(
+    policy,
+    out_dir: str | Path,
+    family: str = "known",
+    episodes: int = 10,
+    seed_start: int = DAGGER_SEED_START,
+    beta: float = 0.3,
+    world: WorldParams | dict | None = None,
+    camera: CameraParams | None = None,
+    sensor: SensorParams | None = None,
+    robot: RobotParams | None = None,
+    time_limit_factor: float = 1.5,
+    policy_name: str = "",
+    progress: bool = True,
+) -> list[DaggerEpisode]:
     """Drive `policy` in worlds `seed_start`.. of `family` and write the demonstrator-labelled episodes into `out_dir`."""
     from fusionnav.sim.scene import SceneRenderer
 
@@ -67,13 +77,22 @@ def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int 
     camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
     params.validate(robot.radius_m)
     expert_params = DemonstratorParams()  # noise-free: labels are the expert's decision in the state reached
-    settings = {"family": family, "world_params": params.to_json(), "camera": camera.to_json(),
-                "sensor": sensor.to_json(), "robot": robot.to_json(), "demonstrator": expert_params.to_json(),
-                "beta": beta, "policy": policy_name, "time_limit_factor": time_limit_factor}
+    settings = {
+        "family": family,
+        "world_params": params.to_json(),
+        "camera": camera.to_json(),
+        "sensor": sensor.to_json(),
+        "robot": robot.to_json(),
+        "demonstrator": expert_params.to_json(),
+        "beta": beta,
+        "policy": policy_name,
+        "time_limit_factor": time_limit_factor,
+    }
     root = init_dataset(out_dir)
     done: list[DaggerEpisode] = []
-    bar = tqdm(range(seed_start, seed_start + episodes), unit="episode", desc=f"sim dagger {family}",
-               disable=not progress)
+    bar = tqdm(
+        range(seed_start, seed_start + episodes), unit="episode", desc=f"sim dagger {family}", disable=not progress
+    )
     for seed in bar:
         name = f"dagger-{family}-s{seed:06d}"
         path = root / "episodes" / name
@@ -81,8 +100,10 @@ def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int 
             try:
                 complete = _is_complete(path, settings)
             except UserError:
-                raise UserError(f"{path} was aggregated with other settings (another policy, beta or world); "
-                                "a new DAgger round needs new worlds: pass another --seed-start") from None
+                raise UserError(
+                    f"{path} was aggregated with other settings (another policy, beta or world); "
+                    "a new DAgger round needs new worlds: pass another --seed-start"
+                ) from None
             if complete:
                 done.append(DaggerEpisode(name, seed, 0, "kept", 0, 0.0))
                 continue
@@ -90,18 +111,31 @@ def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int 
         w = generate_world(family, seed, params, robot.radius_m)
         sim = SimulatedRobot(w, robot, time_limit_s(w, robot, time_limit_factor))
         expert = Demonstrator(w, expert_params, robot)
-        sensor_model = SensorModel(sensor, camera.width, camera.height,
-                                   np.random.default_rng([seed, FAMILIES.index(family), 1]))
+        sensor_model = SensorModel(
+            sensor, camera.width, camera.height, np.random.default_rng([seed, FAMILIES.index(family), 1])
+        )
         mix = np.random.default_rng([seed, FAMILIES.index(family), 3])
         meta = EpisodeMeta(
-            source="sim-dagger", environment=name, family=family,
-            color_shape=(camera.height, camera.width, 3), depth_shape=(camera.height, camera.width),
-            depth_scale_m=DEPTH_SCALE_M, intrinsics=camera.intrinsics(),
-            extra={"world_seed": seed, "family": family, "world": w.summary(), "control_hz": robot.control_hz,
-                   "settings": settings, "fusionnav_version": __version__},
-            view_rays=dict(VIEW_RAYS))
+            source="sim-dagger",
+            environment=name,
+            family=family,
+            color_shape=(camera.height, camera.width, 3),
+            depth_shape=(camera.height, camera.width),
+            depth_scale_m=DEPTH_SCALE_M,
+            intrinsics=camera.intrinsics(),
+            extra={
+                "world_seed": seed,
+                "family": family,
+                "world": w.summary(),
+                "control_hz": robot.control_hz,
+                "settings": settings,
+                "fusionnav_version": __version__,
+            },
+            view_rays=dict(VIEW_RAYS),
+        )
         eye = view_ray_eye(w, robot)
         with SceneRenderer(w, camera) as renderer, EpisodeWriter(root, name, meta) as writer:
+
             def images(pose, time_s):
                 rgb, depth_m = renderer.render(pose, time_s)
                 return sensor_model.color(rgb), sensor_model.depth(depth_m)
@@ -111,14 +145,23 @@ def aggregate(policy, out_dir: str | Path, family: str = "known", episodes: int 
 
             def store(tick) -> None:  # every frame the loop took, with the expert's label in that state
                 frame = loop.source.latest()
-                writer.append(frame.color, frame.depth, mixture.label, robot.linear_velocity_mps, frame.timestamp_s,
-                              eye.free_distances(loop.source.pose)[1])
+                writer.append(
+                    frame.color,
+                    frame.depth,
+                    mixture.label,
+                    robot.linear_velocity_mps,
+                    frame.timestamp_s,
+                    eye.free_distances(loop.source.pose)[1],
+                )
 
             loop.run(stop=loop.base.ended, on_tick=store)
             frames, policy_steps, disagreement = writer.num_frames, mixture.policy_steps, mixture.disagreement
         _finish(path, frames, sim.status)
-        done.append(DaggerEpisode(name, seed, frames, sim.status, policy_steps,
-                                  float(np.mean(disagreement)) if disagreement else 0.0))
+        done.append(
+            DaggerEpisode(
+                name, seed, frames, sim.status, policy_steps, float(np.mean(disagreement)) if disagreement else 0.0
+            )
+        )
         bar.set_postfix(collisions=sum(e.outcome == "collision" for e in done), refresh=False)
     bar.close()
     return done
@@ -160,8 +203,12 @@ def summarize(episodes: list[DaggerEpisode]) -> str:
     outcomes = {o: sum(e.outcome == o for e in new) for o in ("goal", "collision", "timeout")}
     frames = sum(e.frames for e in new)
     steps = sum(e.policy_steps for e in new)
-    disagreement = np.average([e.mean_disagreement_radps for e in new], weights=[e.frames for e in new]) if frames else 0.0
+    disagreement = (
+        np.average([e.mean_disagreement_radps for e in new], weights=[e.frames for e in new]) if frames else 0.0
+    )
     kept = len(episodes) - len(new)
-    return (f"{len(new)} new episodes, {frames} frames ({steps} steps driven by the policy); the policy reached the goal "
-            f"in {outcomes['goal']}, collided in {outcomes['collision']}, timed out in {outcomes['timeout']}; mean "
-            f"|policy - demonstrator| {disagreement:.3f} rad/s" + (f"; {kept} episodes kept from before" if kept else ""))
+    return (
+        f"{len(new)} new episodes, {frames} frames ({steps} steps driven by the policy); the policy reached the goal "
+        f"in {outcomes['goal']}, collided in {outcomes['collision']}, timed out in {outcomes['timeout']}; mean "
+        f"|policy - demonstrator| {disagreement:.3f} rad/s" + (f"; {kept} episodes kept from before" if kept else "")
+    )

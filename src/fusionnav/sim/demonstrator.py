@@ -62,10 +62,18 @@ class DemonstratorParams:
             raise UserError("the demonstrator's turn rates must include 0 (driving straight)")
         if self.steering not in STEERING_MODES:
             raise UserError(f"unknown demonstrator steering {self.steering!r}; choose from {', '.join(STEERING_MODES)}")
-        if not (0 < self.view_half_angle_deg < 90 and self.view_rays >= 3 and self.view_range_m > 0
-                and self.view_margin_m >= 0 and self.view_power > 0 and self.steer_gain_radps_per_rad > 0):
-            raise UserError("view steering needs 0 < view_half_angle_deg < 90, view_rays >= 3, view_range_m > 0, "
-                            "view_margin_m >= 0, view_power > 0 and steer_gain_radps_per_rad > 0")
+        if not (
+            0 < self.view_half_angle_deg < 90
+            and self.view_rays >= 3
+            and self.view_range_m > 0
+            and self.view_margin_m >= 0
+            and self.view_power > 0
+            and self.steer_gain_radps_per_rad > 0
+        ):
+            raise UserError(
+                "view steering needs 0 < view_half_angle_deg < 90, view_rays >= 3, view_range_m > 0, "
+                "view_margin_m >= 0, view_power > 0 and steer_gain_radps_per_rad > 0"
+            )
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
             raise UserError("lookahead_m must be > 0 and reaction_delay_s >= 0")
         if not 0 <= self.noise_probability <= 1:
@@ -80,15 +88,28 @@ class DemonstratorParams:
         return cls(noise_probability=0.04)
 
     def to_json(self) -> dict:
-        raw = {"turn_rates_radps": list(self.turn_rates_radps), "lookahead_m": self.lookahead_m,
-                "reaction_delay_s": self.reaction_delay_s, "noise_probability": self.noise_probability,
-                "noise_duration_s": list(self.noise_duration_s), "noise_max_rate_radps": self.noise_max_rate_radps,
-                "noise_min_clearance_m": self.noise_min_clearance_m, "noise_recovery_s": self.noise_recovery_s}
+        raw = {
+            "turn_rates_radps": list(self.turn_rates_radps),
+            "lookahead_m": self.lookahead_m,
+            "reaction_delay_s": self.reaction_delay_s,
+            "noise_probability": self.noise_probability,
+            "noise_duration_s": list(self.noise_duration_s),
+            "noise_max_rate_radps": self.noise_max_rate_radps,
+            "noise_min_clearance_m": self.noise_min_clearance_m,
+            "noise_recovery_s": self.noise_recovery_s,
+        }
         if self.steering == "route":  # (the view settings do not matter; datasets from before them stay comparable)
             return raw
-        return {**raw, "steering": self.steering, "view_half_angle_deg": self.view_half_angle_deg,
-                "view_rays": self.view_rays, "view_range_m": self.view_range_m, "view_margin_m": self.view_margin_m,
-                "view_power": self.view_power, "steer_gain_radps_per_rad": self.steer_gain_radps_per_rad}
+        return {
+            **raw,
+            "steering": self.steering,
+            "view_half_angle_deg": self.view_half_angle_deg,
+            "view_rays": self.view_rays,
+            "view_range_m": self.view_range_m,
+            "view_margin_m": self.view_margin_m,
+            "view_power": self.view_power,
+            "steer_gain_radps_per_rad": self.steer_gain_radps_per_rad,
+        }
 
 
 _RAY_STEP_M = 0.04  # rays are sampled this often on the planner's clearance map
@@ -97,8 +118,7 @@ _RAY_STEP_M = 0.04  # rays are sampled this often on the planner's clearance map
 class Demonstrator:
     """One demonstrator in one world. Call `step(pose, time_s)` once per control step."""
 
-    def __init__(self, world, params: DemonstratorParams, robot: RobotParams,
-                 rng: np.random.Generator | None = None):
+    def __init__(self, world, params: DemonstratorParams, robot: RobotParams, rng: np.random.Generator | None = None):
         self.world = world
         self.params = params
         self.robot = robot
@@ -109,7 +129,9 @@ class Demonstrator:
         self._pending = [0.0] * self._delay_steps
         self._noise_steps_left = 0
         self._noise_rate = 0.0
-        self._noise_rates = self._rates[(self._rates != 0) & (np.abs(self._rates) <= params.noise_max_rate_radps + 1e-9)]
+        self._noise_rates = self._rates[
+            (self._rates != 0) & (np.abs(self._rates) <= params.noise_max_rate_radps + 1e-9)
+        ]
 
     def decide(self, pose: Pose) -> float:
         """The turn rate (one of the discrete rates) this pose calls for, without delay or noise."""
@@ -128,8 +150,11 @@ class Demonstrator:
             desired = 2 * v * math.sin(heading_error) / self.params.lookahead_m
         else:
             alpha = wrap_angle(math.atan2(dy, dx) - pose.theta_rad)
-            desired = (2 * v * math.sin(alpha) / distance if abs(alpha) < math.pi / 2
-                       else math.copysign(self._rates[-1], alpha))
+            desired = (
+                2 * v * math.sin(alpha) / distance
+                if abs(alpha) < math.pi / 2
+                else math.copysign(self._rates[-1], alpha)
+            )
         return self._snap(desired)
 
     def _snap(self, desired_radps: float) -> float:
@@ -147,7 +172,9 @@ class Demonstrator:
         ix = np.rint((xs - plan.origin[0]) / plan.resolution_m).astype(np.int64)
         iy = np.rint((ys - plan.origin[1]) / plan.resolution_m).astype(np.int64)
         inside = (ix >= 0) & (ix < plan.shape[1]) & (iy >= 0) & (iy < plan.shape[0])
-        clearance = np.where(inside, plan.clearance[np.clip(iy, 0, plan.shape[0] - 1), np.clip(ix, 0, plan.shape[1] - 1)], -np.inf)
+        clearance = np.where(
+            inside, plan.clearance[np.clip(iy, 0, plan.shape[0] - 1), np.clip(ix, 0, plan.shape[1] - 1)], -np.inf
+        )
         needed = min(self.robot.radius_m + p.view_margin_m, plan.clearance_at(pose.x_m, pose.y_m) - 0.01)
         blocked = clearance < needed
         first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(steps))
@@ -161,13 +188,19 @@ class Demonstrator:
         if self.params.steering == "progress":
             plan = self.plan
             here = plan.cell_index(pose.x_m, pose.y_m)
-            ends = [plan.cell_index(pose.x_m + d * math.cos(pose.theta_rad + b), pose.y_m + d * math.sin(pose.theta_rad + b))
-                    for b, d in zip(bearings, free)]
-            saved = np.array([plan.cost_to_go[here] - plan.cost_to_go[e] if here >= 0 and e >= 0 else 0.0 for e in ends])
+            ends = [
+                plan.cell_index(
+                    pose.x_m + d * math.cos(pose.theta_rad + b), pose.y_m + d * math.sin(pose.theta_rad + b)
+                )
+                for b, d in zip(bearings, free)
+            ]
+            saved = np.array(
+                [plan.cost_to_go[here] - plan.cost_to_go[e] if here >= 0 and e >= 0 else 0.0 for e in ends]
+            )
             value = np.where(np.isfinite(saved), np.maximum(saved, 0.0), 0.0)
         else:
             value = free
-        weights = value ** self.params.view_power
+        weights = value**self.params.view_power
         total = float(weights.sum())
         return float((weights * bearings).sum() / total) if total > 0 else 0.0
 

@@ -51,30 +51,63 @@ class FailureVideo:
     reproduced: bool  # the replay ended as the trial had: same outcome, failure class and path
 
 
-def write_failure_videos(policy, summary: TrialSummary, out_dir: str | Path, count: int, failure: str | None = None,
-                         world: WorldParams | dict | None = None, camera: CameraParams | None = None,
-                         sensor: SensorParams | None = None, robot: RobotParams | None = None,
-                         time_limit_factor: float = 1.5, progress: bool = True) -> list[FailureVideo]:
+def write_failure_videos(
+    policy,
+    summary: TrialSummary,
+    out_dir: str | Path,
+    count: int,
+    failure: str | None = None,
+    world: WorldParams | dict | None = None,
+    camera: CameraParams | None = None,
+    sensor: SensorParams | None = None,
+    robot: RobotParams | None = None,
+    time_limit_factor: float = 1.5,
+    progress: bool = True,
+) -> list[FailureVideo]:
     """One MP4 for each of the first `count` failed trials of `summary` (only those of class
     `failure` when given), replayed by `policy` with the settings the trials ran with."""
     if count < 0:
         raise UserError(f"the number of failure videos must be >= 0, got {count}")
     if failure is not None:
         check_failure_class(failure)
-    params, camera, sensor, robot, _ = trial_settings(summary.family, summary.trials, summary.seed_start,
-                                                      summary.modality, world, camera, sensor, robot,
-                                                      time_limit_factor)
+    params, camera, sensor, robot, _ = trial_settings(
+        summary.family,
+        summary.trials,
+        summary.seed_start,
+        summary.modality,
+        world,
+        camera,
+        sensor,
+        robot,
+        time_limit_factor,
+    )
     chosen = [r for r in summary.results if r.failure is not None and failure in (None, r.failure)][:count]
     videos = []
     for result in tqdm(chosen, unit="video", desc="failure videos", disable=not progress):
         out_path = Path(out_dir) / f"seed-{result.seed}-{result.failure}.mp4"
-        frames = _FailureFrames(generate_world(summary.family, result.seed, params, robot.radius_m), result,
-                                f"{summary.policy} [{summary.modality}]", camera, sensor, robot)
+        frames = _FailureFrames(
+            generate_world(summary.family, result.seed, params, robot.radius_m),
+            result,
+            f"{summary.policy} [{summary.modality}]",
+            camera,
+            sensor,
+            robot,
+        )
         try:
             with mp4_writer(out_path, FRAME_SIZE_PX, fps=robot.control_hz) as send:
                 frames.send = send
-                _, replayed = drive_trial(policy, summary.family, result.seed, params, camera, sensor, robot,
-                                          summary.modality, time_limit_factor, on_step=frames.step)
+                _, replayed = drive_trial(
+                    policy,
+                    summary.family,
+                    result.seed,
+                    params,
+                    camera,
+                    sensor,
+                    robot,
+                    summary.modality,
+                    time_limit_factor,
+                    on_step=frames.step,
+                )
                 frames.finish(replayed)
         finally:
             plt.close(frames.fig)
@@ -89,28 +122,42 @@ class _FailureFrames:
     frame is sent when the next step begins (or the trial ends), so the last one can show where
     the trial ended."""
 
-    def __init__(self, world, result: TrialResult, policy_label: str, camera: CameraParams, sensor: SensorParams,
-                 robot: RobotParams):
+    def __init__(
+        self,
+        world,
+        result: TrialResult,
+        policy_label: str,
+        camera: CameraParams,
+        sensor: SensorParams,
+        robot: RobotParams,
+    ):
         self.world, self.result, self.robot = world, result, robot
         self.demonstrator = Demonstrator(world, DemonstratorParams(), robot)
         self.send = None  # the video's send(frame), set before the first step
         self.count = 0
         self._pending, self._background = None, None
         self._times, self._commands, self._decisions, self._poses = [], [], [], []
-        self._caption = (f"{policy_label} in {world.family} world {result.seed}: {result.outcome}, "
-                         f"{result.failure} at {result.time_s:.1f} s")
+        self._caption = (
+            f"{policy_label} in {world.family} world {result.seed}: {result.outcome}, "
+            f"{result.failure} at {result.time_s:.1f} s"
+        )
 
         width, height = FRAME_SIZE_PX
         self.fig = plt.figure(figsize=(width / FRAME_DPI, height / FRAME_DPI), dpi=FRAME_DPI)
         ax_color, ax_depth, ax_rate, ax_map = self._layout(world)
         self.heading = self.fig.suptitle("", fontsize=11)
-        self.color_image = ax_color.imshow(np.zeros((camera.height, camera.width, 3), np.uint8),
-                                           interpolation="nearest")
+        self.color_image = ax_color.imshow(
+            np.zeros((camera.height, camera.width, 3), np.uint8), interpolation="nearest"
+        )
         ax_color.set_title(f"colour the policy got ({camera.width}×{camera.height})", fontsize=9)
         max_range_m = sensor.max_range_m or 8.0
-        self.depth_image = ax_depth.imshow(np.ma.masked_all((camera.height, camera.width)), interpolation="nearest",
-                                           cmap=plt.get_cmap("viridis").with_extremes(bad="black"), vmin=0,
-                                           vmax=max_range_m)
+        self.depth_image = ax_depth.imshow(
+            np.ma.masked_all((camera.height, camera.width)),
+            interpolation="nearest",
+            cmap=plt.get_cmap("viridis").with_extremes(bad="black"),
+            vmin=0,
+            vmax=max_range_m,
+        )
         ax_depth.set_title(f"depth the policy got (0–{max_range_m:g} m; black: none)", fontsize=9)
         for ax in (ax_color, ax_depth):
             ax.set_xticks([])
@@ -120,8 +167,9 @@ class _FailureFrames:
         ax_rate.axhline(limit, color="0.6", linestyle=":", linewidth=1)
         ax_rate.axhline(-limit, color="0.6", linestyle=":", linewidth=1, label="clip limit")
         (self.policy_line,) = ax_rate.plot([], [], color="tab:red", linewidth=1.4, label="policy")
-        (self.demonstrator_line,) = ax_rate.plot([], [], color="tab:blue", linewidth=1.2, linestyle="--",
-                                                 label="demonstrator, same pose")
+        (self.demonstrator_line,) = ax_rate.plot(
+            [], [], color="tab:blue", linewidth=1.2, linestyle="--", label="demonstrator, same pose"
+        )
         ax_rate.set_xlim(0, max(result.time_s, robot.dt_s))
         ax_rate.set_ylim(-1.35 * limit, 1.35 * limit)
         ax_rate.set_xlabel("time (s)", fontsize=8)
@@ -133,15 +181,26 @@ class _FailureFrames:
         self.walker_discs = draw_world(ax_map, world)
         colour = OUTCOME_COLOURS.get(result.outcome, "black")
         (self.path_line,) = ax_map.plot([], [], color=colour, linewidth=1.8, label=f"path ({result.outcome})")
-        self.robot_disc = ax_map.add_patch(CirclePatch(world.start[:2], robot.radius_m, facecolor=colour,
-                                                       alpha=0.5, edgecolor="black", linewidth=0.8))
+        self.robot_disc = ax_map.add_patch(
+            CirclePatch(world.start[:2], robot.radius_m, facecolor=colour, alpha=0.5, edgecolor="black", linewidth=0.8)
+        )
         (self.heading_line,) = ax_map.plot([], [], color="black", linewidth=1.5)
         (self.end_marker,) = ax_map.plot([], [], "x", color=colour, markersize=11, markeredgewidth=3)
         ax_map.legend(fontsize=7, loc="best")
         ax_map.tick_params(labelsize=7)
         ax_map.set_title("top-down: path so far, walkers where they are now", fontsize=9)
-        self._moving = [self.color_image, self.depth_image, self.policy_line, self.demonstrator_line, self.path_line,
-                        self.robot_disc, self.heading_line, self.end_marker, *self.walker_discs, self.heading]
+        self._moving = [
+            self.color_image,
+            self.depth_image,
+            self.policy_line,
+            self.demonstrator_line,
+            self.path_line,
+            self.robot_disc,
+            self.heading_line,
+            self.end_marker,
+            *self.walker_discs,
+            self.heading,
+        ]
         for artist in self._moving:
             artist.set_animated(True)
 
@@ -149,15 +208,25 @@ class _FailureFrames:
         """(colour, depth, angular velocity, map) axes: a long, flat map below the rest, any other beside it."""
         xmin, ymin, xmax, ymax = world.bounds(margin_m=0.2)
         if (xmax - xmin) / (ymax - ymin) >= 2.2:
-            grid = self.fig.add_gridspec(2, 3, height_ratios=[1, 1.6], left=0.05, right=0.985, bottom=0.07,
-                                         top=0.88, hspace=0.3, wspace=0.18)
-            return (self.fig.add_subplot(grid[0, 0]), self.fig.add_subplot(grid[0, 1]),
-                    self.fig.add_subplot(grid[0, 2]), self.fig.add_subplot(grid[1, :]))
-        outer = self.fig.add_gridspec(1, 2, width_ratios=[1.05, 1], left=0.05, right=0.99, bottom=0.08, top=0.88,
-                                      wspace=0.12)
+            grid = self.fig.add_gridspec(
+                2, 3, height_ratios=[1, 1.6], left=0.05, right=0.985, bottom=0.07, top=0.88, hspace=0.3, wspace=0.18
+            )
+            return (
+                self.fig.add_subplot(grid[0, 0]),
+                self.fig.add_subplot(grid[0, 1]),
+                self.fig.add_subplot(grid[0, 2]),
+                self.fig.add_subplot(grid[1, :]),
+            )
+        outer = self.fig.add_gridspec(
+            1, 2, width_ratios=[1.05, 1], left=0.05, right=0.99, bottom=0.08, top=0.88, wspace=0.12
+        )
         left = outer[0].subgridspec(2, 2, height_ratios=[0.75, 1.25], hspace=0.3, wspace=0.05)
-        return (self.fig.add_subplot(left[0, 0]), self.fig.add_subplot(left[0, 1]), self.fig.add_subplot(left[1, :]),
-                self.fig.add_subplot(outer[1]))
+        return (
+            self.fig.add_subplot(left[0, 0]),
+            self.fig.add_subplot(left[0, 1]),
+            self.fig.add_subplot(left[1, :]),
+            self.fig.add_subplot(outer[1]),
+        )
 
     def step(self, pose, time_s: float, color: np.ndarray, depth: np.ndarray, command: float) -> None:
         """`drive_trial`'s on_step: keep this step, send the one before."""
@@ -191,8 +260,9 @@ class _FailureFrames:
         for disc, walker in zip(self.walker_discs, self.world.walkers):
             disc.set_center(walker.position(time_s))
         shown = f"{command:+.2f}" if math.isfinite(command) else str(command)
-        self.heading.set_text(f"{self._caption}\nt = {time_s:5.1f} s   policy {shown} rad/s   "
-                              f"demonstrator {decision:+.2f} rad/s")
+        self.heading.set_text(
+            f"{self._caption}\nt = {time_s:5.1f} s   policy {shown} rad/s   demonstrator {decision:+.2f} rad/s"
+        )
         canvas = self.fig.canvas
         if self._background is None:
             canvas.draw()  # the still parts

@@ -42,8 +42,9 @@ def check_failure_class(failure: str) -> str:
     return failure
 
 
-def classify_failure(world, outcome: str, path_xy: np.ndarray, time_s: float, nonfinite_commands: int,
-                     robot: RobotParams | None = None) -> str | None:
+def classify_failure(
+    world, outcome: str, path_xy: np.ndarray, time_s: float, nonfinite_commands: int, robot: RobotParams | None = None
+) -> str | None:
     """The failure class of a trial in `world` (see the module docstring); None when it reached the goal.
 
     `path_xy` (N, 2) holds the robot's centre once per control step and its last row is where the
@@ -84,7 +85,7 @@ def distance_along_corridor(world, points: np.ndarray) -> np.ndarray:
     a, b = world.centerline[:-1], world.centerline[1:]
     ab = b - a
     length = np.linalg.norm(ab, axis=1)
-    t = np.clip(((points[:, None, :] - a) * ab).sum(-1) / (length ** 2), 0.0, 1.0)  # (N, segments)
+    t = np.clip(((points[:, None, :] - a) * ab).sum(-1) / (length**2), 0.0, 1.0)  # (N, segments)
     nearest = a + t[..., None] * ab
     segment = np.linalg.norm(points[:, None, :] - nearest, axis=-1).argmin(axis=1)
     start_of = np.concatenate([[0.0], np.cumsum(length)[:-1]])
@@ -92,11 +93,16 @@ def distance_along_corridor(world, points: np.ndarray) -> np.ndarray:
 
 
 def _nearest_thing(world, x: float, y: float, time_s: float) -> str:
-    """"walker", "obstacle" or "wall": whichever surface is nearest (or deepest in) at this point and moment."""
+    """ "walker", "obstacle" or "wall": whichever surface is nearest (or deepest in) at this point and moment."""
     distances = {
         "wall": ShapeSet(world.walls).distance_at(x, y),
         "obstacle": ShapeSet([s for o in world.obstacles for s in o.footprint]).distance_at(x, y),
-        "walker": min((math.hypot(x - px, y - py) - w.radius_m
-                       for w, (px, py) in zip(world.walkers, world.walker_positions(time_s))), default=math.inf),
+        "walker": min(
+            (
+                math.hypot(x - px, y - py) - w.radius_m
+                for w, (px, py) in zip(world.walkers, world.walker_positions(time_s))
+            ),
+            default=math.inf,
+        ),
     }
     return min(distances, key=distances.get)

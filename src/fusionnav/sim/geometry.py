@@ -55,8 +55,9 @@ class ShapeSet:
         circles = [s for s in shapes if isinstance(s, Circle)]
         self._circle = np.array([[c.cx, c.cy, c.radius] for c in circles], dtype=np.float64).reshape(-1, 3)
         capsules = [s for s in shapes if isinstance(s, Capsule)]
-        self._capsule = np.array([[c.ax, c.ay, c.bx, c.by, c.radius] for c in capsules],
-                                 dtype=np.float64).reshape(-1, 5)
+        self._capsule = np.array([[c.ax, c.ay, c.bx, c.by, c.radius] for c in capsules], dtype=np.float64).reshape(
+            -1, 5
+        )
 
     def __len__(self) -> int:
         return len(self.shapes)
@@ -79,7 +80,7 @@ class ShapeSet:
         if len(self._capsule):
             c = self._capsule
             seg_x, seg_y = c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]
-            seg_len2 = np.maximum(seg_x ** 2 + seg_y ** 2, 1e-12)
+            seg_len2 = np.maximum(seg_x**2 + seg_y**2, 1e-12)
             t = np.clip(((px - c[:, 0]) * seg_x + (py - c[:, 1]) * seg_y) / seg_len2, 0.0, 1.0)
             near_x, near_y = c[:, 0] + t * seg_x, c[:, 1] + t * seg_y
             best = np.minimum(best, (np.hypot(px - near_x, py - near_y) - c[:, 4]).min(axis=1))
@@ -90,9 +91,11 @@ class ShapeSet:
         return float(self.distance(np.array([[x, y]]))[0])
 
 
-def segments_cross(p0: tuple[float, float], p1: tuple[float, float],
-                   a: tuple[float, float], b: tuple[float, float]) -> bool:
+def segments_cross(
+    p0: tuple[float, float], p1: tuple[float, float], a: tuple[float, float], b: tuple[float, float]
+) -> bool:
     """Whether the segment p0–p1 (a step of the robot) crosses or touches the segment a–b (a line)."""
+
     def orient(o, p, q) -> float:
         return (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
 

@@ -36,10 +36,16 @@ class Obstacle:
     geoms: list[Geom]
 
 
-
 _CARDBOARD = [(0.62, 0.46, 0.30), (0.70, 0.55, 0.38), (0.55, 0.40, 0.26)]
-_CLOTHES = [(0.15, 0.20, 0.45), (0.55, 0.10, 0.12), (0.20, 0.35, 0.20), (0.30, 0.30, 0.32),
-            (0.75, 0.65, 0.45), (0.10, 0.10, 0.12), (0.85, 0.85, 0.85)]
+_CLOTHES = [
+    (0.15, 0.20, 0.45),
+    (0.55, 0.10, 0.12),
+    (0.20, 0.35, 0.20),
+    (0.30, 0.30, 0.32),
+    (0.75, 0.65, 0.45),
+    (0.10, 0.10, 0.12),
+    (0.85, 0.85, 0.85),
+]
 _SKIN = [(0.93, 0.78, 0.64), (0.78, 0.57, 0.42), (0.45, 0.30, 0.20)]
 
 
@@ -61,8 +67,15 @@ def _box(rng):
     geoms = [Geom("box", (hx, hy, h / 2), (0, 0, h / 2), rgba=rgba(colour))]
     if rng.random() < 0.35:  # a smaller box on top
         top = rng.uniform(0.2, 0.35)
-        geoms.append(Geom("box", (hx * 0.6, hy * 0.6, top / 2), (0, 0, h + top / 2), yaw=rng.uniform(-0.2, 0.2),
-                          rgba=rgba(jitter(rng, colour))))
+        geoms.append(
+            Geom(
+                "box",
+                (hx * 0.6, hy * 0.6, top / 2),
+                (0, 0, h + top / 2),
+                yaw=rng.uniform(-0.2, 0.2),
+                rgba=rgba(jitter(rng, colour)),
+            )
+        )
     return [Box(0, 0, hx, hy)], geoms
 
 
@@ -70,20 +83,30 @@ def _bin(rng):
     r, h = rng.uniform(0.15, 0.22), rng.uniform(0.5, 0.85)
     colour = pick(rng, [(0.35, 0.36, 0.38), (0.15, 0.30, 0.60), (0.20, 0.50, 0.25), (0.70, 0.70, 0.72)])
     rim = tuple(c * 0.6 for c in colour)
-    return [Circle(0, 0, r)], [Geom("cylinder", (r, h / 2), (0, 0, h / 2), rgba=rgba(colour)),
-                               Geom("cylinder", (r * 1.04, 0.02), (0, 0, h - 0.02), rgba=rgba(rim))]
+    return [Circle(0, 0, r)], [
+        Geom("cylinder", (r, h / 2), (0, 0, h / 2), rgba=rgba(colour)),
+        Geom("cylinder", (r * 1.04, 0.02), (0, 0, h - 0.02), rgba=rgba(rim)),
+    ]
 
 
 def _chair(rng):
     half, seat_z, leg = 0.23, rng.uniform(0.42, 0.48), 0.015
     frame = pick(rng, [(0.12, 0.12, 0.13), (0.55, 0.56, 0.58), (0.40, 0.26, 0.14)])
     cloth = pick(rng, [(0.15, 0.20, 0.50), (0.50, 0.12, 0.12), (0.18, 0.18, 0.20), (0.25, 0.45, 0.30)])
-    geoms = [Geom("box", (half, half, 0.03), (0, 0, seat_z), rgba=rgba(cloth)),
-             Geom("box", (0.025, half, 0.22), (-half + 0.025, 0, seat_z + 0.25), rgba=rgba(cloth))]
+    geoms = [
+        Geom("box", (half, half, 0.03), (0, 0, seat_z), rgba=rgba(cloth)),
+        Geom("box", (0.025, half, 0.22), (-half + 0.025, 0, seat_z + 0.25), rgba=rgba(cloth)),
+    ]
     for sx in (-1, 1):
         for sy in (-1, 1):
-            geoms.append(Geom("cylinder", (leg, seat_z / 2), (sx * (half - 0.03), sy * (half - 0.03), seat_z / 2),
-                              rgba=rgba(frame)))
+            geoms.append(
+                Geom(
+                    "cylinder",
+                    (leg, seat_z / 2),
+                    (sx * (half - 0.03), sy * (half - 0.03), seat_z / 2),
+                    rgba=rgba(frame),
+                )
+            )
     return [Box(0, 0, half, half)], geoms
 
 
@@ -94,8 +117,9 @@ def person_geoms(rng) -> tuple[float, list[Geom]]:
     geoms = [Geom("capsule", (0.065, hip / 2 - 0.065), (0, s * 0.1, hip / 2), rgba=rgba(trousers)) for s in (-1, 1)]
     torso = 0.3 * height
     geoms.append(Geom("capsule", (0.15, torso / 2 - 0.1), (0, 0, hip + torso / 2), rgba=rgba(shirt)))
-    geoms += [Geom("capsule", (0.045, torso / 2 - 0.05), (0, s * 0.19, hip + torso / 2), rgba=rgba(shirt))
-              for s in (-1, 1)]
+    geoms += [
+        Geom("capsule", (0.045, torso / 2 - 0.05), (0, s * 0.19, hip + torso / 2), rgba=rgba(shirt)) for s in (-1, 1)
+    ]
     geoms.append(Geom("sphere", (0.11,), (0, 0, height - 0.11), rgba=rgba(skin)))
     return 0.25, geoms
 
@@ -120,13 +144,14 @@ def _cone(rng):
 def _cart(rng):
     hx, hy = rng.uniform(0.35, 0.45), rng.uniform(0.2, 0.27)
     metal = pick(rng, [(0.65, 0.67, 0.70), (0.30, 0.32, 0.36), (0.20, 0.30, 0.55)])
-    geoms = [Geom("box", (hx, hy, 0.02), (0, 0, 0.85), rgba=rgba(metal)),
-             Geom("box", (hx, hy, 0.02), (0, 0, 0.25), rgba=rgba(metal)),
-             Geom("box", (hx * 0.6, hy * 0.7, 0.12), (0.05, 0, 0.99), rgba=rgba((0.15, 0.15, 0.15)))]  # a device on top
+    geoms = [
+        Geom("box", (hx, hy, 0.02), (0, 0, 0.85), rgba=rgba(metal)),
+        Geom("box", (hx, hy, 0.02), (0, 0, 0.25), rgba=rgba(metal)),
+        Geom("box", (hx * 0.6, hy * 0.7, 0.12), (0.05, 0, 0.99), rgba=rgba((0.15, 0.15, 0.15))),
+    ]  # a device on top
     for sx in (-1, 1):
         for sy in (-1, 1):
-            geoms.append(Geom("cylinder", (0.015, 0.43), (sx * (hx - 0.02), sy * (hy - 0.02), 0.43),
-                              rgba=rgba(metal)))
+            geoms.append(Geom("cylinder", (0.015, 0.43), (sx * (hx - 0.02), sy * (hy - 0.02), 0.43), rgba=rgba(metal)))
     return [Box(0, 0, hx, hy)], geoms
 
 
@@ -134,12 +159,15 @@ def _stool(rng):
     seat_z = rng.uniform(0.55, 0.7)
     colour = pick(rng, [(0.10, 0.10, 0.10), (0.60, 0.10, 0.10), (0.15, 0.35, 0.55)])
     chrome = (0.75, 0.75, 0.78)
-    geoms = [Geom("cylinder", (0.18, 0.03), (0, 0, seat_z), rgba=rgba(colour)),
-             Geom("cylinder", (0.025, seat_z / 2), (0, 0, seat_z / 2), rgba=rgba(chrome))]
+    geoms = [
+        Geom("cylinder", (0.18, 0.03), (0, 0, seat_z), rgba=rgba(colour)),
+        Geom("cylinder", (0.025, seat_z / 2), (0, 0, seat_z / 2), rgba=rgba(chrome)),
+    ]
     for k in range(5):  # star base
         a = 2 * math.pi * k / 5
-        geoms.append(Geom("box", (0.12, 0.018, 0.02), (0.12 * math.cos(a), 0.12 * math.sin(a), 0.04), yaw=a,
-                          rgba=rgba(chrome)))
+        geoms.append(
+            Geom("box", (0.12, 0.018, 0.02), (0.12 * math.cos(a), 0.12 * math.sin(a), 0.04), yaw=a, rgba=rgba(chrome))
+        )
     return [Circle(0, 0, 0.25)], geoms
 
 
@@ -155,8 +183,17 @@ def _ball(rng):
     return [Circle(0, 0, r)], [Geom("sphere", (r,), (0, 0, r), rgba=rgba(colour))]
 
 
-OBSTACLE_KINDS = {"box": _box, "bin": _bin, "chair": _chair, "person": _person,
-                  "cone": _cone, "cart": _cart, "stool": _stool, "drum": _drum, "ball": _ball}
+OBSTACLE_KINDS = {
+    "box": _box,
+    "bin": _bin,
+    "chair": _chair,
+    "person": _person,
+    "cone": _cone,
+    "cart": _cart,
+    "stool": _stool,
+    "drum": _drum,
+    "ball": _ball,
+}
 
 
 def place(footprint, geoms, x, y, yaw):
@@ -168,8 +205,11 @@ def place(footprint, geoms, x, y, yaw):
     placed = []
     for shape in footprint:
         cx, cy = tf(shape.cx, shape.cy)
-        placed.append(Box(cx, cy, shape.half_x, shape.half_y, shape.yaw + yaw) if isinstance(shape, Box)
-                      else Circle(cx, cy, shape.radius))
+        placed.append(
+            Box(cx, cy, shape.half_x, shape.half_y, shape.yaw + yaw)
+            if isinstance(shape, Box)
+            else Circle(cx, cy, shape.radius)
+        )
     moved = [replace(g, pos=(*tf(g.pos[0], g.pos[1]), g.pos[2]), yaw=g.yaw + yaw) for g in geoms]
     return placed, moved
 
@@ -186,4 +226,3 @@ def lateral_extent(footprint, corridor_dir: np.ndarray) -> float:
             axes = np.array([[c, s], [-s, c]])
             extent = max(extent, abs(axes[0] @ normal) * shape.half_x + abs(axes[1] @ normal) * shape.half_y)
     return extent
-

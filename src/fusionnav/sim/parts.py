@@ -38,7 +38,9 @@ from fusionnav.sim.robot import RUNNING, SimulatedRobot
 log = logging.getLogger("fusionnav.sim.watchdog")
 log.addHandler(logging.NullHandler())
 
-Images = Callable[..., tuple[np.ndarray, np.ndarray]]  # images(pose, time_s) -> (color (H, W, 3) uint8, depth (H, W) uint16)
+Images = Callable[
+    ..., tuple[np.ndarray, np.ndarray]
+]  # images(pose, time_s) -> (color (H, W, 3) uint8, depth (H, W) uint16)
 
 
 def no_images(pose, time_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -111,9 +113,13 @@ def simulated_loop(robot: SimulatedRobot, policy: Policy, images: Images = no_im
     linear velocity, angular bound and wheel geometry are the robot's (`RobotParams`). Run it with
     `loop.run(stop=loop.base.ended)`: it ends with the simulated run."""
     params = robot.params
-    config = LoopConfig(rate_hz=params.control_hz, linear_velocity_mps=params.linear_velocity_mps,
-                        max_angular_velocity_radps=params.max_angular_velocity_radps)
+    config = LoopConfig(
+        rate_hz=params.control_hz,
+        linear_velocity_mps=params.linear_velocity_mps,
+        max_angular_velocity_radps=params.max_angular_velocity_radps,
+    )
     base = SimulatedBase(robot)
     clock = SimulatedClock(base)
-    return ControlLoop(SimulatedCamera(robot, images), policy, base, params.drive, config, clock=clock,
-                       sleep=clock.sleep, logger=log)
+    return ControlLoop(
+        SimulatedCamera(robot, images), policy, base, params.drive, config, clock=clock, sleep=clock.sleep, logger=log
+    )

@@ -73,7 +73,9 @@ class Plan:
             following = int(self.next_cell[chain[-1]])
             if following < 0:
                 break
-            travelled += self.resolution_m * (1.4142135623730951 if _is_diagonal(chain[-1], following, self.shape[1]) else 1.0)
+            travelled += self.resolution_m * (
+                1.4142135623730951 if _is_diagonal(chain[-1], following, self.shape[1]) else 1.0
+            )
             chain.append(following)
         needed = min(self.robot_radius_m + PASS_MARGIN_M, float(self.clearance.flat[index]) - 0.01)
         for candidate in reversed(chain[1:]):
@@ -120,7 +122,7 @@ def plan_world(world, robot_radius_m: float, resolution_m: float = RESOLUTION_M)
     occupiable = free > 0.0
     roomy = free >= PASS_MARGIN_M
     shortfall = np.clip((PREFERRED_CLEARANCE_M - free) / PREFERRED_CLEARANCE_M, 0, 1)
-    step_cost = 1.0 + CLEARANCE_WEIGHT * shortfall ** 2 + np.where(roomy, 0.0, TIGHT_PENALTY)
+    step_cost = 1.0 + CLEARANCE_WEIGHT * shortfall**2 + np.where(roomy, 0.0, TIGHT_PENALTY)
 
     goal_mid = (np.array(world.goal[0]) + np.array(world.goal[1])) / 2
     along = (points - goal_mid) @ np.array(world.goal_direction)
@@ -131,26 +133,37 @@ def plan_world(world, robot_radius_m: float, resolution_m: float = RESOLUTION_M)
     rows, cols, weights = [], [], []
     flat = np.arange(nx * ny).reshape(ny, nx)
     for dx, dy in _STEPS:
-        src = flat[max(0, -dy):ny - max(0, dy), 0:nx - dx].ravel()
+        src = flat[max(0, -dy) : ny - max(0, dy), 0 : nx - dx].ravel()
         dst = src + dy * nx + dx
         keep = occupiable[src] & occupiable[dst]
         src, dst = src[keep], dst[keep]
         rows.append(src)
         cols.append(dst)
         weights.append(resolution_m * math.hypot(dx, dy) * (step_cost[src] + step_cost[dst]) / 2)
-    graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
-                       shape=(nx * ny, nx * ny)).tocsr()
+    graph = coo_matrix(
+        (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny)
+    ).tocsr()
     if len(goal_cells):
-        cost_to_go, predecessors = dijkstra(graph, directed=False, indices=goal_cells, min_only=True,
-                                            return_predecessors=True)[:2]
+        cost_to_go, predecessors = dijkstra(
+            graph, directed=False, indices=goal_cells, min_only=True, return_predecessors=True
+        )[:2]
     else:
         cost_to_go, predecessors = np.full(nx * ny, np.inf), np.full(nx * ny, -9999)
 
     labels, _ = ndimage.label(roomy.reshape(ny, nx), structure=np.ones((3, 3)))
     labels = labels.ravel()
-    plan = Plan((float(xmin), float(ymin)), resolution_m, (ny, nx), robot_radius_m,
-                clearance.reshape(ny, nx).astype(np.float32), cost_to_go, predecessors.astype(np.int64),
-                False, np.zeros((0, 2)), math.inf)
+    plan = Plan(
+        (float(xmin), float(ymin)),
+        resolution_m,
+        (ny, nx),
+        robot_radius_m,
+        clearance.reshape(ny, nx).astype(np.float32),
+        cost_to_go,
+        predecessors.astype(np.int64),
+        False,
+        np.zeros((0, 2)),
+        math.inf,
+    )
     start = plan.cell_index(world.start.x_m, world.start.y_m)
     plan.passable = bool(start >= 0 and labels[start] > 0 and np.isin(labels[start], labels[goal_cells]))
     if start >= 0 and math.isfinite(cost_to_go[start]):

@@ -43,10 +43,20 @@ def draw_world(ax, world, show_route: bool = True, time_s: float = 0.0) -> list[
             ax.add_patch(_shape_patch(shape, facecolor=colour, edgecolor="black", linewidth=0.6))
     walker_discs = []
     for walker in world.walkers:
-        ax.plot(*zip(walker.a, walker.b), color="tab:purple", alpha=0.25, linewidth=2 * 72 * walker.radius_m / 2,
-                solid_capstyle="round")
-        walker_discs.append(ax.add_patch(CirclePatch(walker.position(time_s), walker.radius_m, facecolor="tab:purple",
-                                                     edgecolor="black", linewidth=0.6)))
+        ax.plot(
+            *zip(walker.a, walker.b),
+            color="tab:purple",
+            alpha=0.25,
+            linewidth=2 * 72 * walker.radius_m / 2,
+            solid_capstyle="round",
+        )
+        walker_discs.append(
+            ax.add_patch(
+                CirclePatch(
+                    walker.position(time_s), walker.radius_m, facecolor="tab:purple", edgecolor="black", linewidth=0.6
+                )
+            )
+        )
     if show_route:
         route = world.plan().route
         if len(route):
@@ -54,8 +64,12 @@ def draw_world(ax, world, show_route: bool = True, time_s: float = 0.0) -> list[
     (gx0, gy0), (gx1, gy1) = world.goal
     ax.plot([gx0, gx1], [gy0, gy1], color="tab:green", linewidth=2.5, label="goal line")
     x, y, theta = world.start
-    ax.annotate("", xy=(x + 0.45 * math.cos(theta), y + 0.45 * math.sin(theta)), xytext=(x, y),
-                arrowprops=dict(arrowstyle="-|>", color="black", linewidth=1.5))
+    ax.annotate(
+        "",
+        xy=(x + 0.45 * math.cos(theta), y + 0.45 * math.sin(theta)),
+        xytext=(x, y),
+        arrowprops=dict(arrowstyle="-|>", color="black", linewidth=1.5),
+    )
     ax.add_patch(CirclePatch((x, y), 0.18, facecolor="none", edgecolor="black", linewidth=1))
     xmin, ymin, xmax, ymax = world.bounds(margin_m=0.2)
     ax.set_xlim(xmin, xmax)
@@ -74,16 +88,19 @@ def draw_path(ax, path_xy: np.ndarray, outcome: str, label: str | None = None) -
         ax.plot(*path_xy[-1], "x", color=colour, markersize=9, markeredgewidth=2.5)
 
 
-def save_world_view(world, color: np.ndarray, depth_m: np.ndarray, out_png: str | Path,
-                    max_range_m: float | None = None) -> Path:
+def save_world_view(
+    world, color: np.ndarray, depth_m: np.ndarray, out_png: str | Path, max_range_m: float | None = None
+) -> Path:
     """`sim show`: the map with the route, and the colour and depth images from the start pose."""
     fig = plt.figure(figsize=(13, 6.5), constrained_layout=True)
     grid = fig.add_gridspec(2, 2, width_ratios=[1.15, 1])
     ax_map = fig.add_subplot(grid[:, 0])
     draw_world(ax_map, world)
     ax_map.legend(loc="best", fontsize=8)
-    ax_map.set_title(f"{world.family} world, seed {world.seed}: {world.length_m:.1f} m long, "
-                     f"{world.width_m:.2f} m wide, obstacles: {len(world.obstacles) + len(world.walkers)}")
+    ax_map.set_title(
+        f"{world.family} world, seed {world.seed}: {world.length_m:.1f} m long, "
+        f"{world.width_m:.2f} m wide, obstacles: {len(world.obstacles) + len(world.walkers)}"
+    )
     ax_color = fig.add_subplot(grid[0, 1])
     ax_color.imshow(color)
     ax_color.set_title(f"colour from the start pose ({color.shape[1]}x{color.shape[0]})")

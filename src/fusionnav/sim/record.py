@@ -59,9 +59,14 @@ class RecordSettings:
         return self.world or world_params(self.family)
 
     def to_json(self) -> dict:
-        return {"family": self.family, "world_params": self.world_params.to_json(), "camera": self.camera.to_json(),
-                "sensor": self.sensor.to_json(), "robot": self.robot.to_json(),
-                "demonstrator": self.demonstrator.to_json()}
+        return {
+            "family": self.family,
+            "world_params": self.world_params.to_json(),
+            "camera": self.camera.to_json(),
+            "sensor": self.sensor.to_json(),
+            "robot": self.robot.to_json(),
+            "demonstrator": self.demonstrator.to_json(),
+        }
 
 
 # the view rays stored with every recorded frame: across the camera's horizontal field of view (±34°),
@@ -71,8 +76,9 @@ VIEW_RAYS = {"count": 35, "half_angle_deg": 34.0, "range_m": 6.0}
 
 def view_ray_eye(world, robot: RobotParams) -> Demonstrator:
     """A demonstrator used only for its `free_distances(pose)` along the VIEW_RAYS."""
-    params = DemonstratorParams(view_half_angle_deg=VIEW_RAYS["half_angle_deg"], view_rays=VIEW_RAYS["count"],
-                                view_range_m=VIEW_RAYS["range_m"])
+    params = DemonstratorParams(
+        view_half_angle_deg=VIEW_RAYS["half_angle_deg"], view_rays=VIEW_RAYS["count"], view_range_m=VIEW_RAYS["range_m"]
+    )
     return Demonstrator(world, params, robot)
 
 
@@ -150,25 +156,43 @@ def record_episode(dataset_root: str | Path, seed: int, settings: RecordSettings
     run = drive_demonstrator(world, settings, seed)
     cam = settings.camera
     meta = EpisodeMeta(
-        source="sim", environment=name, family=settings.family,
-        color_shape=(cam.height, cam.width, 3), depth_shape=(cam.height, cam.width),
-        depth_scale_m=DEPTH_SCALE_M, intrinsics=cam.intrinsics(),
-        extra={"world_seed": seed, "family": settings.family, "world_params": settings_json["world_params"],
-               "world": world.summary(), "frames": len(run.poses), "outcome": run.outcome,
-               "perturbed_fraction": round(run.perturbed_fraction, 4),
-               "control_hz": settings.robot.control_hz, "settings": settings_json,
-               "fusionnav_version": __version__},
-        view_rays=dict(VIEW_RAYS))
-    sensor = SensorModel(settings.sensor, cam.width, cam.height,
-                         np.random.default_rng([seed, FAMILIES.index(settings.family), 1]))
+        source="sim",
+        environment=name,
+        family=settings.family,
+        color_shape=(cam.height, cam.width, 3),
+        depth_shape=(cam.height, cam.width),
+        depth_scale_m=DEPTH_SCALE_M,
+        intrinsics=cam.intrinsics(),
+        extra={
+            "world_seed": seed,
+            "family": settings.family,
+            "world_params": settings_json["world_params"],
+            "world": world.summary(),
+            "frames": len(run.poses),
+            "outcome": run.outcome,
+            "perturbed_fraction": round(run.perturbed_fraction, 4),
+            "control_hz": settings.robot.control_hz,
+            "settings": settings_json,
+            "fusionnav_version": __version__,
+        },
+        view_rays=dict(VIEW_RAYS),
+    )
+    sensor = SensorModel(
+        settings.sensor, cam.width, cam.height, np.random.default_rng([seed, FAMILIES.index(settings.family), 1])
+    )
     v = settings.robot.linear_velocity_mps
     eye = view_ray_eye(world, settings.robot)
     with SceneRenderer(world, cam) as renderer, EpisodeWriter(dataset_root, name, meta) as writer:
         for pose, t, label in zip(run.poses, run.times_s, run.labels_radps):
             rgb, depth_m = renderer.render(pose, t)
             writer.append(sensor.color(rgb), sensor.depth(depth_m), label, v, t, eye.free_distances(pose)[1])
-    return {"name": name, "seed": seed, "frames": len(run.poses), "outcome": run.outcome,
-            "seconds": time.perf_counter() - started}
+    return {
+        "name": name,
+        "seed": seed,
+        "frames": len(run.poses),
+        "outcome": run.outcome,
+        "seconds": time.perf_counter() - started,
+    }
 
 
 def _claim(next_index, count: int) -> int | None:
@@ -199,8 +223,10 @@ def _record_in_parallel(root: Path, seeds: list[int], settings: RecordSettings, 
     context = multiprocessing.get_context("spawn")
     next_index, results = context.Value("i", 0), context.Queue()
     with child_environment(LP_NUM_THREADS="1"):  # the workers share the cores; one Mesa thread each
-        children = [context.Process(target=_worker, args=(root, seeds, settings, next_index, results), daemon=True)
-                    for _ in range(workers - 1)]
+        children = [
+            context.Process(target=_worker, args=(root, seeds, settings, next_index, results), daemon=True)
+            for _ in range(workers - 1)
+        ]
         for child in children:
             child.start()
     running = len(children)
@@ -254,10 +280,19 @@ class RecordSummary:
         return dict(Counter(e["outcome"] for e in self.episodes))
 
 
-def record_dataset(out_dir: str | Path, family: str = "known", episodes: int = 10, seed_start: int = 0,
-                   workers: int = 1, world: WorldParams | dict | None = None, camera: CameraParams | None = None,
-                   sensor: SensorParams | None = None, robot: RobotParams | None = None,
-                   demonstrator: DemonstratorParams | None = None, progress: bool = True) -> RecordSummary:
+def record_dataset(
+    out_dir: str | Path,
+    family: str = "known",
+    episodes: int = 10,
+    seed_start: int = 0,
+    workers: int = 1,
+    world: WorldParams | dict | None = None,
+    camera: CameraParams | None = None,
+    sensor: SensorParams | None = None,
+    robot: RobotParams | None = None,
+    demonstrator: DemonstratorParams | None = None,
+    progress: bool = True,
+) -> RecordSummary:
     """Record `episodes` demonstrations in worlds `seed_start`, `seed_start + 1`, ... of `family`.
 
     `world` is a WorldParams or a dict of overrides of the family's defaults. With `workers` > 1
@@ -269,8 +304,14 @@ def record_dataset(out_dir: str | Path, family: str = "known", episodes: int = 1
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
     params = world if isinstance(world, WorldParams) else world_params(family, world)
-    settings = RecordSettings(family, params, camera or CameraParams(), sensor or SensorParams(),
-                              robot or RobotParams(), demonstrator or DemonstratorParams.recording())
+    settings = RecordSettings(
+        family,
+        params,
+        camera or CameraParams(),
+        sensor or SensorParams(),
+        robot or RobotParams(),
+        demonstrator or DemonstratorParams.recording(),
+    )
     params.validate(settings.robot.radius_m)
     root = init_dataset(out_dir)
     seeds = list(range(seed_start, seed_start + episodes))
@@ -283,6 +324,7 @@ def record_dataset(out_dir: str | Path, family: str = "known", episodes: int = 1
                 done.append(record_episode(root, seed, settings))
                 _advance(bar, done)
         else:
+
             def on_episode(result: dict) -> None:
                 done.append(result)
                 _advance(bar, done)

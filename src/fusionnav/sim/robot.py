@@ -48,9 +48,14 @@ class RobotParams:
         return 1.0 / self.control_hz
 
     def to_json(self) -> dict:
-        return {"radius_m": self.radius_m, "linear_velocity_mps": self.linear_velocity_mps,
-                "control_hz": self.control_hz, "max_angular_velocity_radps": self.max_angular_velocity_radps,
-                "wheel_radius_m": self.drive.wheel_radius_m, "half_track_m": self.drive.half_track_m}
+        return {
+            "radius_m": self.radius_m,
+            "linear_velocity_mps": self.linear_velocity_mps,
+            "control_hz": self.control_hz,
+            "max_angular_velocity_radps": self.max_angular_velocity_radps,
+            "wheel_radius_m": self.drive.wheel_radius_m,
+            "half_track_m": self.drive.half_track_m,
+        }
 
 
 def time_limit_s(world, robot: RobotParams, factor: float = 1.5, slack_s: float = 10.0) -> float:

@@ -39,8 +39,10 @@ def _gl_context():
         try:
             _GL_CONTEXT = mujoco.GLContext(64, 64)
         except Exception as err:  # the GL backends raise assorted types
-            raise UserError(f"cannot open an OpenGL context for MuJoCo with MUJOCO_GL={os.environ.get('MUJOCO_GL')} "
-                            f"({err}); install Mesa's EGL (libegl1) or set MUJOCO_GL=osmesa") from None
+            raise UserError(
+                f"cannot open an OpenGL context for MuJoCo with MUJOCO_GL={os.environ.get('MUJOCO_GL')} "
+                f"({err}); install Mesa's EGL (libegl1) or set MUJOCO_GL=osmesa"
+            ) from None
     return _GL_CONTEXT
 
 
@@ -51,13 +53,17 @@ def _v(values) -> str:
 def _geom_xml(geom, name: str | None = None) -> str:
     look = f'material="{geom.material}"' if geom.material else f'rgba="{_v(geom.rgba)}"'
     named = f'name="{name}" ' if name else ""
-    return (f'<geom {named}type="{geom.type}" size="{_v(geom.size)}" pos="{_v(geom.pos)}" '
-            f'euler="0 0 {geom.yaw:.6g}" {look}/>')
+    return (
+        f'<geom {named}type="{geom.type}" size="{_v(geom.size)}" pos="{_v(geom.pos)}" '
+        f'euler="0 0 {geom.yaw:.6g}" {look}/>'
+    )
 
 
 def _box_xml(box: Box, height: float, material: str, z0: float = 0.0) -> str:
-    return (f'<geom type="box" size="{box.half_x:.5g} {box.half_y:.5g} {height / 2:.5g}" '
-            f'pos="{box.cx:.5g} {box.cy:.5g} {z0 + height / 2:.5g}" euler="0 0 {box.yaw:.6g}" material="{material}"/>')
+    return (
+        f'<geom type="box" size="{box.half_x:.5g} {box.half_y:.5g} {height / 2:.5g}" '
+        f'pos="{box.cx:.5g} {box.cy:.5g} {z0 + height / 2:.5g}" euler="0 0 {box.yaw:.6g}" material="{material}"/>'
+    )
 
 
 def scene_xml(world, camera: CameraParams) -> str:
@@ -73,7 +79,8 @@ def scene_xml(world, camera: CameraParams) -> str:
             f'<texture name="floor" type="2d" builtin="checker" rgb1="{_v(look.floor_rgb[0])}" '
             f'rgb2="{_v(look.floor_rgb[1])}" width="64" height="64"/>'
             '<material name="wall" texture="wall" texrepeat="1 1" texuniform="true"/>'
-            '<material name="floor" texture="floor" texrepeat="1.6 1.6" texuniform="true"/>')
+            '<material name="floor" texture="floor" texrepeat="1.6 1.6" texuniform="true"/>'
+        )
         ceiling_z = look.wall_height_m
         walls = [_box_xml(b, look.wall_height_m, "wall") for b in world.walls]
     else:
@@ -87,7 +94,8 @@ def scene_xml(world, camera: CameraParams) -> str:
             '<material name="wall" texture="wall" texrepeat="1.5 1.5" texuniform="true"/>'
             f'<material name="counter" rgba="{_v(look.wall_rgb[1])} 1"/>'
             '<material name="floor" texture="floor" texrepeat="0.5 0.5" texuniform="true"/>'
-            '<material name="backdrop" texture="backdrop" texrepeat="4 4" texuniform="true"/>')
+            '<material name="backdrop" texture="backdrop" texrepeat="4 4" texuniform="true"/>'
+        )
         ceiling_z = LAB_BACKDROP_HEIGHT_M
         walls = [_box_xml(b, look.wall_height_m, "wall") for b in world.walls]
         walls += [_box_xml(b, 0.03, "counter", z0=look.wall_height_m) for b in world.walls]
@@ -97,8 +105,9 @@ def scene_xml(world, camera: CameraParams) -> str:
     for i, walker in enumerate(world.walkers):
         x, y = walker.position(0.0)
         parts = "".join(_geom_xml(g) for g in walker.geoms)
-        walkers.append(f'<body name="walker{i}" mocap="true" pos="{x:.5g} {y:.5g} 0" '
-                       f'euler="0 0 {walker.yaw:.6g}">{parts}</body>')
+        walkers.append(
+            f'<body name="walker{i}" mocap="true" pos="{x:.5g} {y:.5g} 0" euler="0 0 {walker.yaw:.6g}">{parts}</body>'
+        )
     ambient = 0.3 + 0.25 * light
     return f"""<mujoco model="fusionnav-{world.family}-{world.seed}">
   <compiler angle="radian"/>
@@ -168,8 +177,11 @@ class SceneRenderer:
         """Put the camera on a robot at `pose` and the walkers where they are at `time_s` (in `self.data`)."""
         cam = self.camera
         x, y, theta = pose
-        self.data.mocap_pos[self._camera_mocap] = (x + cam.forward_m * math.cos(theta),
-                                                   y + cam.forward_m * math.sin(theta), cam.height_m)
+        self.data.mocap_pos[self._camera_mocap] = (
+            x + cam.forward_m * math.cos(theta),
+            y + cam.forward_m * math.sin(theta),
+            cam.height_m,
+        )
         self.data.mocap_quat[self._camera_mocap] = camera_quat(theta, cam.pitch_down_deg)
         for walker, mocap in zip(self.world.walkers, self._walker_mocap):
             self.data.mocap_pos[mocap, :2] = walker.position(time_s)
@@ -182,8 +194,9 @@ class SceneRenderer:
             raise RuntimeError("render called after close")
         self.place(pose, time_s)
         self._gl.make_current()
-        mujoco.mjv_updateScene(self.model, self.data, self._option, None, self._cam,
-                               mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
+        mujoco.mjv_updateScene(
+            self.model, self.data, self._option, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL.value, self._scene
+        )
         mujoco.mjr_render(self._rect, self._scene, self._context)
         mujoco.mjr_readPixels(self._rgb, self._zbuffer, self._rect, self._context)
         color = self._rgb[::-1].copy()

@@ -22,16 +22,20 @@ def check_recording_seeds(seed_start: int, episodes: int) -> None:
     if seed_start < 0 or episodes < 1:
         raise UserError(f"need --episodes >= 1 and --seed-start >= 0, got {episodes} and {seed_start}")
     if seed_start + episodes > TRIAL_SEED_START:
-        raise UserError(f"recording seeds must stay below {TRIAL_SEED_START:,} (trial worlds start there); "
-                        f"seeds {seed_start}..{seed_start + episodes - 1} do not")
+        raise UserError(
+            f"recording seeds must stay below {TRIAL_SEED_START:,} (trial worlds start there); "
+            f"seeds {seed_start}..{seed_start + episodes - 1} do not"
+        )
 
 
 def check_trial_seeds(seed_start: int, trials: int) -> None:
     if trials < 1:
         raise UserError(f"--trials must be >= 1, got {trials}")
     if seed_start < TRIAL_SEED_START:
-        raise UserError(f"trial seeds start at {TRIAL_SEED_START:,} so that no trial world was recorded for "
-                        f"training; got --seed-start {seed_start}")
+        raise UserError(
+            f"trial seeds start at {TRIAL_SEED_START:,} so that no trial world was recorded for "
+            f"training; got --seed-start {seed_start}"
+        )
 
 
 def seed_block(seed_start: int) -> str:

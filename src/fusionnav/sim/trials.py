@@ -46,9 +46,22 @@ from fusionnav.sim.world import World
 from fusionnav.sim.world_params import FAMILIES, WorldParams, check_family, world_params
 from fusionnav.sim.worlds import generate_world
 
-CSV_FIELDS = ["seed", "outcome", "success", "collision", "time_s", "time_limit_s", "path_length_m",
-              "route_length_m", "mean_abs_angular_velocity_radps", "nonfinite_commands", "clipped_commands", "failure",
-              "progress", "stopped_ticks"]
+CSV_FIELDS = [
+    "seed",
+    "outcome",
+    "success",
+    "collision",
+    "time_s",
+    "time_limit_s",
+    "path_length_m",
+    "route_length_m",
+    "mean_abs_angular_velocity_radps",
+    "nonfinite_commands",
+    "clipped_commands",
+    "failure",
+    "progress",
+    "stopped_ticks",
+]
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
@@ -135,9 +148,11 @@ class TrialSummary:
 
     def line(self) -> str:
         low, high = self.ci95
-        return (f"{self.policy} [{self.modality}] in {self.family} worlds: {self.successes}/{self.trials} succeeded "
-                f"({100 * self.success_rate:.0f}%, 95% CI {100 * low:.0f}–{100 * high:.0f}%), "
-                f"{self.count(COLLISION)} collisions, {self.count(TIMEOUT)} timeouts")
+        return (
+            f"{self.policy} [{self.modality}] in {self.family} worlds: {self.successes}/{self.trials} succeeded "
+            f"({100 * self.success_rate:.0f}%, 95% CI {100 * low:.0f}–{100 * high:.0f}%), "
+            f"{self.count(COLLISION)} collisions, {self.count(TIMEOUT)} timeouts"
+        )
 
     def to_json(self, with_paths: bool = True) -> dict:
         low, high = self.ci95
@@ -147,31 +162,55 @@ class TrialSummary:
             if not with_paths:
                 entry.pop("path")
             results.append(entry)
-        return {"family": self.family, "modality": self.modality, "policy": self.policy,
-                "trials": self.trials, "successes": self.successes, "success_rate": self.success_rate,
-                "ci95": [low, high], "collisions": self.count(COLLISION), "timeouts": self.count(TIMEOUT),
-                "failures": self.failures, "seed_start": self.seed_start, "seconds": round(self.seconds, 2),
-                "settings": self.settings, "results": results}
+        return {
+            "family": self.family,
+            "modality": self.modality,
+            "policy": self.policy,
+            "trials": self.trials,
+            "successes": self.successes,
+            "success_rate": self.success_rate,
+            "ci95": [low, high],
+            "collisions": self.count(COLLISION),
+            "timeouts": self.count(TIMEOUT),
+            "failures": self.failures,
+            "seed_start": self.seed_start,
+            "seconds": round(self.seconds, 2),
+            "settings": self.settings,
+            "results": results,
+        }
 
 
-def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_START, modality: str = "fused",
-               out_dir: str | Path | None = None, world: WorldParams | dict | None = None,
-               camera: CameraParams | None = None, sensor: SensorParams | None = None,
-               robot: RobotParams | None = None, time_limit_factor: float = 1.5, policy_name: str | None = None,
-               plot_trials: int = 12, progress: bool = True) -> TrialSummary:
+def run_trials(
+    policy,
+    family: str,
+    trials: int,
+    seed_start: int = TRIAL_SEED_START,
+    modality: str = "fused",
+    out_dir: str | Path | None = None,
+    world: WorldParams | dict | None = None,
+    camera: CameraParams | None = None,
+    sensor: SensorParams | None = None,
+    robot: RobotParams | None = None,
+    time_limit_factor: float = 1.5,
+    policy_name: str | None = None,
+    plot_trials: int = 12,
+    progress: bool = True,
+) -> TrialSummary:
     """Drive `policy` in worlds `seed_start`, `seed_start + 1`, ... of `family`; see the module docstring.
 
     With `out_dir`, writes `trials.json` (summary, success rate with Wilson 95% CI, every trial
     with its path), `trials.csv` (one row per trial) and `paths.png` (the first `plot_trials`
     trials drawn over their maps).
     """
-    params, camera, sensor, robot, settings = trial_settings(family, trials, seed_start, modality, world, camera,
-                                                             sensor, robot, time_limit_factor)
+    params, camera, sensor, robot, settings = trial_settings(
+        family, trials, seed_start, modality, world, camera, sensor, robot, time_limit_factor
+    )
     name = policy_name or getattr(policy, "name", None) or type(policy).__name__
     started = time.perf_counter()
     results, plotted = [], []
-    bar = tqdm(range(seed_start, seed_start + trials), unit="trial", desc=f"navigate {family} {modality}",
-               disable=not progress)
+    bar = tqdm(
+        range(seed_start, seed_start + trials), unit="trial", desc=f"navigate {family} {modality}", disable=not progress
+    )
     for seed in bar:
         w, result = drive_trial(policy, family, seed, params, camera, sensor, robot, modality, time_limit_factor)
         results.append(result)
@@ -185,9 +224,18 @@ def run_trials(policy, family: str, trials: int, seed_start: int = TRIAL_SEED_ST
     return summary
 
 
-def drive_trial(policy, family: str, seed: int, params: WorldParams, camera: CameraParams, sensor: SensorParams,
-                robot: RobotParams, modality: str = "fused", time_limit_factor: float = 1.5,
-                on_step=None) -> tuple[World, TrialResult]:
+def drive_trial(
+    policy,
+    family: str,
+    seed: int,
+    params: WorldParams,
+    camera: CameraParams,
+    sensor: SensorParams,
+    robot: RobotParams,
+    modality: str = "fused",
+    time_limit_factor: float = 1.5,
+    on_step=None,
+) -> tuple[World, TrialResult]:
     """One trial: `policy` drives world `seed` of `family` (settings checked by `trial_settings`)
     through the robot's control loop, with the simulator's camera, base and clock
     (`fusionnav.sim.parts`).
@@ -199,8 +247,9 @@ def drive_trial(policy, family: str, seed: int, params: WorldParams, camera: Cam
 
     w = generate_world(family, seed, params, robot.radius_m)
     sim = SimulatedRobot(w, robot, time_limit_s(w, robot, time_limit_factor))
-    sensor_model = SensorModel(sensor, camera.width, camera.height,
-                               np.random.default_rng([seed, FAMILIES.index(family), 1]))
+    sensor_model = SensorModel(
+        sensor, camera.width, camera.height, np.random.default_rng([seed, FAMILIES.index(family), 1])
+    )
     reset = getattr(policy, "sim_reset", None)
     if reset:
         reset(w, robot)
@@ -208,6 +257,7 @@ def drive_trial(policy, family: str, seed: int, params: WorldParams, camera: Cam
     blank_depth = np.zeros((camera.height, camera.width), dtype=np.uint16)
     commands, nonfinite, clipped, faults = [], 0, 0, Counter()
     with SceneRenderer(w, camera) as renderer:
+
         def images(pose, time_s):
             rgb, depth_m = renderer.render(pose, time_s)
             color = blank_color if modality == "depth" else sensor_model.color(rgb)
@@ -217,6 +267,7 @@ def drive_trial(policy, family: str, seed: int, params: WorldParams, camera: Cam
         loop = simulated_loop(sim, policy, images)
         observe = getattr(policy, "sim_observe", None)
         if observe:
+
             def observing_policy(color, depth, depth_scale_m):  # the oracle's view: the frame's true pose and time
                 observe(loop.source.pose, loop.source.time_s)
                 return policy(color, depth, depth_scale_m)
@@ -235,18 +286,33 @@ def drive_trial(policy, family: str, seed: int, params: WorldParams, camera: Cam
             commands.append(output if tick.fault is None else 0.0)
             if on_step:
                 frame = loop.source.latest()
-                on_step(loop.source.pose, loop.source.time_s, frame.color, frame.depth,
-                        math.nan if output is None else output)
+                on_step(
+                    loop.source.pose,
+                    loop.source.time_s,
+                    frame.color,
+                    frame.depth,
+                    math.nan if output is None else output,
+                )
 
         loop.run(stop=loop.base.ended, on_tick=count)
     path = sim.path_array()
     return w, TrialResult(
-        seed=seed, outcome=sim.status, time_s=round(sim.time_s, 3), time_limit_s=round(sim.time_limit_s, 3),
-        path_length_m=round(sim.distance_m, 4), route_length_m=round(w.plan(robot.radius_m).route_length_m, 4),
+        seed=seed,
+        outcome=sim.status,
+        time_s=round(sim.time_s, 3),
+        time_limit_s=round(sim.time_limit_s, 3),
+        path_length_m=round(sim.distance_m, 4),
+        route_length_m=round(w.plan(robot.radius_m).route_length_m, 4),
         mean_abs_angular_velocity_radps=round(float(np.mean(np.abs(commands))) if commands else 0.0, 5),
-        nonfinite_commands=nonfinite, clipped_commands=clipped, world=w.summary(),
-        path=np.round(path, 4).tolist(), failure=classify_failure(w, sim.status, path, sim.time_s, nonfinite, robot),
-        progress=round(corridor_progress(w, path), 3), stopped_ticks=sum(faults.values()), faults=dict(faults))
+        nonfinite_commands=nonfinite,
+        clipped_commands=clipped,
+        world=w.summary(),
+        path=np.round(path, 4).tolist(),
+        failure=classify_failure(w, sim.status, path, sim.time_s, nonfinite, robot),
+        progress=round(corridor_progress(w, path), 3),
+        stopped_ticks=sum(faults.values()),
+        faults=dict(faults),
+    )
 
 
 def trial_settings(family, trials, seed_start, modality, world, camera, sensor, robot, time_limit_factor):
@@ -259,8 +325,13 @@ def trial_settings(family, trials, seed_start, modality, world, camera, sensor, 
     params = world if isinstance(world, WorldParams) else world_params(family, world)
     camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
     params.validate(robot.radius_m)
-    settings = {"world_params": params.to_json(), "camera": camera.to_json(), "sensor": sensor.to_json(),
-                "robot": robot.to_json(), "time_limit_factor": time_limit_factor}
+    settings = {
+        "world_params": params.to_json(),
+        "camera": camera.to_json(),
+        "sensor": sensor.to_json(),
+        "robot": robot.to_json(),
+        "time_limit_factor": time_limit_factor,
+    }
     return params, camera, sensor, robot, settings
 
 
@@ -283,25 +354,51 @@ def _start_trial_worker(make_policy, threads: int) -> None:
 def _one_trial(task: tuple) -> tuple[str, TrialResult]:
     """(the worker policy's name, the trial's result)."""
     family, seed, modality, params, camera, sensor, robot, time_limit_factor = task
-    summary = run_trials(_WORKER_POLICY, family, 1, seed, modality, None, params, camera, sensor, robot,
-                         time_limit_factor, plot_trials=0, progress=False)
+    summary = run_trials(
+        _WORKER_POLICY,
+        family,
+        1,
+        seed,
+        modality,
+        None,
+        params,
+        camera,
+        sensor,
+        robot,
+        time_limit_factor,
+        plot_trials=0,
+        progress=False,
+    )
     return summary.policy, summary.results[0]
 
 
-def run_trials_in_processes(make_policy, workers: int, family: str, trials: int, seed_start: int = TRIAL_SEED_START,
-                            modality: str = "fused", out_dir: str | Path | None = None,
-                            world: WorldParams | dict | None = None, camera: CameraParams | None = None,
-                            sensor: SensorParams | None = None, robot: RobotParams | None = None,
-                            time_limit_factor: float = 1.5, policy_name: str | None = None, plot_trials: int = 12,
-                            progress: bool = True, threads: int = 1) -> TrialSummary:
+def run_trials_in_processes(
+    make_policy,
+    workers: int,
+    family: str,
+    trials: int,
+    seed_start: int = TRIAL_SEED_START,
+    modality: str = "fused",
+    out_dir: str | Path | None = None,
+    world: WorldParams | dict | None = None,
+    camera: CameraParams | None = None,
+    sensor: SensorParams | None = None,
+    robot: RobotParams | None = None,
+    time_limit_factor: float = 1.5,
+    policy_name: str | None = None,
+    plot_trials: int = 12,
+    progress: bool = True,
+    threads: int = 1,
+) -> TrialSummary:
     """`run_trials` with the trials spread over `workers` processes, each driving its own copy of
     the policy that `make_policy()` (a picklable, module-level callable, e.g. a functools.partial
     of `load_policy`) makes. Every trial depends only on its seed, so the results are those of
     `run_trials`, trial for trial."""
     from fusionnav.parallel import child_environment, run_side_by_side
 
-    params, camera, sensor, robot, settings = trial_settings(family, trials, seed_start, modality, world, camera,
-                                                             sensor, robot, time_limit_factor)
+    params, camera, sensor, robot, settings = trial_settings(
+        family, trials, seed_start, modality, world, camera, sensor, robot, time_limit_factor
+    )
     started = time.perf_counter()
     seeds = range(seed_start, seed_start + trials)
     tasks = [(family, seed, modality, params, camera, sensor, robot, time_limit_factor) for seed in seeds]
@@ -309,8 +406,9 @@ def run_trials_in_processes(make_policy, workers: int, family: str, trials: int,
     name = policy_name
     bar = tqdm(total=trials, unit="trial", desc=f"navigate {family} {modality}", disable=not progress)
     with child_environment(LP_NUM_THREADS="1"):  # one Mesa thread per renderer: the workers share the cores
-        for _, (worker_name, result) in run_side_by_side(_one_trial, tasks, workers, _start_trial_worker,
-                                                         (make_policy, threads)):
+        for _, (worker_name, result) in run_side_by_side(
+            _one_trial, tasks, workers, _start_trial_worker, (make_policy, threads)
+        ):
             name, by_seed[result.seed] = name or worker_name, result
             bar.update()
             bar.set_postfix(success=f"{sum(r.success for r in by_seed.values())}/{len(by_seed)}", refresh=False)
@@ -333,7 +431,7 @@ def paired_comparison(a: dict[int, bool], b: dict[int, bool]) -> tuple[int, int,
     n = only_a + only_b
     if n == 0:
         return 0, 0, 1.0
-    return only_a, only_b, min(1.0, 2 * sum(math.comb(n, k) for k in range(min(only_a, only_b) + 1)) / 2 ** n)
+    return only_a, only_b, min(1.0, 2 * sum(math.comb(n, k) for k in range(min(only_a, only_b) + 1)) / 2**n)
 
 
 def successes_by_seed(trials_json: dict) -> dict[int, bool]:

@@ -127,17 +127,27 @@ class World:
 
     def bounds(self, margin_m: float = 0.5) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) around the corridor and its walls."""
-        reach = self.width_m / 2 + WALL_THICKNESS_M + (LAB_BENCH_DEPTH_M + WALL_THICKNESS_M if self.backdrop else 0.0) + margin_m
+        reach = (
+            self.width_m / 2
+            + WALL_THICKNESS_M
+            + (LAB_BENCH_DEPTH_M + WALL_THICKNESS_M if self.backdrop else 0.0)
+            + margin_m
+        )
         lo, hi = self.centerline.min(axis=0) - reach, self.centerline.max(axis=0) + reach
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
     def summary(self) -> dict:
         """What episode metadata and trial results record about the world."""
         return {
-            "family": self.family, "seed": self.seed, "length_m": round(self.length_m, 3),
-            "width_m": round(self.width_m, 3), "turns": len(self.centerline) - 2,
-            "obstacles": [o.kind for o in self.obstacles], "walkers": len(self.walkers),
-            "light_intensity": round(self.appearance.light_intensity, 3), "attempts": self.attempts,
+            "family": self.family,
+            "seed": self.seed,
+            "length_m": round(self.length_m, 3),
+            "width_m": round(self.width_m, 3),
+            "turns": len(self.centerline) - 2,
+            "obstacles": [o.kind for o in self.obstacles],
+            "walkers": len(self.walkers),
+            "light_intensity": round(self.appearance.light_intensity, 3),
+            "attempts": self.attempts,
         }
 
     def plan(self, robot_radius_m: float = ROBOT_RADIUS_M):
@@ -148,4 +158,3 @@ class World:
         if key not in self._plans:
             self._plans[key] = plan_world(self, robot_radius_m)
         return self._plans[key]
-

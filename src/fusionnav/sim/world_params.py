@@ -65,30 +65,49 @@ class WorldParams:
 
     def validate(self, robot_radius_m: float = ROBOT_RADIUS_M) -> None:
         """Raise UserError naming the first parameter that no world could satisfy."""
-        for name in ("length_m", "width_m", "turns", "turn_angle_deg", "walker_speed_mps",
-                     "wall_height_m", "light_intensity"):
+        for name in (
+            "length_m",
+            "width_m",
+            "turns",
+            "turn_angle_deg",
+            "walker_speed_mps",
+            "wall_height_m",
+            "light_intensity",
+        ):
             low, high = getattr(self, name)
             if not (math.isfinite(low) and math.isfinite(high)) or low > high or low < 0:
-                raise UserError(f"world parameter {name} must be a range low,high with 0 <= low <= high, got {low},{high}")
+                raise UserError(
+                    f"world parameter {name} must be a range low,high with 0 <= low <= high, got {low},{high}"
+                )
         least_gap = 2 * robot_radius_m + 0.06
         if self.min_gap_m < least_gap:
-            raise UserError(f"min_gap_m {self.min_gap_m:g} is too narrow for the robot disc "
-                            f"(diameter {2 * robot_radius_m:g} m); use at least {least_gap:g}")
+            raise UserError(
+                f"min_gap_m {self.min_gap_m:g} is too narrow for the robot disc "
+                f"(diameter {2 * robot_radius_m:g} m); use at least {least_gap:g}"
+            )
         if self.width_m[0] < self.min_gap_m:
-            raise UserError(f"width_m {self.width_m[0]:g} is narrower than min_gap_m {self.min_gap_m:g}: "
-                            "the robot could not pass; widen the corridor")
+            raise UserError(
+                f"width_m {self.width_m[0]:g} is narrower than min_gap_m {self.min_gap_m:g}: "
+                "the robot could not pass; widen the corridor"
+            )
         if self.min_segment_m < self.width_m[1] + 1.0 - 1e-9:
-            raise UserError(f"min_segment_m {self.min_segment_m:g} is too short for corridors up to "
-                            f"{self.width_m[1]:g} m wide; use at least width + 1 = {self.width_m[1] + 1.0:g}")
+            raise UserError(
+                f"min_segment_m {self.min_segment_m:g} is too short for corridors up to "
+                f"{self.width_m[1]:g} m wide; use at least width + 1 = {self.width_m[1] + 1.0:g}"
+            )
         needed = (self.turns[0] + 1) * self.min_segment_m
         if self.length_m[0] < needed:
-            raise UserError(f"length_m {self.length_m[0]:g} cannot hold {self.turns[0]} turns with segments of "
-                            f"min_segment_m {self.min_segment_m:g}; use length_m >= {needed:g} or fewer turns")
+            raise UserError(
+                f"length_m {self.length_m[0]:g} cannot hold {self.turns[0]} turns with segments of "
+                f"min_segment_m {self.min_segment_m:g}; use length_m >= {needed:g} or fewer turns"
+            )
         shortest = START_OFFSET_M + GOAL_OFFSET_M + 1.0
         if self.length_m[0] < shortest:
             raise UserError(f"length_m {self.length_m[0]:g} is too short; use at least {shortest:g}")
         if self.turn_angle_deg[1] > 90:
-            raise UserError(f"turn_angle_deg {self.turn_angle_deg[1]:g} is sharper than 90°, which corridors here do not have")
+            raise UserError(
+                f"turn_angle_deg {self.turn_angle_deg[1]:g} is sharper than 90°, which corridors here do not have"
+            )
         if self.obstacle_density_per_m < 0 or not math.isfinite(self.obstacle_density_per_m):
             raise UserError(f"obstacle_density_per_m must be >= 0, got {self.obstacle_density_per_m}")
         if self.obstacle_spacing_m <= 0:
@@ -103,8 +122,10 @@ class WorldParams:
         if self.start_heading_jitter_deg < 0 or self.start_lateral_jitter_m < 0:
             raise UserError("start jitters must be >= 0")
         if self.start_lateral_jitter_m > (self.width_m[0] - 2 * robot_radius_m) / 2 - 0.05:
-            raise UserError(f"start_lateral_jitter_m {self.start_lateral_jitter_m:g} would start the robot "
-                            "against a wall; use less than half the spare width")
+            raise UserError(
+                f"start_lateral_jitter_m {self.start_lateral_jitter_m:g} would start the robot "
+                "against a wall; use less than half the spare width"
+            )
         if self.wall_height_m[0] <= 0.45:
             raise UserError("wall_height_m must be above the camera (0.45 m or more)")
 
@@ -125,23 +146,51 @@ def _coerce(key: str, raw, current):
             return tuple(values)
         return type(current)(float(raw))
     except (TypeError, ValueError):
-        raise UserError(f"world parameter {key} takes {'a range low,high' if isinstance(current, tuple) else 'a number'}, "
-                        f"got {raw!r}") from None
+        raise UserError(
+            f"world parameter {key} takes {'a range low,high' if isinstance(current, tuple) else 'a number'}, "
+            f"got {raw!r}"
+        ) from None
 
 
 FAMILY_DEFAULTS = {
     "known": WorldParams(
-        length_m=(8.0, 12.0), width_m=(1.4, 2.2), turns=(0, 2), turn_angle_deg=(90.0, 90.0),
-        min_segment_m=3.2, obstacle_density_per_m=0.45, obstacle_spacing_m=1.8,
-        obstacle_kinds=("box", "bin", "chair", "person"), walker_fraction=0.2, walker_speed_mps=(0.2, 0.4),
-        min_gap_m=0.6, start_clear_m=1.5, goal_clear_m=0.6, wall_height_m=(2.2, 2.8),
-        light_intensity=(0.45, 1.0), start_heading_jitter_deg=8.0, start_lateral_jitter_m=0.1),
+        length_m=(8.0, 12.0),
+        width_m=(1.4, 2.2),
+        turns=(0, 2),
+        turn_angle_deg=(90.0, 90.0),
+        min_segment_m=3.2,
+        obstacle_density_per_m=0.45,
+        obstacle_spacing_m=1.8,
+        obstacle_kinds=("box", "bin", "chair", "person"),
+        walker_fraction=0.2,
+        walker_speed_mps=(0.2, 0.4),
+        min_gap_m=0.6,
+        start_clear_m=1.5,
+        goal_clear_m=0.6,
+        wall_height_m=(2.2, 2.8),
+        light_intensity=(0.45, 1.0),
+        start_heading_jitter_deg=8.0,
+        start_lateral_jitter_m=0.1,
+    ),
     "unknown": WorldParams(
-        length_m=(7.0, 10.0), width_m=(1.1, 1.4), turns=(1, 2), turn_angle_deg=(25.0, 50.0),
-        min_segment_m=2.4, obstacle_density_per_m=0.5, obstacle_spacing_m=1.8,
-        obstacle_kinds=("cone", "cart", "stool", "drum", "ball"), walker_fraction=0.0, walker_speed_mps=(0.2, 0.4),
-        min_gap_m=0.6, start_clear_m=1.5, goal_clear_m=0.6, wall_height_m=(0.85, 0.95),
-        light_intensity=(0.35, 0.9), start_heading_jitter_deg=8.0, start_lateral_jitter_m=0.08),
+        length_m=(7.0, 10.0),
+        width_m=(1.1, 1.4),
+        turns=(1, 2),
+        turn_angle_deg=(25.0, 50.0),
+        min_segment_m=2.4,
+        obstacle_density_per_m=0.5,
+        obstacle_spacing_m=1.8,
+        obstacle_kinds=("cone", "cart", "stool", "drum", "ball"),
+        walker_fraction=0.0,
+        walker_speed_mps=(0.2, 0.4),
+        min_gap_m=0.6,
+        start_clear_m=1.5,
+        goal_clear_m=0.6,
+        wall_height_m=(0.85, 0.95),
+        light_intensity=(0.35, 0.9),
+        start_heading_jitter_deg=8.0,
+        start_lateral_jitter_m=0.08,
+    ),
 }
 
 
@@ -165,4 +214,3 @@ def parse_overrides(items: list[str] | None) -> dict:
             raise UserError(f"world parameter {item!r} must look like KEY=VALUE, e.g. length_m=6 or width_m=1.2,1.6")
         overrides[key.strip()] = value.strip()
     return overrides
-

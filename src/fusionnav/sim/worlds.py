@@ -45,9 +45,27 @@ from fusionnav.sim.world_params import (
 
 # What `from fusionnav.sim.worlds import ...` offered before the split, still offered (the names' homes
 # are world_params, world and obstacles).
-__all__ = ["FAMILIES", "FAMILY_DEFAULTS", "GOAL_OFFSET_M", "LAB_BENCH_DEPTH_M", "MAX_ATTEMPTS", "OBSTACLE_KINDS",
-           "ROBOT_RADIUS_M", "START_OFFSET_M", "WALL_THICKNESS_M", "Appearance", "Geom", "Obstacle", "Walker", "World",
-           "WorldParams", "check_family", "generate_world", "parse_overrides", "world_params"]
+__all__ = [
+    "FAMILIES",
+    "FAMILY_DEFAULTS",
+    "GOAL_OFFSET_M",
+    "LAB_BENCH_DEPTH_M",
+    "MAX_ATTEMPTS",
+    "OBSTACLE_KINDS",
+    "ROBOT_RADIUS_M",
+    "START_OFFSET_M",
+    "WALL_THICKNESS_M",
+    "Appearance",
+    "Geom",
+    "Obstacle",
+    "Walker",
+    "World",
+    "WorldParams",
+    "check_family",
+    "generate_world",
+    "parse_overrides",
+    "world_params",
+]
 
 
 def _centerline(rng, params: WorldParams, width: float) -> np.ndarray:
@@ -76,8 +94,11 @@ def _segments_distance(p, q, r, s) -> float:
 def _overlaps_itself(line: np.ndarray, width: float) -> bool:
     clearance = width + 2 * WALL_THICKNESS_M + 0.4
     n = len(line) - 1
-    return any(_segments_distance(line[i], line[i + 1], line[j], line[j + 1]) < clearance
-               for i in range(n) for j in range(i + 2, n))
+    return any(
+        _segments_distance(line[i], line[i + 1], line[j], line[j + 1]) < clearance
+        for i in range(n)
+        for j in range(i + 2, n)
+    )
 
 
 def _offset_polyline(line: np.ndarray, offset: float) -> np.ndarray:
@@ -101,15 +122,27 @@ def _wall_boxes(line: np.ndarray, offset: float, thickness: float) -> list[Box]:
             d = b - a
             length = float(np.linalg.norm(d))
             centre = (a + b) / 2
-            boxes.append(Box(float(centre[0]), float(centre[1]), length / 2 + thickness / 2, thickness / 2,
-                             math.atan2(d[1], d[0])))
+            boxes.append(
+                Box(
+                    float(centre[0]),
+                    float(centre[1]),
+                    length / 2 + thickness / 2,
+                    thickness / 2,
+                    math.atan2(d[1], d[0]),
+                )
+            )
     return boxes
 
 
 def _end_wall(point: np.ndarray, direction: np.ndarray, outward: float, half_width: float) -> Box:
     centre = point + direction * outward * WALL_THICKNESS_M / 2
-    return Box(float(centre[0]), float(centre[1]), WALL_THICKNESS_M / 2, half_width + WALL_THICKNESS_M,
-               math.atan2(direction[1], direction[0]))
+    return Box(
+        float(centre[0]),
+        float(centre[1]),
+        WALL_THICKNESS_M / 2,
+        half_width + WALL_THICKNESS_M,
+        math.atan2(direction[1], direction[0]),
+    )
 
 
 def _along(line: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -127,17 +160,41 @@ def _appearance(rng, family: str, params: WorldParams) -> Appearance:
     light_dir = (float(tilt[0]), float(tilt[1]), -1.0)
     height = float(rng.uniform(*params.wall_height_m))
     if family == "known":
-        paint = pick(rng, [(0.88, 0.84, 0.74), (0.92, 0.92, 0.90), (0.72, 0.78, 0.82), (0.78, 0.84, 0.74),
-                            (0.85, 0.76, 0.66), (0.70, 0.70, 0.72)])
+        paint = pick(
+            rng,
+            [
+                (0.88, 0.84, 0.74),
+                (0.92, 0.92, 0.90),
+                (0.72, 0.78, 0.82),
+                (0.78, 0.84, 0.74),
+                (0.85, 0.76, 0.66),
+                (0.70, 0.70, 0.72),
+            ],
+        )
         tile = pick(rng, [(0.55, 0.55, 0.55), (0.45, 0.40, 0.35), (0.35, 0.38, 0.45), (0.62, 0.58, 0.50)])
-        return Appearance("office", (jitter(rng, paint), jitter(rng, paint, 0.12)),
-                          (jitter(rng, tile), jitter(rng, tile, 0.1)), (0.93, 0.93, 0.93),
-                          ((0, 0, 0), (0, 0, 0)), light, light_dir, height)
+        return Appearance(
+            "office",
+            (jitter(rng, paint), jitter(rng, paint, 0.12)),
+            (jitter(rng, tile), jitter(rng, tile, 0.1)),
+            (0.93, 0.93, 0.93),
+            ((0, 0, 0), (0, 0, 0)),
+            light,
+            light_dir,
+            height,
+        )
     bench = pick(rng, [(0.25, 0.40, 0.65), (0.85, 0.85, 0.82), (0.55, 0.60, 0.58), (0.70, 0.35, 0.20)])
     epoxy = pick(rng, [(0.35, 0.50, 0.40), (0.50, 0.50, 0.48), (0.30, 0.35, 0.45)])
     tiles = pick(rng, [(0.95, 0.95, 0.95), (0.80, 0.88, 0.92), (0.90, 0.88, 0.80)])
-    return Appearance("lab", (jitter(rng, bench), (0.95, 0.95, 0.95)), (jitter(rng, epoxy), jitter(rng, epoxy, 0.15)),
-                      (0.80, 0.80, 0.82), (tiles, (0.45, 0.45, 0.48)), light, light_dir, height)
+    return Appearance(
+        "lab",
+        (jitter(rng, bench), (0.95, 0.95, 0.95)),
+        (jitter(rng, epoxy), jitter(rng, epoxy, 0.15)),
+        (0.80, 0.80, 0.82),
+        (tiles, (0.45, 0.45, 0.48)),
+        light,
+        light_dir,
+        height,
+    )
 
 
 def _draw_world(rng, family: str, seed: int, params: WorldParams) -> World | None:
@@ -181,8 +238,9 @@ def _draw_world(rng, family: str, seed: int, params: WorldParams) -> World | Non
     for _ in range(count):
         for _try in range(20):
             s = float(rng.uniform(lo, hi)) if hi > lo else lo
-            if all(abs(s - t) >= params.obstacle_spacing_m for t in placed_s) and \
-                    all(abs(s - c) >= width / 2 + 0.5 for c in corners):
+            if all(abs(s - t) >= params.obstacle_spacing_m for t in placed_s) and all(
+                abs(s - c) >= width / 2 + 0.5 for c in corners
+            ):
                 break
         else:
             continue
@@ -195,18 +253,30 @@ def _draw_world(rng, family: str, seed: int, params: WorldParams) -> World | Non
             outer = side * (width / 2 - radius - 0.03)
             inner = side * (-width / 2 + params.min_gap_m + 0.1 + radius)
             a, b = point + normal * outer, point + normal * inner
-            walkers.append(Walker(tuple(map(float, a)), tuple(map(float, b)), float(rng.uniform(*params.walker_speed_mps)),
-                                  float(rng.random()), radius, math.atan2(normal[1], normal[0]), geoms))
+            walkers.append(
+                Walker(
+                    tuple(map(float, a)),
+                    tuple(map(float, b)),
+                    float(rng.uniform(*params.walker_speed_mps)),
+                    float(rng.random()),
+                    radius,
+                    math.atan2(normal[1], normal[0]),
+                    geoms,
+                )
+            )
             placed_s.append(s)
             continue
         if not params.obstacle_kinds:
             continue
         kind = pick(rng, params.obstacle_kinds)
         footprint, geoms = OBSTACLE_KINDS[kind](rng)
-        rel_yaw = float(rng.uniform(-0.35, 0.35)) if isinstance(footprint[0], Box) else float(rng.uniform(-math.pi, math.pi))
+        rel_yaw = (
+            float(rng.uniform(-0.35, 0.35)) if isinstance(footprint[0], Box) else float(rng.uniform(-math.pi, math.pi))
+        )
         yaw = math.atan2(d[1], d[0]) + rel_yaw
-        extent = lateral_extent([replace(f, yaw=rel_yaw) if isinstance(f, Box) else f for f in footprint],
-                                 np.array([1.0, 0.0]))
+        extent = lateral_extent(
+            [replace(f, yaw=rel_yaw) if isinstance(f, Box) else f for f in footprint], np.array([1.0, 0.0])
+        )
         half, gap = width / 2, params.min_gap_m
         left_hi, right_lo = half - extent - gap, -half + extent + gap  # gap left of it / right of it
         ranges = [(r0, r1) for r0, r1 in ((-half + extent, left_hi), (right_lo, half - extent)) if r1 >= r0]
@@ -220,15 +290,28 @@ def _draw_world(rng, family: str, seed: int, params: WorldParams) -> World | Non
         obstacles.append(Obstacle(kind, fp, gs))
         placed_s.append(s)
 
-    return World(family, seed, params, line, width, walls, backdrop, obstacles, walkers, start, goal,
-                 _appearance(rng, family, params))
+    return World(
+        family,
+        seed,
+        params,
+        line,
+        width,
+        walls,
+        backdrop,
+        obstacles,
+        walkers,
+        start,
+        goal,
+        _appearance(rng, family, params),
+    )
 
 
 MAX_ATTEMPTS = 60
 
 
-def generate_world(family: str, seed: int, params: WorldParams | None = None,
-                   robot_radius_m: float = ROBOT_RADIUS_M) -> World:
+def generate_world(
+    family: str, seed: int, params: WorldParams | None = None, robot_radius_m: float = ROBOT_RADIUS_M
+) -> World:
     """The world of `family` and `seed`: deterministic, and always passable for the robot disc.
 
     Raises UserError when no passable world can be drawn with these parameters.
@@ -246,6 +329,7 @@ def generate_world(family: str, seed: int, params: WorldParams | None = None,
         world.attempts = attempt
         if world.plan(robot_radius_m).passable:
             return world
-    raise UserError(f"no passable {family} world found for seed {seed} in {MAX_ATTEMPTS} draws; "
-                    "the world parameters leave too little room (widen width_m or lower obstacle_density_per_m)")
-
+    raise UserError(
+        f"no passable {family} world found for seed {seed} in {MAX_ATTEMPTS} draws; "
+        "the world parameters leave too little room (widen width_m or lower obstacle_density_per_m)"
+    )

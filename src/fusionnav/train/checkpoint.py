@@ -1,10 +1,10 @@
 """A run directory: trained weights (safetensors) and everything needed to rebuild the net.
 
-    RUN/
-      config.json          # model config, input config, modality, data split, training settings
-      model.safetensors    # best weights (by validation loss); no pickled code is ever loaded
-      loss_curve.csv/.png  # per-epoch train/val loss and learning rate (like the paper's Fig. 7)
-      checkpoints/last.ckpt  # Lightning state for resuming an interrupted run
+RUN/
+  config.json          # model config, input config, modality, data split, training settings
+  model.safetensors    # best weights (by validation loss); no pickled code is ever loaded
+  loss_curve.csv/.png  # per-epoch train/val loss and learning rate (like the paper's Fig. 7)
+  checkpoints/last.ckpt  # Lightning state for resuming an interrupted run
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ def load_run(run_dir: str | Path, expect_model: str | None = None) -> tuple[Fusi
     if expect_model is not None and name != expect_model:
         raise UserError(f"{run_dir} holds a {name} run, not {expect_model}")
     if not config.complete:
-        raise UserError(f"training of {run_dir} has not finished; rerun 'fusionnav train' with the same --out to resume it")
+        raise UserError(
+            f"training of {run_dir} has not finished; rerun 'fusionnav train' with the same --out to resume it"
+        )
     weights = run_dir / WEIGHTS_FILE
     if not weights.is_file():
         raise UserError(f"{run_dir} has no trained weights ({WEIGHTS_FILE}); its training has not finished an epoch")

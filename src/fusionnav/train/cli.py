@@ -35,39 +35,87 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         parser.add_argument("--model", required=True, choices=list(MODEL_NAMES), help="network to train")
     parser.add_argument("--data", required=True, help="dataset directory (episodes)")
     if with_modality:
-        parser.add_argument("--modality", default=DEFAULTS.modality, choices=["fused", "color", "depth"],
-                            help="inputs to train on; 'color' or 'depth' zeroes the other, as in the paper's ablation")
-    parser.add_argument("--modality-dropout", type=float, default=DEFAULTS.modality_dropout,
-                        help="probability of zeroing one input per training sample (robustness to a dead sensor)")
-    parser.add_argument("--mirror", type=float, default=DEFAULTS.mirror_augment, metavar="P",
-                        help="probability of mirroring a training sample left-right with its angular velocity "
-                             "negated (doubles the data for symmetric worlds)")
-    parser.add_argument("--input-hw", type=int, nargs=2, default=DEFAULTS.input_hw, metavar=("H", "W"),
-                        help="model input size; frames are resized to it")
-    parser.add_argument("--max-depth-m", type=float, default=DEFAULTS.max_depth_m,
-                        help="depth clipped here and scaled to [0, 1]")
-    parser.add_argument("--depth-encoding", choices=("nearness", "depth"), default=DEFAULTS.depth_encoding,
-                        help="depth input: 'depth' = depth / max, no reading = 0 (default); "
-                             "'nearness' = 1 - depth / max, no reading = 0, so that it reads as far away")
-    parser.add_argument("--model-config", type=model_sizes, default={}, metavar="JSON",
-                        help='override net sizes, e.g. \'{"trunk_channels": [8, 16, 32, 32], "embed_dim": 128}\'')
+        parser.add_argument(
+            "--modality",
+            default=DEFAULTS.modality,
+            choices=["fused", "color", "depth"],
+            help="inputs to train on; 'color' or 'depth' zeroes the other, as in the paper's ablation",
+        )
+    parser.add_argument(
+        "--modality-dropout",
+        type=float,
+        default=DEFAULTS.modality_dropout,
+        help="probability of zeroing one input per training sample (robustness to a dead sensor)",
+    )
+    parser.add_argument(
+        "--mirror",
+        type=float,
+        default=DEFAULTS.mirror_augment,
+        metavar="P",
+        help="probability of mirroring a training sample left-right with its angular velocity "
+        "negated (doubles the data for symmetric worlds)",
+    )
+    parser.add_argument(
+        "--input-hw",
+        type=int,
+        nargs=2,
+        default=DEFAULTS.input_hw,
+        metavar=("H", "W"),
+        help="model input size; frames are resized to it",
+    )
+    parser.add_argument(
+        "--max-depth-m", type=float, default=DEFAULTS.max_depth_m, help="depth clipped here and scaled to [0, 1]"
+    )
+    parser.add_argument(
+        "--depth-encoding",
+        choices=("nearness", "depth"),
+        default=DEFAULTS.depth_encoding,
+        help="depth input: 'depth' = depth / max, no reading = 0 (default); "
+        "'nearness' = 1 - depth / max, no reading = 0, so that it reads as far away",
+    )
+    parser.add_argument(
+        "--model-config",
+        type=model_sizes,
+        default={},
+        metavar="JSON",
+        help='override net sizes, e.g. \'{"trunk_channels": [8, 16, 32, 32], "embed_dim": 128}\'',
+    )
     parser.add_argument("--batch-size", type=int, default=DEFAULTS.batch_size)
     parser.add_argument("--epochs", type=int, default=DEFAULTS.max_epochs, help="maximum epochs")
-    parser.add_argument("--plateau-factor", type=float, default=DEFAULTS.plateau_factor,
-                        help="ReduceLROnPlateau factor on validation loss")
+    parser.add_argument(
+        "--plateau-factor",
+        type=float,
+        default=DEFAULTS.plateau_factor,
+        help="ReduceLROnPlateau factor on validation loss",
+    )
     parser.add_argument("--plateau-patience", type=int, default=DEFAULTS.plateau_patience)
     parser.add_argument("--early-stopping-patience", type=int, default=DEFAULTS.early_stopping_patience)
-    parser.add_argument("--keep", dest="keep_weights", choices=list(KEEP_WEIGHTS_CHOICES), default=DEFAULTS.keep_weights,
-                        help="which weights the run keeps: 'best' = the epoch with the lowest validation loss (the "
-                             "paper's; default), 'last' = the final epoch (a small validation split is a noisy "
-                             "guide to closed-loop driving)")
-    parser.add_argument("--view-ray-weight", type=float, default=DEFAULTS.view_ray_weight, metavar="W",
-                        help="auxiliary target (beyond the paper; simulator data): a linear layer on the net's last "
-                             "hidden layer also predicts the free distance along 35 rays across the camera's view, "
-                             "and W times that MSE joins the loss; 0 = off (the paper's training)")
-    parser.add_argument("--turn-weight", type=float, default=DEFAULTS.turn_weight_per_radps, metavar="K",
-                        help="weigh each training sample by 1 + K x |angular velocity label| in rad/s (beyond the "
-                             "paper: sharp turns are rare, and a plain MSE learns to under-steer); 0 = plain MSE")
+    parser.add_argument(
+        "--keep",
+        dest="keep_weights",
+        choices=list(KEEP_WEIGHTS_CHOICES),
+        default=DEFAULTS.keep_weights,
+        help="which weights the run keeps: 'best' = the epoch with the lowest validation loss (the "
+        "paper's; default), 'last' = the final epoch (a small validation split is a noisy "
+        "guide to closed-loop driving)",
+    )
+    parser.add_argument(
+        "--view-ray-weight",
+        type=float,
+        default=DEFAULTS.view_ray_weight,
+        metavar="W",
+        help="auxiliary target (beyond the paper; simulator data): a linear layer on the net's last "
+        "hidden layer also predicts the free distance along 35 rays across the camera's view, "
+        "and W times that MSE joins the loss; 0 = off (the paper's training)",
+    )
+    parser.add_argument(
+        "--turn-weight",
+        type=float,
+        default=DEFAULTS.turn_weight_per_radps,
+        metavar="K",
+        help="weigh each training sample by 1 + K x |angular velocity label| in rad/s (beyond the "
+        "paper: sharp turns are rare, and a plain MSE learns to under-steer); 0 = plain MSE",
+    )
     parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay)
     parser.add_argument("--lr-grid", type=float, nargs="+", default=paper.LR_GRID, help="rates the grid search tries")
     parser.add_argument("--lr-search-epochs", type=int, default=DEFAULTS.lr_search_epochs)
@@ -75,33 +123,63 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
     parser.add_argument("--split-seed", type=int, default=DEFAULTS.split_seed, help="train/val/test split by episode")
     parser.add_argument("--val-fraction", type=float, default=DEFAULTS.val_fraction)
     parser.add_argument("--test-fraction", type=float, default=DEFAULTS.test_fraction)
-    parser.add_argument("--workers", type=int, default=DEFAULTS.num_workers,
-                        help="data loader processes when streaming the data from disk")
-    parser.add_argument("--data-in-memory", default=DEFAULTS.in_memory, choices=list(IN_MEMORY_CHOICES),
-                        help="preprocess every frame once and train from RAM (no per-sample loading); "
-                             "auto: when the preprocessed frames take at most 4 GiB and a quarter of the free memory")
-    parser.add_argument("--threads", type=int, default=DEFAULTS.threads,
-                        help="torch threads for training (0: all cores); 1 is fastest for small nets on a shared CPU")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=DEFAULTS.num_workers,
+        help="data loader processes when streaming the data from disk",
+    )
+    parser.add_argument(
+        "--data-in-memory",
+        default=DEFAULTS.in_memory,
+        choices=list(IN_MEMORY_CHOICES),
+        help="preprocess every frame once and train from RAM (no per-sample loading); "
+        "auto: when the preprocessed frames take at most 4 GiB and a quarter of the free memory",
+    )
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=DEFAULTS.threads,
+        help="torch threads for training (0: all cores); 1 is fastest for small nets on a shared CPU",
+    )
     parser.add_argument("--accelerator", default=DEFAULTS.accelerator, help="cpu, gpu, or auto")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def config_from_args(args, **fixed) -> TrainConfig:
     values = dict(
-        model=getattr(args, "model", DEFAULTS.model), data_dir=args.data, out_dir=getattr(args, "out", ""),
-        model_overrides=args.model_config, input_hw=tuple(args.input_hw), max_depth_m=args.max_depth_m,
+        model=getattr(args, "model", DEFAULTS.model),
+        data_dir=args.data,
+        out_dir=getattr(args, "out", ""),
+        model_overrides=args.model_config,
+        input_hw=tuple(args.input_hw),
+        max_depth_m=args.max_depth_m,
         depth_encoding=args.depth_encoding,
-        modality=getattr(args, "modality", "fused"), modality_dropout=args.modality_dropout,
+        modality=getattr(args, "modality", "fused"),
+        modality_dropout=args.modality_dropout,
         mirror_augment=args.mirror,
-        lr=getattr(args, "lr", DEFAULTS.lr), lr_grid=tuple(args.lr_grid), lr_search_epochs=args.lr_search_epochs,
-        batch_size=args.batch_size, max_epochs=args.epochs, plateau_factor=args.plateau_factor,
-        plateau_patience=args.plateau_patience, early_stopping_patience=args.early_stopping_patience,
-        keep_weights=args.keep_weights, view_ray_weight=args.view_ray_weight,
+        lr=getattr(args, "lr", DEFAULTS.lr),
+        lr_grid=tuple(args.lr_grid),
+        lr_search_epochs=args.lr_search_epochs,
+        batch_size=args.batch_size,
+        max_epochs=args.epochs,
+        plateau_factor=args.plateau_factor,
+        plateau_patience=args.plateau_patience,
+        early_stopping_patience=args.early_stopping_patience,
+        keep_weights=args.keep_weights,
+        view_ray_weight=args.view_ray_weight,
         turn_weight_per_radps=args.turn_weight,
-        weight_decay=args.weight_decay, seed=args.seed, split_seed=args.split_seed,
-        val_fraction=args.val_fraction, test_fraction=args.test_fraction, num_workers=args.workers,
-        in_memory=args.data_in_memory, threads=args.threads,
-        accelerator=args.accelerator, progress=not args.no_progress)
+        weight_decay=args.weight_decay,
+        seed=args.seed,
+        split_seed=args.split_seed,
+        val_fraction=args.val_fraction,
+        test_fraction=args.test_fraction,
+        num_workers=args.workers,
+        in_memory=args.data_in_memory,
+        threads=args.threads,
+        accelerator=args.accelerator,
+        progress=not args.no_progress,
+    )
     values.update(fixed)
     return TrainConfig(**values)
 
@@ -109,29 +187,42 @@ def config_from_args(args, **fixed) -> TrainConfig:
 def register(subparsers, formatter_class) -> None:
     _add_models_command(subparsers, formatter_class)
     search = subparsers.add_parser(
-        "lr-search", formatter_class=formatter_class, help="the paper's initial learning-rate grid search (Table 1)",
+        "lr-search",
+        formatter_class=formatter_class,
+        help="the paper's initial learning-rate grid search (Table 1)",
         description="Train a fresh net for a few epochs at each rate of the grid; the lowest final training "
-                    "loss wins, as in the paper. Writes RUN/lr_search.{json,csv,md}; an interrupted search resumes.")
+        "loss wins, as in the paper. Writes RUN/lr_search.{json,csv,md}; an interrupted search resumes.",
+    )
     search.add_argument("--out", required=True, help="output directory")
     add_training_flags(search)
     search.set_defaults(func=run_lr_search_command)
 
     train = subparsers.add_parser(
-        "train", formatter_class=formatter_class, help="train one net (MSE, Adam, plateau schedule, early stop)",
+        "train",
+        formatter_class=formatter_class,
+        help="train one net (MSE, Adam, plateau schedule, early stop)",
         description="Train by imitation on a dataset split by episode. The learning rate drops by --plateau-factor "
-                    "after --plateau-patience epochs without validation improvement; training stops after "
-                    "--early-stopping-patience. The best weights (or with --keep last, the final epoch's) go to RUN/model.safetensors with RUN/config.json, "
-                    "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out to resume an interrupted run.")
+        "after --plateau-patience epochs without validation improvement; training stops after "
+        "--early-stopping-patience. The best weights (or with --keep last, the final epoch's) go to RUN/model.safetensors with RUN/config.json, "
+        "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out to resume an interrupted run.",
+    )
     train.add_argument("--out", required=True, help="run directory")
-    train.add_argument("--lr", type=_learning_rate, default=DEFAULTS.lr,
-                       help="initial learning rate, or 'auto' to run the grid search first")
+    train.add_argument(
+        "--lr",
+        type=_learning_rate,
+        default=DEFAULTS.lr,
+        help="initial learning rate, or 'auto' to run the grid search first",
+    )
     add_training_flags(train)
     train.set_defaults(func=run_train_command)
 
     ablate = subparsers.add_parser(
-        "ablate", formatter_class=formatter_class, help="single-modality ablation of the nets (Table 3)",
+        "ablate",
+        formatter_class=formatter_class,
+        help="single-modality ablation of the nets (Table 3)",
         description="Retrain each net on color only and on depth only (the other input zeroed), evaluate each on "
-                    "the test split, and write OUT/table3.{json,md}.")
+        "the test split, and write OUT/table3.{json,md}.",
+    )
     ablate.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=list(MODEL_NAMES))
     ablate.add_argument("--out", required=True, help="output directory (one run per net and modality)")
     ablate.add_argument("--lr", type=_learning_rate, default=DEFAULTS.lr)
@@ -141,11 +232,15 @@ def register(subparsers, formatter_class) -> None:
 
 def _add_models_command(subparsers, formatter_class) -> None:
     parser = subparsers.add_parser(
-        "models", help="list the networks with input shapes and parameter counts",
+        "models",
+        help="list the networks with input shapes and parameter counts",
         description="List NetEmb, NetConEmb and NetGated at the reference sizes (docs/networks.md in the repository) "
-                    "or at another input size.", formatter_class=formatter_class)
-    parser.add_argument("--input-hw", type=int, nargs=2, default=(90, 160), metavar=("H", "W"),
-                        help="input height and width in pixels")
+        "or at another input size.",
+        formatter_class=formatter_class,
+    )
+    parser.add_argument(
+        "--input-hw", type=int, nargs=2, default=(90, 160), metavar=("H", "W"), help="input height and width in pixels"
+    )
     parser.set_defaults(func=run_models_command)
 
 
@@ -156,8 +251,10 @@ def run_models_command(args) -> int:
     print(f"{'model':<10} {'color input':<12} {'depth input':<12} {'trainable parameters':>21}  fusion")
     for name, spec in MODELS.items():
         model = build_model(make_config(name, input_hw=(height, width)))
-        print(f"{name:<10} {f'3x{height}x{width}':<12} {f'1x{height}x{width}':<12} "
-              f"{count_trainable_parameters(model):>21,}  {spec.summary}")
+        print(
+            f"{name:<10} {f'3x{height}x{width}':<12} {f'1x{height}x{width}':<12} "
+            f"{count_trainable_parameters(model):>21,}  {spec.summary}"
+        )
     return 0
 
 
@@ -177,8 +274,10 @@ def run_train_command(args) -> int:
     from fusionnav.train.run_config import RunConfig
 
     summary = RunConfig.read(run_dir)
-    print(f"{run_dir}: best val loss {summary.best_val_loss:.6g} at epoch {summary.best_epoch} "
-          f"of {summary.epochs_run}; weights in {run_dir / 'model.safetensors'}")
+    print(
+        f"{run_dir}: best val loss {summary.best_val_loss:.6g} at epoch {summary.best_epoch} "
+        f"of {summary.epochs_run}; weights in {run_dir / 'model.safetensors'}"
+    )
     return 0
 
 

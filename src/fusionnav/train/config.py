@@ -20,7 +20,9 @@ class TrainConfig:
     model_overrides: dict = field(default_factory=dict)  # e.g. {"trunk_channels": [8, 16, 32, 32]}
     input_hw: tuple[int, int] = (90, 160)
     max_depth_m: float = 6.0
-    depth_encoding: str = "depth"  # "depth" (depth / max, no reading = 0) or "nearness" (1 - depth / max); see data.transforms
+    depth_encoding: str = (
+        "depth"  # "depth" (depth / max, no reading = 0) or "nearness" (1 - depth / max); see data.transforms
+    )
     modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
     mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)
@@ -32,7 +34,9 @@ class TrainConfig:
     plateau_factor: float = 0.2
     plateau_patience: int = 3
     early_stopping_patience: int = 5
-    view_ray_weight: float = 0.0  # > 0: also predict the view rays from the last hidden layer (beyond the paper; sim data)
+    view_ray_weight: float = (
+        0.0  # > 0: also predict the view rays from the last hidden layer (beyond the paper; sim data)
+    )
     turn_weight_per_radps: float = 0.0  # > 0: training samples weigh 1 + this x |label| (sharp turns count more)
     keep_weights: str = "best"  # "best": the epoch with the lowest validation loss (the paper); "last": the final epoch
     weight_decay: float = 0.0

@@ -42,17 +42,24 @@ class ImitationModule(L.LightningModule):
     more than driving straight; validation stays the plain MSE.
     """
 
-    def __init__(self, net: torch.nn.Module, lr: float, weight_decay: float = 0.0,
-                 plateau_factor: float = 0.2, plateau_patience: int = 3,
-                 view_ray_weight: float = 0.0, view_ray_count: int = 0, turn_weight_per_radps: float = 0.0):
+    def __init__(
+        self,
+        net: torch.nn.Module,
+        lr: float,
+        weight_decay: float = 0.0,
+        plateau_factor: float = 0.2,
+        plateau_patience: int = 3,
+        view_ray_weight: float = 0.0,
+        view_ray_count: int = 0,
+        turn_weight_per_radps: float = 0.0,
+    ):
         super().__init__()
         self.net = net
         self.lr, self.weight_decay = lr, weight_decay
         self.plateau_factor, self.plateau_patience = plateau_factor, plateau_patience
         self.view_ray_weight = view_ray_weight
         self.turn_weight_per_radps = turn_weight_per_radps
-        self.view_ray_head = (torch.nn.Linear(net.head[-1].in_features, view_ray_count)
-                              if view_ray_weight > 0 else None)
+        self.view_ray_head = torch.nn.Linear(net.head[-1].in_features, view_ray_count) if view_ray_weight > 0 else None
 
     def _forward(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(predicted angular velocity (B,), view-ray MSE or None) of one batch."""
@@ -71,8 +78,14 @@ class ImitationModule(L.LightningModule):
         predicted, ray_loss = self._forward(batch)
         angular_velocity = batch[2]
         squared_error = (predicted - angular_velocity) ** 2
-        self.log("train_loss", squared_error.mean(), on_step=False, on_epoch=True, prog_bar=True,
-                 batch_size=len(angular_velocity))
+        self.log(
+            "train_loss",
+            squared_error.mean(),
+            on_step=False,
+            on_epoch=True,
+            prog_bar=True,
+            batch_size=len(angular_velocity),
+        )
         if self.turn_weight_per_radps > 0:
             weights = 1.0 + self.turn_weight_per_radps * angular_velocity.abs()
             loss = (weights * squared_error).sum() / weights.sum()
@@ -94,7 +107,8 @@ class ImitationModule(L.LightningModule):
         if self.plateau_patience < 0:
             return optimizer
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer, mode="min", factor=self.plateau_factor, patience=self.plateau_patience)
+            optimizer, mode="min", factor=self.plateau_factor, patience=self.plateau_patience
+        )
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val_loss"}}
 
 
@@ -102,20 +116,34 @@ def training_datasets(config: TrainConfig, split: dict, input_config: InputConfi
     """The training split (with the config's augmentation) and the validation split (without).
     Both hold the view rays when the config trains on them."""
     view_rays = config.view_ray_weight > 0
-    train = FrameDataset(config.data_dir, split["train"], input_config, config.modality, config.modality_dropout,
-                         config.mirror_augment, view_rays)
+    train = FrameDataset(
+        config.data_dir,
+        split["train"],
+        input_config,
+        config.modality,
+        config.modality_dropout,
+        config.mirror_augment,
+        view_rays,
+    )
     val = FrameDataset(config.data_dir, split["val"], input_config, config.modality, view_rays=view_rays)
     return train, val
 
 
-def imitation_module(net, config: TrainConfig, lr: float, train_set: FrameDataset,
-                     plateau_patience: int | None = None) -> ImitationModule:
+def imitation_module(
+    net, config: TrainConfig, lr: float, train_set: FrameDataset, plateau_patience: int | None = None
+) -> ImitationModule:
     """The Lightning module for `net` with the config's loss and optimizer settings."""
     rays = train_set.view_rays
-    return ImitationModule(net, float(lr), config.weight_decay, config.plateau_factor,
-                           config.plateau_patience if plateau_patience is None else plateau_patience,
-                           config.view_ray_weight, rays.shape[1] if rays is not None else 0,
-                           config.turn_weight_per_radps)
+    return ImitationModule(
+        net,
+        float(lr),
+        config.weight_decay,
+        config.plateau_factor,
+        config.plateau_patience if plateau_patience is None else plateau_patience,
+        config.view_ray_weight,
+        rays.shape[1] if rays is not None else 0,
+        config.turn_weight_per_radps,
+    )
 
 
 def quiet_lightning() -> None:
@@ -152,20 +180,46 @@ def holds_in_memory(choice: str, datasets: list[FrameDataset]) -> bool:
     return choice == "on"
 
 
-def make_loader(dataset: FrameDataset, batch_size: int, shuffle: bool, num_workers: int, seed: int = 0,
-                in_memory: bool = False, progress: bool = False) -> DataLoader:
+def make_loader(
+    dataset: FrameDataset,
+    batch_size: int,
+    shuffle: bool,
+    num_workers: int,
+    seed: int = 0,
+    in_memory: bool = False,
+    progress: bool = False,
+) -> DataLoader:
     """Batches of `dataset` with its augmentation, shuffled from `seed`: streamed through
     `num_workers` loader processes, or preprocessed once and served from memory."""
     if in_memory:
-        return memory_loader(PreprocessedFrames.from_dataset(dataset, progress), batch_size, shuffle, seed,
-                             dataset.modality_dropout, dataset.mirror_probability)
+        return memory_loader(
+            PreprocessedFrames.from_dataset(dataset, progress),
+            batch_size,
+            shuffle,
+            seed,
+            dataset.modality_dropout,
+            dataset.mirror_probability,
+        )
     generator = torch.Generator().manual_seed(seed)
-    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
-                      persistent_workers=num_workers > 0, generator=generator, drop_last=False)
+    return DataLoader(
+        dataset,
+        batch_size=batch_size,
+        shuffle=shuffle,
+        num_workers=num_workers,
+        persistent_workers=num_workers > 0,
+        generator=generator,
+        drop_last=False,
+    )
 
 
-def memory_loader(frames: PreprocessedFrames, batch_size: int, shuffle: bool, seed: int = 0,
-                  modality_dropout: float = 0.0, mirror_probability: float = 0.0) -> DataLoader:
+def memory_loader(
+    frames: PreprocessedFrames,
+    batch_size: int,
+    shuffle: bool,
+    seed: int = 0,
+    modality_dropout: float = 0.0,
+    mirror_probability: float = 0.0,
+) -> DataLoader:
     """Whole batches gathered from `frames` in this process (nothing to collate, no workers)."""
     batches = EpochBatches(len(frames), batch_size, shuffle, seed, modality_dropout, mirror_probability)
     return DataLoader(frames, sampler=batches, batch_size=None)
@@ -176,7 +230,16 @@ def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir:
     if config.progress:
         callbacks = [*callbacks, TQDMProgressBar(leave=True)]
     checkpointing = any(isinstance(c, ModelCheckpoint) for c in callbacks)
-    return L.Trainer(max_epochs=max_epochs, accelerator=config.accelerator, devices=1, logger=False,
-                     callbacks=callbacks, enable_checkpointing=checkpointing, enable_progress_bar=config.progress,
-                     enable_model_summary=False, num_sanity_val_steps=0, default_root_dir=str(run_dir),
-                     deterministic=False)
+    return L.Trainer(
+        max_epochs=max_epochs,
+        accelerator=config.accelerator,
+        devices=1,
+        logger=False,
+        callbacks=callbacks,
+        enable_checkpointing=checkpointing,
+        enable_progress_bar=config.progress,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        default_root_dir=str(run_dir),
+        deterministic=False,
+    )

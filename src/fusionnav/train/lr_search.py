@@ -40,8 +40,9 @@ class LRSearchResult:
     best_lr: float
 
 
-def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None = None,
-                  processes: int = 1) -> LRSearchResult:
+def run_lr_search(
+    config: TrainConfig, out_dir: str | Path, split: dict | None = None, processes: int = 1
+) -> LRSearchResult:
     """Train `config.model` at each rate of `config.lr_grid`, `processes` rates at a time (each in
     its own process when more than 1; the losses are the same); write lr_search.{json,csv,md}."""
     out_dir = Path(out_dir)
@@ -59,12 +60,15 @@ def run_lr_search(config: TrainConfig, out_dir: str | Path, split: dict | None =
         done = previous["train_loss_by_lr"]
     pending = [lr for lr in config.lr_grid if repr(lr) not in done]
     if processes > 1 and len(pending) > 1:
-        log.info(f"[{config.model}] grid search: {len(pending)} rates, {processes} at a time, "
-              f"{config.lr_search_epochs} epochs each")
+        log.info(
+            f"[{config.model}] grid search: {len(pending)} rates, {processes} at a time, "
+            f"{config.lr_search_epochs} epochs each"
+        )
     for (_, lr, _, _), loss in run_side_by_side(grid_loss, [(config, lr, split, out_dir) for lr in pending], processes):
         done[repr(lr)] = loss
-        write_json_atomic(state_path, {"model": config.model, "epochs": config.lr_search_epochs,
-                                       "train_loss_by_lr": done})
+        write_json_atomic(
+            state_path, {"model": config.model, "epochs": config.lr_search_epochs, "train_loss_by_lr": done}
+        )
     losses = {lr: done[repr(lr)] for lr in config.lr_grid}  # grid order, however the runs finished
     best_lr = min(losses, key=losses.get)
     write_lr_table(config.model, losses, best_lr, out_dir)
@@ -75,8 +79,11 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     """The final-epoch training loss of a fresh net (the config's seed) trained at the constant rate
     `lr` for `config.lr_search_epochs` epochs; inf when it diverged. Task: (config, lr, split, out_dir)."""
     config, lr, split, out_dir = task
-    log.info(f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
-          f"{config.lr_search_epochs} epochs", flush=True)
+    log.info(
+        f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
+        f"{config.lr_search_epochs} epochs",
+        flush=True,
+    )
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
     train_set = training_datasets(config, split, input_config)[0]
     L.seed_everything(config.seed, verbose=False)
@@ -84,8 +91,18 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     module = imitation_module(net, config, lr, train_set, plateau_patience=-1)
     trainer = make_trainer(config, config.lr_search_epochs, [], out_dir)
     with torch_threads(config.threads):
-        trainer.fit(module, make_loader(train_set, config.batch_size, True, config.num_workers, config.seed,
-                                        holds_in_memory(config.in_memory, [train_set]), config.progress))
+        trainer.fit(
+            module,
+            make_loader(
+                train_set,
+                config.batch_size,
+                True,
+                config.num_workers,
+                config.seed,
+                holds_in_memory(config.in_memory, [train_set]),
+                config.progress,
+            ),
+        )
     loss = float(trainer.callback_metrics["train_loss"])
     return loss if math.isfinite(loss) else float("inf")
 
@@ -94,10 +111,22 @@ def write_lr_table(model: str, losses: dict[float, float], best_lr: float, out_d
     """One row of Table 1 as CSV and Markdown (the winner in bold)."""
     rates = sorted(losses)
     (out_dir / "lr_search.csv").write_text(
-        "model," + ",".join(f"{lr:g}" for lr in rates) + ",best_lr\n"
-        + model + "," + ",".join(f"{losses[lr]:.6f}" for lr in rates) + f",{best_lr:g}\n")
+        "model,"
+        + ",".join(f"{lr:g}" for lr in rates)
+        + ",best_lr\n"
+        + model
+        + ","
+        + ",".join(f"{losses[lr]:.6f}" for lr in rates)
+        + f",{best_lr:g}\n"
+    )
     cells = [f"**{losses[lr]:.6f}**" if lr == best_lr else f"{losses[lr]:.6f}" for lr in rates]
     (out_dir / "lr_search.md").write_text(
-        "| Network / LR | " + " | ".join(f"{lr:.0e}" for lr in rates) + " |\n"
-        + "|---" * (len(rates) + 1) + "|\n"
-        + f"| {model} | " + " | ".join(cells) + " |\n")
+        "| Network / LR | "
+        + " | ".join(f"{lr:.0e}" for lr in rates)
+        + " |\n"
+        + "|---" * (len(rates) + 1)
+        + "|\n"
+        + f"| {model} | "
+        + " | ".join(cells)
+        + " |\n"
+    )

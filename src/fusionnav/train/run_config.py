@@ -69,12 +69,26 @@ class RunConfig:
         return {**self.model, "input_hw": list(self.input.input_hw)}
 
     def to_json(self) -> dict:
-        raw = {"status": self.status, "model": self.model, "trainable_parameters": self.trainable_parameters,
-               "input": self.input.to_json(), "modality": self.modality, "modality_dropout": self.modality_dropout,
-               "mirror_augment": self.mirror_augment, "data": asdict(self.data), "training": self.training}
-        results = {"best_epoch": self.best_epoch, "best_val_loss": self.best_val_loss, "epochs_run": self.epochs_run,
-                   "stopped_early": self.stopped_early, "final_lr": self.final_lr,
-                   "train_seconds": self.train_seconds, "view_ray_loss": self.view_ray_loss}
+        raw = {
+            "status": self.status,
+            "model": self.model,
+            "trainable_parameters": self.trainable_parameters,
+            "input": self.input.to_json(),
+            "modality": self.modality,
+            "modality_dropout": self.modality_dropout,
+            "mirror_augment": self.mirror_augment,
+            "data": asdict(self.data),
+            "training": self.training,
+        }
+        results = {
+            "best_epoch": self.best_epoch,
+            "best_val_loss": self.best_val_loss,
+            "epochs_run": self.epochs_run,
+            "stopped_early": self.stopped_early,
+            "final_lr": self.final_lr,
+            "train_seconds": self.train_seconds,
+            "view_ray_loss": self.view_ray_loss,
+        }
         return {**raw, **{k: v for k, v in results.items() if v is not None}}
 
     @classmethod
@@ -84,8 +98,13 @@ class RunConfig:
         training = {k: v for k, v in raw.pop("training", {}).items() if k not in _INPUT_KEYS}
         data = {k: v for k, v in raw.pop("data", {}).items() if k in _DATA_FIELDS}
         rest = {k: v for k, v in raw.items() if k in _RESULT_FIELDS}
-        return cls(model=model, input=InputConfig.from_json(raw["input"]), training=training,
-                   data=RunData(**{"root": "", "split": {}, **data}), **rest)
+        return cls(
+            model=model,
+            input=InputConfig.from_json(raw["input"]),
+            training=training,
+            data=RunData(**{"root": "", "split": {}, **data}),
+            **rest,
+        )
 
     @classmethod
     def read(cls, run_dir: str | Path) -> RunConfig:

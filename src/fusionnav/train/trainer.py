@@ -55,8 +55,12 @@ class RunRecorder(Callback):
         metrics = trainer.callback_metrics
         if "val_loss" not in metrics:
             return
-        row = {"epoch": trainer.current_epoch + 1, "train_loss": float(metrics["train_loss"]),
-               "val_loss": float(metrics["val_loss"]), "lr": trainer.optimizers[0].param_groups[0]["lr"]}
+        row = {
+            "epoch": trainer.current_epoch + 1,
+            "train_loss": float(metrics["train_loss"]),
+            "val_loss": float(metrics["val_loss"]),
+            "lr": trainer.optimizers[0].param_groups[0]["lr"],
+        }
         self.history = [r for r in self.history if r["epoch"] < row["epoch"]] + [row]
         improved = row["val_loss"] < self.best_val_loss
         if improved:
@@ -81,7 +85,9 @@ def _validate(config: TrainConfig) -> None:
         raise UserError("no run directory given; pass --out RUN")
     if config.batch_size < 1 or config.max_epochs < 1:
         raise UserError("batch size and epochs must be at least 1")
-    if not (isinstance(config.lr, str) and config.lr == "auto") and not (isinstance(config.lr, float) and config.lr > 0):
+    if not (isinstance(config.lr, str) and config.lr == "auto") and not (
+        isinstance(config.lr, float) and config.lr > 0
+    ):
         raise UserError(f"learning rate must be a positive number or 'auto', got {config.lr!r}")
     if not (math.isfinite(config.view_ray_weight) and config.view_ray_weight >= 0):
         raise UserError(f"--view-ray-weight must be a finite number >= 0, got {config.view_ray_weight}")
@@ -100,8 +106,9 @@ def train_model(config: TrainConfig) -> Path:
     previous = RunConfig.read(run_dir) if (run_dir / CONFIG_FILE).exists() else None
     if previous is not None:
         if previous.model_name != config.model:
-            raise UserError(f"{run_dir} already holds a {previous.model_name} run; "
-                            f"use another --out for {config.model}")
+            raise UserError(
+                f"{run_dir} already holds a {previous.model_name} run; use another --out for {config.model}"
+            )
         if previous.complete:
             log.info(f"{run_dir}: training already finished (best val loss {previous.best_val_loss:.6g}); skipping")
             return run_dir
@@ -118,43 +125,75 @@ def train_model(config: TrainConfig) -> Path:
     net = build_model(model_config)
     train_set, val_set = training_datasets(config, split, input_config)
     in_memory = holds_in_memory(config.in_memory, [train_set, val_set])
-    run_config = RunConfig.from_json({
-        "model": model_config.to_json(), "trainable_parameters": count_trainable_parameters(net),
-        "input": input_config.to_json(), "modality": config.modality, "modality_dropout": config.modality_dropout,
-        "mirror_augment": config.mirror_augment,
-        "data": {"root": str(Path(config.data_dir).resolve()), "split": split, "split_seed": config.split_seed,
-                 "frames": {"train": len(train_set), "val": len(val_set)}, "in_memory": in_memory},
-        "training": {**asdict(config), "lr": lr}})
+    run_config = RunConfig.from_json(
+        {
+            "model": model_config.to_json(),
+            "trainable_parameters": count_trainable_parameters(net),
+            "input": input_config.to_json(),
+            "modality": config.modality,
+            "modality_dropout": config.modality_dropout,
+            "mirror_augment": config.mirror_augment,
+            "data": {
+                "root": str(Path(config.data_dir).resolve()),
+                "split": split,
+                "split_seed": config.split_seed,
+                "frames": {"train": len(train_set), "val": len(val_set)},
+                "in_memory": in_memory,
+            },
+            "training": {**asdict(config), "lr": lr},
+        }
+    )
     run_config.write(run_dir)
     module = imitation_module(net, config, lr, train_set)
     recorder = RunRecorder(run_dir, config.keep_weights)
     stopper = EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stopping_patience)
     # the one "top" checkpoint without a monitor is the latest, written after every epoch (save_last
     # with save_top_k=0 would write it only when training ends, and a killed run would start over)
-    last = ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="last", monitor=None, save_top_k=1,
-                           save_on_train_epoch_end=True, enable_version_counter=False)
+    last = ModelCheckpoint(
+        dirpath=run_dir / "checkpoints",
+        filename="last",
+        monitor=None,
+        save_top_k=1,
+        save_on_train_epoch_end=True,
+        enable_version_counter=False,
+    )
     trainer = make_trainer(config, config.max_epochs, [recorder, stopper, last], run_dir)
     resume = run_dir / "checkpoints" / "last.ckpt"
     started = time.perf_counter()
     with torch_threads(config.threads):
-        trainer.fit(module,
-                    make_loader(train_set, config.batch_size, True, config.num_workers, config.seed, in_memory,
-                                config.progress),
-                    make_loader(val_set, config.batch_size, False, config.num_workers, 0, in_memory, config.progress),
-                    ckpt_path=str(resume) if resume.exists() else None, weights_only=True)
+        trainer.fit(
+            module,
+            make_loader(
+                train_set, config.batch_size, True, config.num_workers, config.seed, in_memory, config.progress
+            ),
+            make_loader(val_set, config.batch_size, False, config.num_workers, 0, in_memory, config.progress),
+            ckpt_path=str(resume) if resume.exists() else None,
+            weights_only=True,
+        )
     if trainer.interrupted:  # Lightning swallows Ctrl-C; the finished epochs are in last.ckpt
         raise KeyboardInterrupt
     if recorder.best_epoch < 0:
         raise UserError("training ran no full epoch; nothing was saved")
     run_config = replace(
-        run_config, status="complete", best_epoch=recorder.best_epoch, best_val_loss=recorder.best_val_loss,
-        epochs_run=len(recorder.history), stopped_early=bool(stopper.stopped_epoch),
-        final_lr=recorder.history[-1]["lr"], train_seconds=round(time.perf_counter() - started, 1))
+        run_config,
+        status="complete",
+        best_epoch=recorder.best_epoch,
+        best_val_loss=recorder.best_val_loss,
+        epochs_run=len(recorder.history),
+        stopped_early=bool(stopper.stopped_epoch),
+        final_lr=recorder.history[-1]["lr"],
+        train_seconds=round(time.perf_counter() - started, 1),
+    )
     if config.view_ray_weight > 0:  # how well the last epoch's net predicts the rays (MSE of range fractions)
-        run_config.view_ray_loss = {split: round(float(trainer.callback_metrics[f"{split}_ray_loss"]), 6)
-                                    for split in ("train", "val")}
-    plot_loss_curve(recorder.history, run_dir / "loss_curve.png", title=f"{config.model} ({config.modality})",
-                    best_epoch=recorder.best_epoch)
+        run_config.view_ray_loss = {
+            split: round(float(trainer.callback_metrics[f"{split}_ray_loss"]), 6) for split in ("train", "val")
+        }
+    plot_loss_curve(
+        recorder.history,
+        run_dir / "loss_curve.png",
+        title=f"{config.model} ({config.modality})",
+        best_epoch=recorder.best_epoch,
+    )
     run_config.write(run_dir)
     os.environ.pop("PL_GLOBAL_SEED", None)
     return run_dir
