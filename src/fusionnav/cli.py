@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import sys
 
 from fusionnav import __version__
 from fusionnav.errors import UserError
+from fusionnav.reporting import report_on_stdout
 
 # Modules whose register(subparsers) adds subcommands, in --help order.
 COMMAND_MODULES = [
@@ -73,33 +73,6 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         module.register(subparsers, _HelpFormatter)
     return parser
-
-
-# Loggers whose INFO lines are a long command's report (stages, grid-search rates, skipped runs); the CLI
-# prints them on stdout, plain, as the commands always did.
-REPORTING_LOGGERS = ("fusionnav.train", "fusionnav.reproduce")
-
-
-class _StdoutHandler(logging.StreamHandler):
-    """Writes to whatever sys.stdout is at the time (test harnesses swap it)."""
-
-    @property
-    def stream(self):
-        return sys.stdout
-
-    @stream.setter
-    def stream(self, _value):
-        pass
-
-
-def report_on_stdout() -> None:
-    for name in REPORTING_LOGGERS:
-        logger = logging.getLogger(name)
-        if not any(isinstance(h, _StdoutHandler) for h in logger.handlers):
-            handler = _StdoutHandler()
-            handler.setFormatter(logging.Formatter("%(message)s"))
-            logger.addHandler(handler)
-        logger.setLevel(logging.INFO)
 
 
 def split_ros_arguments(argv: list[str]) -> tuple[list[str], list[str]]:

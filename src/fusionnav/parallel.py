@@ -15,6 +15,8 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import TypeVar
 
+from fusionnav.reporting import report_on_stdout, reporting_on_stdout
+
 Task = TypeVar("Task")
 Result = TypeVar("Result")
 
@@ -23,6 +25,13 @@ def _one_torch_thread() -> None:
     import torch
 
     torch.set_num_threads(1)
+
+
+def _start_child(report: bool, initializer: Callable | None, initargs: tuple) -> None:
+    """A child's start: the parent's report lines setting, then `initializer` (default: one torch thread)."""
+    if report:
+        report_on_stdout()
+    (initializer or _one_torch_thread)(*initargs)
 
 
 def run_side_by_side(
@@ -36,7 +45,8 @@ def run_side_by_side(
     with a single task).
 
     `initializer(*initargs)` runs once in every process that runs tasks, this one included when
-    the tasks run here; without it, each child gets one torch thread. `fn` must be a module-level
+    the tasks run here; without it, each child gets one torch thread. Children print the report
+    lines (`fusionnav.reporting`) when this process does. `fn` must be a module-level
     function and the tasks picklable. The processes are spawned and not daemonic, so a task may
     start its own data loader workers. An exception in a task is raised here once the tasks
     already running have finished; the ones not yet started are dropped."""
@@ -49,7 +59,10 @@ def run_side_by_side(
         return
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(
-        min(processes, len(tasks)), mp_context=context, initializer=initializer or _one_torch_thread, initargs=initargs
+        min(processes, len(tasks)),
+        mp_context=context,
+        initializer=_start_child,
+        initargs=(reporting_on_stdout(), initializer, initargs),
     ) as pool:
         futures = {pool.submit(fn, task): task for task in tasks}
         try:

@@ -81,8 +81,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     config, lr, split, out_dir = task
     log.info(
         f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
-        f"{config.lr_search_epochs} epochs",
-        flush=True,
+        f"{config.lr_search_epochs} epochs"
     )
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
     train_set = training_datasets(config, split, input_config)[0]
