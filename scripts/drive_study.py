@@ -79,6 +79,11 @@ ARMS = {
     "fit60_gain13": dict(run_of="fit60", command_gain=1.3),
     "fit60_gain16": dict(run_of="fit60", command_gain=1.6),
     "fit60_gain20": dict(run_of="fit60", command_gain=2.0),
+    # the fit recipe on labels from demonstrators that steer by the geometry in view (turn while the opening shows)
+    "fitprog60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
+                      demo=dict(steering="progress", view_power=1.0)),
+    "fitfield60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
+                       demo=dict(steering="free_space")),
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
@@ -296,8 +301,34 @@ def write_table(out: Path, results: dict) -> None:
                             b += other and not ok
             paired = f"{a} / {b}, p = {mcnemar_p(a, b):.3g}"
         lines.append(f"| {name} | " + " | ".join(row) + f" | {paired} |")
+    lines += ["", *feature_table(out, results)]
     (out / "study.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+
+
+WORLD_KINDS = {  # which worlds a trial's world summary puts it in (a world may be in several)
+    "no turn, no obstacle, no walker": lambda w: not w["turns"] and not w["obstacles"] and not w["walkers"],
+    "a turn or bend": lambda w: w["turns"] > 0,
+    "an obstacle": lambda w: bool(w["obstacles"]),
+    "a walker": lambda w: w["walkers"] > 0,
+}
+
+
+def feature_table(out: Path, results: dict) -> list[str]:
+    """Successes per arm and cell in worlds with a turn, an obstacle, a walker, or none of them."""
+    lines = ["| arm | cell | " + " | ".join(WORLD_KINDS) + " |", "|---|---|" + "---|" * len(WORLD_KINDS)]
+    for name, entry in results.items():
+        for cell, by_seed in entry["cells"].items():
+            path = out / f"trials-{name}" / cell / "trials.json"
+            if not path.exists():
+                continue
+            worlds = {str(t["seed"]): t["world"] for t in json.loads(path.read_text())["results"]}
+            counts = []
+            for kind in WORLD_KINDS.values():
+                seeds = [seed for seed in by_seed if kind(worlds[seed])]
+                counts.append(f"{sum(by_seed[seed] for seed in seeds)}/{len(seeds)}" if seeds else "")
+            lines.append(f"| {name} | {cell} | " + " | ".join(counts) + " |")
+    return lines
 
 
 if __name__ == "__main__":
