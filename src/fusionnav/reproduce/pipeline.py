@@ -56,7 +56,7 @@ class Study:
                       lr_grid=tuple(p.train.lr_grid), lr_search_epochs=p.train.lr_search_epochs,
                       plateau_patience=p.train.plateau_patience, mirror_augment=p.train.mirror_augment,
                       early_stopping_patience=p.train.early_stopping_patience, keep_weights=p.train.keep_weights,
-                      view_ray_weight=p.train.view_ray_weight, turn_weight_per_radps=p.train.turn_weight_per_radps,
+                      view_ray_weight=p.train.view_ray_weight, depth_encoding=p.train.depth_encoding, turn_weight_per_radps=p.train.turn_weight_per_radps,
                       num_workers=p.train.workers, threads=p.train.threads,
                       progress=self.progress and p.train.parallel <= 1)  # side-by-side runs would mix their bars
         values.update(overrides)

@@ -10,6 +10,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from fusionnav.data.inputs import DEPTH_ENCODINGS
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
@@ -43,6 +44,7 @@ class TrainSettings:
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)
+    depth_encoding: str = "depth"  # "depth" (depth / max, the paper's scaling) or "nearness" (1 - depth / max)
     view_ray_weight: float = 0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)
     turn_weight_per_radps: float = 0.0  # > 0: samples weigh 1 + this x |label| (beyond the paper; train --turn-weight)
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
@@ -116,6 +118,9 @@ class Profile:
         if not (math.isfinite(self.train.turn_weight_per_radps) and self.train.turn_weight_per_radps >= 0):
             raise UserError(f"train.turn_weight_per_radps must be a finite number >= 0, "
                             f"got {self.train.turn_weight_per_radps}")
+        if self.train.depth_encoding not in DEPTH_ENCODINGS:
+            raise UserError(f"train.depth_encoding must be one of {', '.join(DEPTH_ENCODINGS)}, "
+                            f"got {self.train.depth_encoding!r}")
         if self.dagger.net not in NETS:
             raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {self.dagger.net!r}")
         if self.dagger.rounds < 0 or (self.dagger.rounds and (self.dagger.episodes_per_round < 1 or self.dagger.trials < 1)):
@@ -146,8 +151,12 @@ PROFILES: dict[str, Profile] = {
         record=RecordSettings(episodes=20, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
-        train=TrainSettings(batch_size=64, max_epochs=8, lr_search_epochs=2, plateau_patience=2,
-                            early_stopping_patience=3, mirror_augment=0.5),
+        # the lever study's `fit` recipe: 15 epochs with no early stop or LR drop within them, the last
+        # epoch's weights, nearness-encoded depth (20 demonstrations: 22 / 5 worlds against the early-stopped
+        # recipe, McNemar p 0.002, on 130 tuning worlds)
+        train=TrainSettings(batch_size=64, max_epochs=15, lr_search_epochs=2, plateau_patience=15,
+                            early_stopping_patience=15, keep_weights="last", depth_encoding="nearness",
+                            mirror_augment=0.5),
         trials=TrialSettings(per_cell=50, full_length_trials=30),
         dagger=DaggerSettings(rounds=1, trials=50),
     ),
