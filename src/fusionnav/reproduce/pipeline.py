@@ -70,6 +70,7 @@ class Study:
             early_stopping_patience=p.train.early_stopping_patience,
             keep_weights=p.train.keep_weights,
             view_ray_weight=p.train.view_ray_weight,
+            depth_encoding=p.train.depth_encoding,
             turn_weight_per_radps=p.train.turn_weight_per_radps,
             num_workers=p.train.workers,
             threads=p.train.threads,

@@ -10,6 +10,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from fusionnav.data.inputs import DEPTH_ENCODINGS
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
 from fusionnav.models.registry import MODEL_NAMES as NETS
@@ -43,6 +44,7 @@ class TrainSettings:
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)
+    depth_encoding: str = "depth"  # "depth" (depth / max, the paper's scaling) or "nearness" (1 - depth / max)
     view_ray_weight: float = (
         0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)
     )
@@ -125,6 +127,10 @@ class Profile:
             raise UserError(
                 f"train.turn_weight_per_radps must be a finite number >= 0, got {self.train.turn_weight_per_radps}"
             )
+        if self.train.depth_encoding not in DEPTH_ENCODINGS:
+            raise UserError(
+                f"train.depth_encoding must be one of {', '.join(DEPTH_ENCODINGS)}, got {self.train.depth_encoding!r}"
+            )
         if self.dagger.net not in NETS:
             raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {self.dagger.net!r}")
         if self.dagger.rounds < 0 or (
@@ -162,12 +168,17 @@ PROFILES: dict[str, Profile] = {
         record=RecordSettings(episodes=20, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
+        # the lever study's `fit` recipe: 15 epochs with no early stop or LR drop within them, the last
+        # epoch's weights, nearness-encoded depth (20 demonstrations: 22 / 5 worlds against the early-stopped
+        # recipe, McNemar p 0.002, on 130 tuning worlds)
         train=TrainSettings(
             batch_size=64,
-            max_epochs=8,
+            max_epochs=15,
             lr_search_epochs=2,
-            plateau_patience=2,
-            early_stopping_patience=3,
+            plateau_patience=15,
+            early_stopping_patience=15,
+            keep_weights="last",
+            depth_encoding="nearness",
             mirror_augment=0.5,
         ),
         trials=TrialSettings(per_cell=50, full_length_trials=30),

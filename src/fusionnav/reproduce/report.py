@@ -375,6 +375,15 @@ def write_report(study) -> Path:
             for n, t in trained.items()
         ],
         "",
+        (
+            "The nets keep their final epoch's weights (`train.keep_weights` last: on a small validation split the "
+            "lowest validation loss comes early, and later epochs drive better; see the README's lever study), and "
+            f"depth is encoded as {profile.train.depth_encoding}."
+            if profile.train.keep_weights == "last"
+            else "The nets keep the weights of their best epoch by validation loss, as in the paper; depth is "
+            f"encoded as {profile.train.depth_encoding}."
+        ),
+        "",
         "## Table 2 — test-split metrics (fused input)",
         "",
         table2_markdown(table2, with_paper=True),
