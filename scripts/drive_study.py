@@ -28,15 +28,43 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 BASE = dict(
-    episodes=20, noise=0.04, reaction_delay_s=0.2, lookahead_m=0.5, turn_rates=None, record_seed_start=0,
-    record_worlds="short", net="netemb", mirror=0.5, val_fraction=0.15, max_epochs=8, plateau=2, early_stop=3,
-    batch_size=64, lr=3e-4, train_seed=0, sizes=None, input_hw=(45, 80), dagger_rounds=0, dagger_episodes=10,
-    modality_dropout=0.0, noise_duration_s=(0.4, 1.4), centring_weight=None, demo=None, depth_encoding="depth", weights="best",
-    view_ray_weight=0.0, turn_weight=0.0, dagger_worlds="short", command_gain=1.0, run_of=None,
+    episodes=20,
+    noise=0.04,
+    reaction_delay_s=0.2,
+    lookahead_m=0.5,
+    turn_rates=None,
+    record_seed_start=0,
+    record_worlds="short",
+    net="netemb",
+    mirror=0.5,
+    val_fraction=0.15,
+    max_epochs=8,
+    plateau=2,
+    early_stop=3,
+    batch_size=64,
+    lr=3e-4,
+    train_seed=0,
+    sizes=None,
+    input_hw=(45, 80),
+    dagger_rounds=0,
+    dagger_episodes=10,
+    modality_dropout=0.0,
+    noise_duration_s=(0.4, 1.4),
+    centring_weight=None,
+    demo=None,
+    depth_encoding="depth",
+    weights="best",
+    view_ray_weight=0.0,
+    turn_weight=0.0,
+    dagger_worlds="short",
+    command_gain=1.0,
+    run_of=None,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
-SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
-                "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]}}
+SHORT_WORLDS = {
+    "known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
+    "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]},
+}
 CONTINUOUS = tuple(round(x * 0.05, 2) for x in range(-10, 11))  # 21 rates, 0.05 rad/s apart
 
 ARMS = {
@@ -61,18 +89,55 @@ ARMS = {
     "ep150": dict(episodes=150, max_epochs=12, early_stop=4, plateau=2, depth_encoding="nearness"),
     "fit60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
     "fit150": dict(episodes=150, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
-    "rays60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
-                   view_ray_weight=1.0),
-    "rays150": dict(episodes=150, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
-                    view_ray_weight=1.0),
-    "turn60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
-                   turn_weight=10.0),
-    "daggerfit": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
-                      dagger_rounds=2, dagger_worlds="mixed"),
-    "drop60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
-                   sizes={**QUICK_SIZES, "dropout": 0.3}),
-    "fit60_lr1e3": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last",
-                        depth_encoding="nearness", lr=1e-3),
+    "rays60": dict(
+        episodes=60,
+        max_epochs=15,
+        early_stop=99,
+        plateau=99,
+        weights="last",
+        depth_encoding="nearness",
+        view_ray_weight=1.0,
+    ),
+    "rays150": dict(
+        episodes=150,
+        max_epochs=15,
+        early_stop=99,
+        plateau=99,
+        weights="last",
+        depth_encoding="nearness",
+        view_ray_weight=1.0,
+    ),
+    "turn60": dict(
+        episodes=60,
+        max_epochs=15,
+        early_stop=99,
+        plateau=99,
+        weights="last",
+        depth_encoding="nearness",
+        turn_weight=10.0,
+    ),
+    "daggerfit": dict(
+        episodes=60,
+        max_epochs=15,
+        early_stop=99,
+        plateau=99,
+        weights="last",
+        depth_encoding="nearness",
+        dagger_rounds=2,
+        dagger_worlds="mixed",
+    ),
+    "drop60": dict(
+        episodes=60,
+        max_epochs=15,
+        early_stop=99,
+        plateau=99,
+        weights="last",
+        depth_encoding="nearness",
+        sizes={**QUICK_SIZES, "dropout": 0.3},
+    ),
+    "fit60_lr1e3": dict(
+        episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness", lr=1e-3
+    ),
     "fit60_e40": dict(episodes=60, max_epochs=40, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
     "fit20": dict(max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness"),
     # the fit60 net, its command multiplied by a gain (no retraining): is it under-steering?
@@ -80,10 +145,24 @@ ARMS = {
     "fit60_gain16": dict(run_of="fit60", command_gain=1.6),
     "fit60_gain20": dict(run_of="fit60", command_gain=2.0),
     # the fit recipe on labels from demonstrators that steer by the geometry in view (turn while the opening shows)
-    "fitprog60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
-                      demo=dict(steering="progress", view_power=1.0)),
-    "fitfield60": dict(episodes=60, max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness",
-                       demo=dict(steering="free_space")),
+    "fitprog60": dict(
+        episodes=60,
+        max_epochs=15,
+        early_stop=99,
+        plateau=99,
+        weights="last",
+        depth_encoding="nearness",
+        demo=dict(steering="progress", view_power=1.0),
+    ),
+    "fitfield60": dict(
+        episodes=60,
+        max_epochs=15,
+        early_stop=99,
+        plateau=99,
+        weights="last",
+        depth_encoding="nearness",
+        demo=dict(steering="free_space"),
+    ),
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
@@ -111,8 +190,12 @@ def data_key(spec: dict) -> str:
 def demonstrator_params(spec: dict):
     from fusionnav.sim.demonstrator import DemonstratorParams
 
-    kwargs = dict(noise_probability=spec["noise"], reaction_delay_s=spec["reaction_delay_s"],
-                  lookahead_m=spec["lookahead_m"], noise_duration_s=tuple(spec["noise_duration_s"]))
+    kwargs = dict(
+        noise_probability=spec["noise"],
+        reaction_delay_s=spec["reaction_delay_s"],
+        lookahead_m=spec["lookahead_m"],
+        noise_duration_s=tuple(spec["noise_duration_s"]),
+    )
     if spec["turn_rates"]:
         kwargs["turn_rates_radps"] = tuple(spec["turn_rates"])
     kwargs.update(spec["demo"] or {})
@@ -131,11 +214,22 @@ def record(out: Path, spec: dict) -> Path:
             import fusionnav.sim.planning as planning
 
             planning.CLEARANCE_WEIGHT, workers = spec["centring_weight"], 1  # (a spawned worker would not see it)
-        world = {"short": SHORT_WORLDS["known"], "full": None,
-                 "short-corners": {"length_m": [6.4, 7.0], "turns": [1, 1]}}[spec["record_worlds"]]
-        record_dataset(data, "known", spec["episodes"], spec["record_seed_start"], workers=workers, world=world,
-                       camera=CameraParams(width=160, height=90), demonstrator=demonstrator_params(spec),
-                       progress=False)
+        world = {
+            "short": SHORT_WORLDS["known"],
+            "full": None,
+            "short-corners": {"length_m": [6.4, 7.0], "turns": [1, 1]},
+        }[spec["record_worlds"]]
+        record_dataset(
+            data,
+            "known",
+            spec["episodes"],
+            spec["record_seed_start"],
+            workers=workers,
+            world=world,
+            camera=CameraParams(width=160, height=90),
+            demonstrator=demonstrator_params(spec),
+            progress=False,
+        )
         marker.write_text("")
     return data
 
@@ -156,11 +250,29 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
             shutil.rmtree(round_data, ignore_errors=True)
             shutil.copytree(data, round_data)
             n = spec["dagger_episodes"]
-            aggregate(load_policy(run), round_data, "known", n, 500_000 + (k - 1) * n, 0.3, SHORT_WORLDS["known"],
-                      CameraParams(width=160, height=90), progress=False)
+            aggregate(
+                load_policy(run),
+                round_data,
+                "known",
+                n,
+                500_000 + (k - 1) * n,
+                0.3,
+                SHORT_WORLDS["known"],
+                CameraParams(width=160, height=90),
+                progress=False,
+            )
             if spec["dagger_worlds"] == "mixed":  # as many again in the family's full-length worlds
-                aggregate(load_policy(run), round_data, "known", n, 700_000 + (k - 1) * n, 0.3, None,
-                          CameraParams(width=160, height=90), progress=False)
+                aggregate(
+                    load_policy(run),
+                    round_data,
+                    "known",
+                    n,
+                    700_000 + (k - 1) * n,
+                    0.3,
+                    None,
+                    CameraParams(width=160, height=90),
+                    progress=False,
+                )
             (round_data / "complete").write_text("")
         data = round_data
         run = _train_one(out / (f"run-{arm}" if k == spec["dagger_rounds"] else f"run-{arm}-round{k}"), spec, data)
@@ -174,14 +286,29 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
     sizes = dict(spec["sizes"])
     if spec["net"] == "netconemb":
         sizes["fusion_dims"] = [256]
-    config = TrainConfig(model=spec["net"], data_dir=str(data), out_dir=str(run_dir), model_overrides=sizes,
-                         input_hw=tuple(spec["input_hw"]), mirror_augment=spec["mirror"], lr=spec["lr"],
-                         modality_dropout=spec["modality_dropout"], depth_encoding=spec["depth_encoding"], keep_weights=spec["weights"],
-                         view_ray_weight=spec["view_ray_weight"], turn_weight_per_radps=spec["turn_weight"],
-                         batch_size=spec["batch_size"], max_epochs=spec["max_epochs"],
-                         plateau_patience=spec["plateau"], early_stopping_patience=spec["early_stop"],
-                         val_fraction=spec["val_fraction"], seed=spec["train_seed"], num_workers=0, threads=1,
-                         progress=False)
+    config = TrainConfig(
+        model=spec["net"],
+        data_dir=str(data),
+        out_dir=str(run_dir),
+        model_overrides=sizes,
+        input_hw=tuple(spec["input_hw"]),
+        mirror_augment=spec["mirror"],
+        lr=spec["lr"],
+        modality_dropout=spec["modality_dropout"],
+        depth_encoding=spec["depth_encoding"],
+        keep_weights=spec["weights"],
+        view_ray_weight=spec["view_ray_weight"],
+        turn_weight_per_radps=spec["turn_weight"],
+        batch_size=spec["batch_size"],
+        max_epochs=spec["max_epochs"],
+        plateau_patience=spec["plateau"],
+        early_stopping_patience=spec["early_stop"],
+        val_fraction=spec["val_fraction"],
+        seed=spec["train_seed"],
+        num_workers=0,
+        threads=1,
+        progress=False,
+    )
     return train_model(config)
 
 
@@ -206,8 +333,9 @@ def gained_policy(run: str, gain: float) -> GainedPolicy:
     return GainedPolicy(load_policy(run), gain)
 
 
-def drive(out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: int,
-          gain: float = 1.0) -> dict[int, bool]:
+def drive(
+    out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: int, gain: float = 1.0
+) -> dict[int, bool]:
     from fusionnav.policy import load_policy
     from fusionnav.sim.camera import CameraParams
     from fusionnav.sim.trials import run_trials_in_processes, successes_by_seed
@@ -217,8 +345,17 @@ def drive(out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: in
     if not (target / "trials.json").exists():
         world = SHORT_WORLDS[family] if worlds == "short" else None
         make_policy = partial(load_policy, str(run)) if gain == 1.0 else partial(gained_policy, str(run), gain)
-        run_trials_in_processes(make_policy, 2, family, trials, seed_start, out_dir=target,
-                                world=world, camera=CameraParams(width=160, height=90), progress=False)
+        run_trials_in_processes(
+            make_policy,
+            2,
+            family,
+            trials,
+            seed_start,
+            out_dir=target,
+            world=world,
+            camera=CameraParams(width=160, height=90),
+            progress=False,
+        )
     return successes_by_seed(json.loads((target / "trials.json").read_text()))
 
 
@@ -227,15 +364,22 @@ def mcnemar_p(only_a: int, only_b: int) -> float:
     if n == 0:
         return 1.0
     k = min(only_a, only_b)
-    return min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2 ** n)
+    return min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2**n)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", type=Path)
-    parser.add_argument("--arms", nargs="+", default=list(ARMS), help=f"arms to run (default: all of {', '.join(ARMS)})")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                        help="change a setting for every arm named here, e.g. --set train_seed=1")
+    parser.add_argument(
+        "--arms", nargs="+", default=list(ARMS), help=f"arms to run (default: all of {', '.join(ARMS)})"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="change a setting for every arm named here, e.g. --set train_seed=1",
+    )
     parser.add_argument("--suffix", default="", help="appended to every arm's name (for --set variants)")
     parser.add_argument("--cells", nargs="+", default=["known-short", "unknown-short", "known-full"])
     parser.add_argument("--trials", type=int, default=50, help="trials per short-world cell (default: 50)")
@@ -249,8 +393,10 @@ def main(argv=None) -> int:
 
     last_seed = args.seed_start + max(args.trials, args.full_trials) - 1
     if args.seed_start < TUNING_SEED_START or last_seed >= HEADLINE_SEED_START:
-        parser.error(f"a study tunes recipes, so its trials stay in the tuning block {TUNING_SEED_START:,}-"
-                     f"{HEADLINE_SEED_START - 1:,}; seeds {args.seed_start:,}-{last_seed:,} do not")
+        parser.error(
+            f"a study tunes recipes, so its trials stay in the tuning block {TUNING_SEED_START:,}-"
+            f"{HEADLINE_SEED_START - 1:,}; seeds {args.seed_start:,}-{last_seed:,} do not"
+        )
     extra = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
     args.out.mkdir(parents=True, exist_ok=True)
     results_file = args.out / "results.json"
@@ -266,8 +412,13 @@ def main(argv=None) -> int:
         else:
             run = train(args.out, name, spec, record(args.out, spec))
         config = json.loads((run / "config.json").read_text())
-        entry = {"spec": spec, "epochs_run": config["epochs_run"], "best_epoch": config["best_epoch"],
-                 "best_val_loss": config["best_val_loss"], "cells": {}}
+        entry = {
+            "spec": spec,
+            "epochs_run": config["epochs_run"],
+            "best_epoch": config["best_epoch"],
+            "best_val_loss": config["best_val_loss"],
+            "cells": {},
+        }
         for cell in args.cells:
             n = args.full_trials if cell.endswith("full") else args.trials
             by_seed = drive(args.out, name, run, cell, n, args.seed_start, spec["command_gain"])
@@ -276,19 +427,25 @@ def main(argv=None) -> int:
         results[name] = entry
         results_file.write_text(json.dumps(results, indent=1))
         line = ", ".join(f"{c} {sum(v.values())}/{len(v)}" for c, v in entry["cells"].items())
-        print(f"{name}: {line} (epochs {entry['epochs_run']}, best {entry['best_epoch']}, {entry['seconds']:.0f} s)",
-              flush=True)
+        print(
+            f"{name}: {line} (epochs {entry['epochs_run']}, best {entry['best_epoch']}, {entry['seconds']:.0f} s)",
+            flush=True,
+        )
     write_table(args.out, results)
     return 0
 
 
 def write_table(out: Path, results: dict) -> None:
     cells = sorted({c for e in results.values() for c in e["cells"]})
-    lines = ["| arm | " + " | ".join(cells) + " | vs base: only arm / only base, McNemar p |",
-             "|---|" + "---|" * (len(cells) + 1)]
+    lines = [
+        "| arm | " + " | ".join(cells) + " | vs base: only arm / only base, McNemar p |",
+        "|---|" + "---|" * (len(cells) + 1),
+    ]
     base = results.get("base")
     for name, entry in results.items():
-        row = [f"{sum(entry['cells'][c].values())}/{len(entry['cells'][c])}" if c in entry["cells"] else "" for c in cells]
+        row = [
+            f"{sum(entry['cells'][c].values())}/{len(entry['cells'][c])}" if c in entry["cells"] else "" for c in cells
+        ]
         paired = ""
         if base and name != "base":
             a = b = 0

@@ -24,8 +24,10 @@ from collections import Counter
 
 import numpy as np
 
-SHORT_WORLDS = {"known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
-                "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]}}
+SHORT_WORLDS = {
+    "known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
+    "unknown": {"length_m": [5.0, 7.0], "turns": [1, 1]},
+}
 CELLS = (("known", "short"), ("known", "full"), ("unknown", "short"), ("unknown", "full"))
 
 
@@ -52,7 +54,9 @@ def main(argv=None) -> int:
         parser.error(f"trials must stay in the tuning block {TUNING_SEED_START:,}-{HEADLINE_SEED_START - 1:,}")
     demonstrator = DemonstratorParams(steering=args.steering, noise_probability=0.04)
     eye = DemonstratorParams(view_half_angle_deg=34.0, view_rays=35, view_range_m=6.0)
-    settings = RecordSettings(family="known", world=world_params("known", SHORT_WORLDS["known"]), demonstrator=demonstrator)
+    settings = RecordSettings(
+        family="known", world=world_params("known", SHORT_WORLDS["known"]), demonstrator=demonstrator
+    )
     rays, labels, episode = [], [], []
     for seed in tqdm(range(args.episodes), desc="demonstrations", unit="episode"):
         world = generate_world("known", seed, settings.world)
@@ -66,9 +70,11 @@ def main(argv=None) -> int:
     rays, labels, episode = np.array(rays), np.array(labels), np.array(episode)
     held_out = episode >= int(args.episodes * 0.8)
     fit = HistGradientBoostingRegressor(max_iter=300, random_state=0).fit(rays[~held_out], labels[~held_out])
-    print(f"{args.steering} labels, {len(labels) // 2} frames: explained variance from the view "
-          f"{explained_variance_score(labels[~held_out], fit.predict(rays[~held_out])):.2f} on training episodes, "
-          f"{explained_variance_score(labels[held_out], fit.predict(rays[held_out])):.2f} on held-out ones")
+    print(
+        f"{args.steering} labels, {len(labels) // 2} frames: explained variance from the view "
+        f"{explained_variance_score(labels[~held_out], fit.predict(rays[~held_out])):.2f} on training episodes, "
+        f"{explained_variance_score(labels[held_out], fit.predict(rays[held_out])):.2f} on held-out ones"
+    )
     policy = HistGradientBoostingRegressor(max_iter=300, random_state=0).fit(rays, labels)
     for family, length in CELLS:
         params = world_params(family, SHORT_WORLDS[family] if length == "short" else None)
