@@ -168,17 +168,15 @@ PROFILES: dict[str, Profile] = {
         record=RecordSettings(episodes=20, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
-        # the lever study's `fit` recipe: 15 epochs with no early stop or LR drop within them, the last
-        # epoch's weights, nearness-encoded depth (20 demonstrations: 22 / 5 worlds against the early-stopped
-        # recipe, McNemar p 0.002, on 130 tuning worlds)
+        # early-stopped training; the lever study's `fit` recipe (--set train.max_epochs=15
+        # --set train.plateau_patience=15 --set train.early_stopping_patience=15 --set train.keep_weights=last
+        # --set train.depth_encoding=nearness) won on the tuning worlds but not on the headline ones (README)
         train=TrainSettings(
             batch_size=64,
-            max_epochs=15,
+            max_epochs=8,
             lr_search_epochs=2,
-            plateau_patience=15,
-            early_stopping_patience=15,
-            keep_weights="last",
-            depth_encoding="nearness",
+            plateau_patience=2,
+            early_stopping_patience=3,
             mirror_augment=0.5,
         ),
         trials=TrialSettings(per_cell=50, full_length_trials=30),
