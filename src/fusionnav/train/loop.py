@@ -112,21 +112,24 @@ class ImitationModule(L.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val_loss"}}
 
 
-def training_datasets(config: TrainConfig, split: dict, input_config: InputConfig) -> tuple[FrameDataset, FrameDataset]:
-    """The training split (with the config's augmentation) and the validation split (without).
-    Both hold the view rays when the config trains on them."""
-    view_rays = config.view_ray_weight > 0
-    train = FrameDataset(
+def training_set(config: TrainConfig, split: dict, input_config: InputConfig) -> FrameDataset:
+    """The training split with the config's augmentation (and its view rays when the config trains on them)."""
+    return FrameDataset(
         config.data_dir,
         split["train"],
         input_config,
         config.modality,
         config.modality_dropout,
         config.mirror_augment,
-        view_rays,
+        view_rays=config.view_ray_weight > 0,
     )
-    val = FrameDataset(config.data_dir, split["val"], input_config, config.modality, view_rays=view_rays)
-    return train, val
+
+
+def validation_set(config: TrainConfig, split: dict, input_config: InputConfig) -> FrameDataset:
+    """The validation split, unaugmented (with view rays when the config trains on them)."""
+    return FrameDataset(
+        config.data_dir, split["val"], input_config, config.modality, view_rays=config.view_ray_weight > 0
+    )
 
 
 def imitation_module(

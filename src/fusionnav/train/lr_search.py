@@ -28,7 +28,7 @@ from fusionnav.train.loop import (
     make_loader,
     make_trainer,
     torch_threads,
-    training_datasets,
+    training_set,
 )
 
 log = logging.getLogger("fusionnav.train")
@@ -84,7 +84,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
         f"{config.lr_search_epochs} epochs"
     )
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
-    train_set = training_datasets(config, split, input_config)[0]
+    train_set = training_set(config, split, input_config)
     L.seed_everything(config.seed, verbose=False)
     net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides))
     module = imitation_module(net, config, lr, train_set, plateau_patience=-1)

@@ -32,7 +32,8 @@ from fusionnav.train.loop import (
     make_loader,
     make_trainer,
     torch_threads,
-    training_datasets,
+    training_set,
+    validation_set,
 )
 from fusionnav.train.lr_search import run_lr_search
 from fusionnav.train.run_config import CONFIG_FILE, RunConfig
@@ -123,7 +124,7 @@ def train_model(config: TrainConfig) -> Path:
         log.info(f"grid search picked initial learning rate {lr:g}")
     L.seed_everything(config.seed, verbose=False)
     net = build_model(model_config)
-    train_set, val_set = training_datasets(config, split, input_config)
+    train_set, val_set = training_set(config, split, input_config), validation_set(config, split, input_config)
     in_memory = holds_in_memory(config.in_memory, [train_set, val_set])
     run_config = RunConfig.from_json(
         {
