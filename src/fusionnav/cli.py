@@ -20,7 +20,7 @@ COMMAND_MODULES = [
     "fusionnav.sim.cli",  # sim record, sim show, navigate
     "fusionnav.train.cli",  # models, lr-search, train, ablate
     "fusionnav.evaluate.cli",  # evaluate, saliency
-    "fusionnav.data.cli",  # data info, data show
+    "fusionnav.data.cli",  # import-lerobot, data info, data show, data export-lerobot
     "fusionnav.ros.cli",  # import-bag, ros record, ros node
     "fusionnav.robot.cli",  # drive
     "fusionnav.export.cli",  # export
@@ -43,6 +43,9 @@ EXTRA_OF_MODULE = {
     "serial": "runtime",
     "rosbags": "bags",
     "imageio_ffmpeg": "bags",
+    "pyarrow": "lerobot",
+    "av": "lerobot",
+    "PIL": "lerobot",
 }
 
 

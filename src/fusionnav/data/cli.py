@@ -1,4 +1,5 @@
-"""`fusionnav data info|show`: check a dataset (`fusionnav import-bag`, which builds one from bags, is in fusionnav.ros.cli)."""
+"""`fusionnav data info|show|export-lerobot` and `fusionnav import-lerobot`: check a dataset, and move it to
+and from LeRobot's format (`fusionnav import-bag`, which builds one from bags, is in fusionnav.ros.cli)."""
 
 from __future__ import annotations
 
@@ -24,11 +25,58 @@ an MP4 of every frame (needs: pip install imageio-ffmpeg). The --out suffix pick
 """
 
 
+EXPORT_DESCRIPTION = """\
+Write a dataset as a LeRobot dataset (format v3.0, as LeRobot 0.4 writes it), loadable with
+lerobot.datasets.lerobot_dataset.LeRobotDataset: color as an AV1 MP4 (observation.images.color),
+depth as lossless 16-bit PNGs (observation.images.depth), the commanded (angular, linear)
+velocity as the action, intrinsics and depth scale in meta/info.json. Needs the lerobot extra:
+pip install 'fusionnav[lerobot]'.
+
+  fusionnav data export-lerobot data/sim --out lerobot/sim
+"""
+
+IMPORT_DESCRIPTION = """\
+Read a LeRobot dataset (format v3.x) into fusionnav episodes: one episode per LeRobot episode.
+It needs a color feature (video or image), 16-bit depth images and an action whose names hold
+angular_velocity_radps and linear_velocity_mps, as 'fusionnav data export-lerobot' writes.
+Nothing is written unless every episode reads cleanly. Needs: pip install 'fusionnav[lerobot]'.
+
+  fusionnav import-lerobot lerobot/sim --out data/sim-again
+"""
+
+
 def register(subparsers, formatter_class) -> None:
-    """Add `data` (info, show)."""
+    """Add `data` (info, show, export-lerobot) and `import-lerobot`."""
+    importer = subparsers.add_parser(
+        "import-lerobot",
+        help="LeRobot dataset -> episodes",
+        description=IMPORT_DESCRIPTION,
+        formatter_class=formatter_class,
+    )
+    importer.add_argument(
+        "lerobot_dir", type=Path, metavar="DIR", help="LeRobot dataset directory (holds meta/info.json)"
+    )
+    importer.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        metavar="DATA",
+        help="dataset directory (created if new; an existing fusionnav dataset gains episodes)",
+    )
+    importer.add_argument("--prefix", default="", help="put this before each episode name")
+    importer.add_argument("--color-key", default="observation.images.color", help="the LeRobot feature holding color")
+    importer.add_argument("--depth-key", default="observation.images.depth", help="the LeRobot feature holding depth")
+    importer.add_argument(
+        "--depth-scale-m",
+        type=float,
+        default=None,
+        help="metres per depth unit; default: the dataset's own (info.json), else 0.001",
+    )
+    importer.set_defaults(func=_run_import_lerobot)
+
     data = subparsers.add_parser(
         "data",
-        help="inspect a dataset: summary, contact sheet, video",
+        help="inspect a dataset: summary, contact sheet, video; export it to LeRobot",
         formatter_class=formatter_class,
         description="Inspect a dataset before training. See 'fusionnav data SUBCOMMAND --help'.",
     )
@@ -57,6 +105,22 @@ def register(subparsers, formatter_class) -> None:
     show.add_argument("--fps", type=float, default=None, help="video frame rate; default: the episode's own")
     show.set_defaults(func=_run_show)
 
+    export = commands.add_parser(
+        "export-lerobot",
+        help="write the dataset as a LeRobot dataset (v3.0)",
+        description=EXPORT_DESCRIPTION,
+        formatter_class=formatter_class,
+    )
+    export.add_argument("data", type=Path, metavar="DATA", help="dataset directory")
+    export.add_argument(
+        "--out", required=True, type=Path, metavar="DIR", help="new (or empty) LeRobot dataset directory"
+    )
+    export.add_argument("--fps", type=int, default=None, help="frame rate, Hz; default: the episodes' median, rounded")
+    export.add_argument(
+        "--task", default="drive forward and avoid the obstacles", help="the task text every frame is labelled with"
+    )
+    export.set_defaults(func=_run_export_lerobot)
+
 
 def _run_info(args: argparse.Namespace) -> int:
     from fusionnav.data.inspect import describe_dataset, open_dataset
@@ -81,4 +145,31 @@ def _run_show(args: argparse.Namespace) -> int:
     else:
         write_video(episode, args.out, fps=args.fps)
     print(f"wrote {args.out} ({episode.name}, {len(episode)} frames)")
+    return 0
+
+
+def _run_export_lerobot(args: argparse.Namespace) -> int:
+    from fusionnav.data.lerobot import export_lerobot
+
+    if args.fps is not None and args.fps < 1:
+        raise UserError(f"--fps must be at least 1, not {args.fps}")
+    summary = export_lerobot(args.data, args.out, fps=args.fps, task=args.task)
+    print(f"wrote {args.out}: {summary.episodes} episodes, {summary.frames} frames ({summary.rate()})")
+    return 0
+
+
+def _run_import_lerobot(args: argparse.Namespace) -> int:
+    from fusionnav.data.lerobot import import_lerobot
+
+    if args.depth_scale_m is not None and not args.depth_scale_m > 0:
+        raise UserError(f"--depth-scale-m must be a positive number of metres, not {args.depth_scale_m}")
+    summary = import_lerobot(
+        args.lerobot_dir,
+        args.out,
+        color_key=args.color_key,
+        depth_key=args.depth_key,
+        prefix=args.prefix,
+        depth_scale_m=args.depth_scale_m,
+    )
+    print(f"imported {summary.episodes} episodes, {summary.frames} frames into {args.out} ({summary.rate()})")
     return 0
