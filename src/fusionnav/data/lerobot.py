@@ -440,13 +440,31 @@ def _stats(values: np.ndarray) -> dict:
 
 
 def _image_stats(frames: np.ndarray, scale: float) -> dict:
-    """Per-channel statistics of (N, H, W, C) frames, shaped (C, 1, 1), over up to 100 evenly spaced frames
-    thinned to about 150 pixels a side, as LeRobot samples them (divided by `scale`)."""
+    """Per-channel statistics of (N, H, W, C) integer frames, shaped (C, 1, 1), over up to 100 evenly spaced
+    frames thinned to about 150 pixels a side, as LeRobot samples them (divided by `scale`). Exact, from each
+    channel's histogram of pixel values."""
     picked = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), 100)).round().astype(int))
     step = max(1, max(frames.shape[1:3]) // 150) if max(frames.shape[1:3]) >= 300 else 1
-    pixels = np.asarray(frames[picked][:, ::step, ::step], dtype=np.float64) / scale
-    stats = _stats(pixels.reshape(-1, pixels.shape[-1]))
-    stats = {name: value if name == "count" else value.reshape(-1, 1, 1) for name, value in stats.items()}
+    pixels = np.asarray(frames[picked][:, ::step, ::step]).reshape(-1, frames.shape[-1])
+    per_channel = []
+    for channel in pixels.T:
+        counts = np.bincount(channel)
+        values = np.nonzero(counts)[0]
+        weights = counts[values] / channel.size
+        mean = float((values * weights).sum())
+        cumulative = np.cumsum(weights)
+        stats = {
+            "min": values[0],
+            "max": values[-1],
+            "mean": mean,
+            "std": float(np.sqrt((weights * (values - mean) ** 2).sum())),
+        }
+        stats.update({name: values[np.searchsorted(cumulative, q)] for name, q in QUANTILES.items()})
+        per_channel.append(stats)
+    stats = {
+        name: np.array([c[name] for c in per_channel], dtype=np.float64).reshape(-1, 1, 1) / scale
+        for name in per_channel[0]
+    }
     stats["count"] = np.array([len(picked)])
     return stats
 
