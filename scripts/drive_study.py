@@ -58,6 +58,7 @@ BASE = dict(
     turn_weight=0.0,
     dagger_worlds="short",
     command_gain=1.0,
+    mirror_average=False,
     run_of=None,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
@@ -90,11 +91,14 @@ ARMS = {
     "progress": dict(demo=dict(steering="progress", view_power=1.0)),
     "ep150": dict(episodes=150, max_epochs=12, early_stop=4, plateau=2, depth_encoding="nearness"),
     "fit60": {**FIT, "episodes": 60},
+    # the fit recipe at the paper's input size: does a corner's one-edge cue show at 90x160?
+    "fit60_hw90": {**FIT, "episodes": 60, "input_hw": (90, 160)},
     "fit150": {**FIT, "episodes": 150},
     "rays60": {**FIT, "episodes": 60, "view_ray_weight": 1.0},
     "rays150": {**FIT, "episodes": 150, "view_ray_weight": 1.0},
     "turn60": {**FIT, "episodes": 60, "turn_weight": 10.0},
     "daggerfit": {**FIT, "episodes": 60, "dagger_rounds": 2, "dagger_worlds": "mixed"},
+    "daggerfit1": {**FIT, "episodes": 60, "dagger_rounds": 1, "dagger_worlds": "mixed"},
     "drop60": {**FIT, "episodes": 60, "sizes": {**QUICK_SIZES, "dropout": 0.3}},
     "fit60_lr1e3": {**FIT, "episodes": 60, "lr": 1e-3},
     "fit60_e40": {**FIT, "episodes": 60, "max_epochs": 40},
@@ -103,6 +107,8 @@ ARMS = {
     "fit60_gain13": dict(run_of="fit60", command_gain=1.3),
     "fit60_gain16": dict(run_of="fit60", command_gain=1.6),
     "fit60_gain20": dict(run_of="fit60", command_gain=2.0),
+    # the fit60 net driven antisymmetric: (f(frame) - f(mirrored frame)) / 2, exactly mirror-consistent
+    "fit60_mavg": dict(run_of="fit60", mirror_average=True),
     # the fit recipe on labels from demonstrators that steer by the geometry in view (turn while the opening shows)
     "fitprog60": {**FIT, "episodes": 60, "demo": dict(steering="progress", view_power=1.0)},
     "fitfield60": {**FIT, "episodes": 60, "demo": dict(steering="free_space")},
@@ -270,14 +276,30 @@ class GainedPolicy:
         return self.gain * float(self.policy(color, depth, depth_scale_m=depth_scale_m))
 
 
-def gained_policy(run: str, gain: float) -> GainedPolicy:
+class MirrorAveragedPolicy(GainedPolicy):
+    """(f(frame) - f(frame mirrored left-right)) / 2: the part of the command that flips with the view."""
+
+    def __call__(self, color, depth, depth_scale_m: float = 0.001) -> float:
+        direct = float(self.policy(color, depth, depth_scale_m=depth_scale_m))
+        mirrored = float(self.policy(color[:, ::-1].copy(), depth[:, ::-1].copy(), depth_scale_m=depth_scale_m))
+        return self.gain * 0.5 * (direct - mirrored)
+
+
+def gained_policy(run: str, gain: float, mirror_average: bool = False) -> GainedPolicy:
     from fusionnav.policy import load_policy
 
-    return GainedPolicy(load_policy(run), gain)
+    return (MirrorAveragedPolicy if mirror_average else GainedPolicy)(load_policy(run), gain)
 
 
 def drive(
-    out: Path, arm: str, run: Path, cell: str, trials: int, seed_start: int, gain: float = 1.0
+    out: Path,
+    arm: str,
+    run: Path,
+    cell: str,
+    trials: int,
+    seed_start: int,
+    gain: float = 1.0,
+    mirror_average: bool = False,
 ) -> dict[int, bool]:
     from fusionnav.policy import load_policy
     from fusionnav.sim.camera import CameraParams
@@ -287,7 +309,10 @@ def drive(
     target = out / f"trials-{arm}" / cell
     if not (target / "trials.json").exists():
         world = SHORT_WORLDS[family] if worlds == "short" else None
-        make_policy = partial(load_policy, str(run)) if gain == 1.0 else partial(gained_policy, str(run), gain)
+        plain = gain == 1.0 and not mirror_average
+        make_policy = (
+            partial(load_policy, str(run)) if plain else partial(gained_policy, str(run), gain, mirror_average)
+        )
         run_trials_in_processes(
             make_policy,
             2,
@@ -364,7 +389,7 @@ def main(argv=None) -> int:
         }
         for cell in args.cells:
             n = args.full_trials if cell.endswith("full") else args.trials
-            by_seed = drive(args.out, name, run, cell, n, args.seed_start, spec["command_gain"])
+            by_seed = drive(args.out, name, run, cell, n, args.seed_start, spec["command_gain"], spec["mirror_average"])
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)
         results[name] = entry
