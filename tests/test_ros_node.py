@@ -214,9 +214,9 @@ def test_ros_remapping_arguments_are_refused_by_commands_that_are_not_ros_nodes(
 
 
 def test_flags_win_over_ros_parameters_which_win_over_defaults():
-    from fusionnav.ros.node import NodeSettings
+    from fusionnav.ros.control import NodeSettings
 
-    params = {"~rate": 10, "~linear_velocity": 0.2, "~color_topic": "/cam/rgb"}
+    params = {"rate": 10, "linear_velocity": 0.2, "color_topic": "/cam/rgb"}
     settings = NodeSettings.resolve(
         {"rate": 2.0, "linear_velocity": None}, lambda name, default: params.get(name, default)
     )

@@ -10,13 +10,15 @@ import pytest
 from fusionnav.data.episodes import DatasetError, Episode, list_episodes
 from fusionnav.ros.images import color_image_fields, depth_image_fields
 from fusionnav.ros.pairing import Command
-from fusionnav.ros.recorder import EpisodeRecorder, RecorderConfig
+from fusionnav.ros.recording import EpisodeRecorder, RecorderConfig
 
 from ros_helpers import command_for, index_from_color, index_from_depth, synthetic_frame
 
 
 def stamped(fields: dict, t: float):
-    return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(to_sec=lambda: t)), **fields)
+    return SimpleNamespace(
+        header=SimpleNamespace(stamp=SimpleNamespace(secs=int(t), nsecs=round(t % 1 * 1e9))), **fields
+    )
 
 
 def frame_msgs(index: int, t: float, color_encoding="rgb8", depth_size=None):

@@ -21,7 +21,7 @@ COMMAND_MODULES = [
     "fusionnav.train.cli",  # models, lr-search, train, ablate
     "fusionnav.evaluate.cli",  # evaluate, saliency
     "fusionnav.data.cli",  # import-lerobot, data info, data show, data export-lerobot
-    "fusionnav.ros.cli",  # import-bag, ros record, ros node
+    "fusionnav.ros.cli",  # import-bag, ros record, ros node, ros2 record, ros2 node
     "fusionnav.robot.cli",  # drive
     "fusionnav.export.cli",  # export
     "fusionnav.reproduce.cli",  # reproduce
@@ -79,8 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def split_ros_arguments(argv: list[str]) -> tuple[list[str], list[str]]:
-    """(our arguments, ROS remapping arguments): roslaunch and rosrun add `__name:=NAME`, `__log:=PATH`
-    and remappings such as `/cmd_vel:=/base/cmd_vel` to a node's command line; they are rospy's."""
+    """(our arguments, ROS arguments). ROS 1: roslaunch and rosrun add `__name:=NAME`, `__log:=PATH` and
+    remappings such as `/cmd_vel:=/base/cmd_vel`; ROS 2: everything from `--ros-args` up to `--` or the end."""
+    if "--ros-args" in argv:
+        start = argv.index("--ros-args")
+        end = argv.index("--", start) if "--" in argv[start:] else len(argv)
+        ours, ros = [*argv[:start], *argv[end + 1 :]], argv[start:end]
+        return ours, ros
     ros = [a for a in argv if ":=" in a and not a.startswith("-")]
     return [a for a in argv if a not in ros], ros
 
@@ -91,8 +96,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if ros_arguments and not getattr(args, "takes_ros_arguments", False):
         parser.error(
-            f"ROS remapping arguments ({' '.join(ros_arguments)}) only apply to 'fusionnav ros node' "
-            "and 'fusionnav ros record'"
+            f"ROS arguments ({' '.join(ros_arguments)}) only apply to 'fusionnav ros node', 'ros record', "
+            "'ros2 node' and 'ros2 record'"
+        )
+    if ros_arguments and getattr(args, "takes_ros_arguments", 0) != (2 if ros_arguments[0] == "--ros-args" else 1):
+        parser.error(
+            f"'{args.command}' takes ROS {args.takes_ros_arguments}'s arguments, not {' '.join(ros_arguments)}; "
+            + (
+                "ROS 2 wants --ros-args -r FROM:=TO -p NAME:=VALUE"
+                if args.takes_ros_arguments == 2
+                else "ROS 1 wants FROM:=TO"
+            )
         )
     args.ros_arguments = ros_arguments
     report_on_stdout()

@@ -1,155 +1,108 @@
 """The ROS 1 control node: the same control loop as `fusionnav drive`, with ROS as source and base.
 
-    color + aligned depth topics --(message_filters, approximate time)--> RosFrameSource
-        -> ControlLoop (policy, clamp, Eq. 9, watchdog) -> RosTwistBase --> /cmd_vel (Twist)
-                                                                       \\-> wheel velocities (optional)
+    color + aligned depth topics --(StampPairer)--> PairFrameSource
+        -> ControlLoop (policy, clamp, Eq. 9, watchdog) -> TwistBase --> /cmd_vel (Twist or TwistStamped)
+                                                                    \\-> wheel velocities (optional)
 
-Only the newest synchronized pair is kept, and it is decoded (NumPy, `fusionnav.ros.images`)
-only when the loop takes it. Settings come from flags, else from the node's private ROS
-parameters (`~rate`, `~color_topic`, ...), else the defaults. Every way out (Ctrl-C, SIGTERM,
-camera silent, bad encoding, the master gone, ROS shutting the node down) publishes a zero Twist.
+This module is the rospy adapter of `fusionnav.ros.control`, which the ROS 2 node shares.
+Settings come from flags, else from the node's private ROS parameters (`~rate`, `~color_topic`,
+...), else the defaults. Watchdog stops and faults go to /rosout through rospy's logger. Every
+way out (Ctrl-C, SIGTERM, camera silent, bad encoding, the master gone, ROS shutting the node
+down) publishes a zero Twist.
 """
 
 from __future__ import annotations
 
-import logging
 import threading
-import time
-from dataclasses import dataclass, fields
 
-from fusionnav.robot.base import STOP, DriveCommand
-from fusionnav.robot.frames import Frame, FrameSourceError
-from fusionnav.robot.spec import PAPER_ROBOT
-from fusionnav.ros.topics import DEFAULT_COLOR_TOPIC, DEFAULT_COMMAND_TOPIC, DEFAULT_DEPTH_TOPIC
-
-log = logging.getLogger("fusionnav.robot")
+from fusionnav.ros.control import (
+    MiddlewareLogHandler,
+    NodeSettings,
+    PairFrameSource,
+    TwistBase,
+    middleware_logger,
+    run_control_loop,
+)
+from fusionnav.ros.env import import_ros, master_uri, message_class, require_master, resolve_topic_types
+from fusionnav.ros.pairing import StampPairer, header_stamp_s
+from fusionnav.ros.topics import CameraTopics
 
 MASTER_CHECK_PERIOD_S = 1.0
-FINAL_STOP_FLUSH_S = 0.3  # time for the last zero Twist to leave before the node shuts down
 
 
-@dataclass
-class NodeSettings:
-    """What the node can be told; each field is also the private ROS parameter `~<name>`."""
+class MasterWatch:
+    """Notices, once a second, when the ROS master stops answering; `health()` then says so."""
 
-    rate: float = PAPER_ROBOT.control_hz  # Hz
-    linear_velocity: float = PAPER_ROBOT.linear_velocity_mps  # m/s
-    max_angular_velocity: float = PAPER_ROBOT.max_angular_velocity_radps  # rad/s
-    frame_timeout: float = PAPER_ROBOT.frame_timeout_s  # s
-    wheel_radius: float = PAPER_ROBOT.wheel_radius_m  # m
-    half_track: float = PAPER_ROBOT.half_track_m  # m
-    modality: str = ""  # '' = the run's own
-    onnx_providers: str = ""  # comma-separated ONNX Runtime providers; '' = the CPU
-    color_topic: str = DEFAULT_COLOR_TOPIC
-    depth_topic: str = DEFAULT_DEPTH_TOPIC
-    cmd_vel_topic: str = DEFAULT_COMMAND_TOPIC
-    wheel_velocities_topic: str = ""  # '' = do not publish wheel velocities
-    slop: float = 0.02  # s between color and depth stamps of a pair
-    queue_size: int = 10
-
-    @classmethod
-    def resolve(cls, flags: dict, get_param) -> NodeSettings:
-        """Flags that were given win, then `get_param('~name', default)`."""
-        values = {}
-        for f in fields(cls):
-            flag = flags.get(f.name)
-            values[f.name] = flag if flag is not None else type(f.default)(get_param(f"~{f.name}", f.default))
-        return cls(**values)
-
-
-class RosFrameSource:
-    """Newest synchronized color + depth pair from two topics, decoded on demand."""
-
-    def __init__(self, rospy, settings: NodeSettings):
-        from fusionnav.ros.env import import_ros, master_uri, message_class, resolve_topic_types
-        from fusionnav.ros.topics import CameraTopics
-
-        message_filters = import_ros("message_filters")
-        self._rospy = rospy
-        self._lock = threading.Lock()
-        self._pair = None  # (color msg, depth msg, capture time on time.monotonic(), sequence)
-        self._sequence = 0
-        self._decoded: Frame | None = None
-        self._error: str | None = None
-        types = resolve_topic_types(CameraTopics(settings.color_topic, settings.depth_topic, "", ""))
-        options = {"queue_size": settings.queue_size, "buff_size": 2**24, "tcp_nodelay": True}
-        self._subscribers = [
-            message_filters.Subscriber(settings.color_topic, message_class(types["color"]), **options),
-            message_filters.Subscriber(settings.depth_topic, message_class(types["depth"]), **options),
-        ]
-        self._sync = message_filters.ApproximateTimeSynchronizer(self._subscribers, settings.queue_size, settings.slop)
-        self._sync.registerCallback(self._on_pair)
+    def __init__(self):
         self._rosgraph = import_ros("rosgraph")
-        self._master_uri = master_uri()
+        self._rospy = import_ros("rospy")
+        self._uri = master_uri()
+        self._lost: str | None = None
         self._closed = threading.Event()
-        threading.Thread(target=self._watch_master, name="master-watch", daemon=True).start()
+        threading.Thread(target=self._watch, name="master-watch", daemon=True).start()
 
-    def _on_pair(self, color_msg, depth_msg) -> None:
-        arrived = time.monotonic()
-        stamp = color_msg.header.stamp
-        age_s = max(0.0, (self._rospy.Time.now() - stamp).to_sec()) if stamp.to_sec() > 0 else 0.0
-        with self._lock:
-            self._sequence += 1
-            self._pair = (color_msg, depth_msg, arrived - age_s, self._sequence)
-
-    def _watch_master(self) -> None:
+    def _watch(self) -> None:
         while not self._closed.wait(MASTER_CHECK_PERIOD_S):
-            if not self._rosgraph.is_master_online(master_uri=self._master_uri):
-                self._error = f"the ROS master at {self._master_uri} stopped answering; restart roscore and the node"
+            if not self._rosgraph.is_master_online(master_uri=self._uri):
+                self._lost = f"the ROS master at {self._uri} stopped answering; restart roscore and the node"
                 return
 
-    def latest(self) -> Frame | None:
-        from fusionnav.ros.images import ImageError, color_to_rgb, depth_to_millimetres
-
-        if self._error:
-            raise FrameSourceError(self._error)
+    def health(self) -> str | None:
+        if self._lost:
+            return self._lost
         if self._rospy.is_shutdown():
-            raise FrameSourceError("ROS shut the node down (did another node take its name?)")
-        with self._lock:
-            pair = self._pair
-        if pair is None:
-            return None
-        color_msg, depth_msg, captured_s, sequence = pair
-        if self._decoded is None or self._decoded.sequence != sequence:
-            try:
-                color, depth_mm = color_to_rgb(color_msg), depth_to_millimetres(depth_msg)
-            except ImageError as err:
-                raise FrameSourceError(str(err)) from None
-            self._decoded = Frame(color, depth_mm, 0.001, captured_s, sequence)
-        return self._decoded
+            return "ROS shut the node down (did another node take its name?)"
+        return None
 
     def close(self) -> None:
         self._closed.set()
-        for subscriber in self._subscribers:
-            subscriber.unregister()
 
 
-class RosTwistBase:
-    """Publishes each command as a geometry_msgs/Twist, and optionally [left, right] wheel rad/s."""
+def subscribe_pairs(rospy, settings: NodeSettings, source: PairFrameSource) -> list:
+    """Subscribe to color and depth; each pair goes to `source`. Returns the subscribers."""
+    types = resolve_topic_types(CameraTopics(settings.color_topic, settings.depth_topic, "", ""))
+    pairer = StampPairer(settings.slop, settings.queue_size)
 
-    def __init__(self, rospy, settings: NodeSettings):
-        from fusionnav.ros.env import import_ros
+    def on_image(role):
+        def callback(msg):
+            pair = pairer.add(role, msg, header_stamp_s(msg))
+            if pair is not None:
+                stamp_s = header_stamp_s(pair[0])
+                source.put(*pair, rospy.get_time() - stamp_s if stamp_s > 0 else 0.0)
 
-        self._rospy = rospy
-        self._twist_class = import_ros("geometry_msgs.msg").Twist
-        self._twist = rospy.Publisher(settings.cmd_vel_topic, self._twist_class, queue_size=10)
-        self._wheels = None
-        if settings.wheel_velocities_topic:
-            self._wheels_class = import_ros("std_msgs.msg").Float32MultiArray
-            self._wheels = rospy.Publisher(settings.wheel_velocities_topic, self._wheels_class, queue_size=10)
+        return callback
 
-    def send(self, command: DriveCommand) -> bool:
-        twist = self._twist_class()
-        twist.linear.x = command.linear_velocity_mps
-        twist.angular.z = command.angular_velocity_radps
-        self._twist.publish(twist)
-        if self._wheels is not None:
-            self._wheels.publish(self._wheels_class(data=[command.left_wheel_radps, command.right_wheel_radps]))
-        return True
+    options = {"queue_size": settings.queue_size, "buff_size": 2**24, "tcp_nodelay": True}
+    return [
+        rospy.Subscriber(topic, message_class(types[role]), on_image(role), **options)
+        for role, topic in (("color", settings.color_topic), ("depth", settings.depth_topic))
+    ]
 
-    def close(self) -> None:
-        self.send(STOP)
-        time.sleep(FINAL_STOP_FLUSH_S)
+
+def twist_publisher(rospy, settings: NodeSettings):
+    """publish_twist(linear, angular) on the command topic, as Twist or TwistStamped."""
+    geometry_msgs = import_ros("geometry_msgs.msg")
+    kind = geometry_msgs.TwistStamped if settings.cmd_vel_stamped else geometry_msgs.Twist
+    publisher = rospy.Publisher(settings.cmd_vel_topic, kind, queue_size=10)
+
+    def publish(linear_mps: float, angular_radps: float) -> None:
+        msg = kind()
+        twist = msg.twist if settings.cmd_vel_stamped else msg
+        if settings.cmd_vel_stamped:
+            msg.header.stamp = rospy.Time.now()
+        twist.linear.x, twist.angular.z = linear_mps, angular_radps
+        publisher.publish(msg)
+
+    return publish
+
+
+def wheels_publisher(rospy, settings: NodeSettings):
+    """publish_wheels(left, right) as std_msgs/Float32MultiArray, or None when not asked for."""
+    if not settings.wheel_velocities_topic:
+        return None
+    array = import_ros("std_msgs.msg").Float32MultiArray
+    publisher = rospy.Publisher(settings.wheel_velocities_topic, array, queue_size=10)
+    return lambda left, right: publisher.publish(array(data=[left, right]))
 
 
 def run_node(
@@ -163,35 +116,24 @@ def run_node(
     """Run the control node until stopped; returns the loop's LoopStats. Raises UserError on failure.
 
     `ros_arguments` are remappings as roslaunch passes them (`__name:=NAME`, `/cmd_vel:=/base/cmd_vel`)."""
-    from fusionnav.policy import load_policy, parse_onnx_providers
-    from fusionnav.robot.loop import ControlLoop, loop_parts_from
-    from fusionnav.ros.env import import_ros, require_master
-
     rospy = import_ros("rospy")
     require_master()
     rospy.init_node(node_name, argv=["fusionnav", *ros_arguments], disable_signals=True)
+    logger = middleware_logger(
+        "ros1",
+        MiddlewareLogHandler(rospy.loginfo, rospy.logwarn, rospy.logerr),
+    )
+    watch = MasterWatch()
     try:
-        settings = NodeSettings.resolve(flags, rospy.get_param)
-        config, drive = loop_parts_from(settings)
-        policy = load_policy(run, settings.modality or None, parse_onnx_providers(settings.onnx_providers))
-        base = RosTwistBase(rospy, settings)
-        try:
-            source = RosFrameSource(rospy, settings)
-            try:
-                log.info(
-                    "%s: %s (%s) on %s + %s -> %s at %g Hz",
-                    rospy.get_name(),
-                    run,
-                    policy.modality,
-                    settings.color_topic,
-                    settings.depth_topic,
-                    settings.cmd_vel_topic,
-                    config.rate_hz,
-                )
-                return ControlLoop(source, policy, base, drive, config).run(duration_s=duration_s, stop=stop)
-            finally:
-                source.close()
-        finally:
-            base.close()
+        settings = NodeSettings.resolve(flags, lambda name, default: rospy.get_param(f"~{name}", default))
+        source = PairFrameSource(watch.health)
+
+        def subscribe():
+            subscribers = subscribe_pairs(rospy, settings, source)
+            return lambda: [subscriber.unregister() for subscriber in subscribers]
+
+        base = TwistBase(twist_publisher(rospy, settings), wheels_publisher(rospy, settings))
+        return run_control_loop(run, settings, source, base, logger, rospy.get_name(), subscribe, duration_s, stop)
     finally:
+        watch.close()
         rospy.signal_shutdown("fusionnav node stopped")

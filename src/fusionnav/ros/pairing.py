@@ -1,8 +1,8 @@
 """The pairing rule shared by the live recorder and the bag importer.
 
 A frame is a color image and a depth image whose header stamps are within `slop_s` of each
-other (live: message_filters' ApproximateTimeSynchronizer; bags: `match_color_depth`, mutual
-nearest stamps). Its label is the most recent velocity command received at or before the frame
+other (live, ROS 1 and ROS 2 alike: `StampPairer`, the nearest partner as each image arrives;
+bags: `match_color_depth`, mutual nearest stamps). Its label is the most recent velocity command received at or before the frame
 was complete, and only if that command is no older than `max_command_age_s`; a frame without
 such a command is dropped and counted (the operator was not steering, or teleop stalled).
 
@@ -13,6 +13,8 @@ or the bag's record timestamps (which `rosbag record` takes the same way).
 from __future__ import annotations
 
 import bisect
+import threading
+from collections import deque
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -28,6 +30,14 @@ class Command:
     time_s: float
     angular_velocity_radps: float
     linear_velocity_mps: float
+
+
+def header_stamp_s(msg) -> float:
+    """A message's header stamp in seconds: ROS 1 (`secs`, `nsecs`) or ROS 2 and rosbags (`sec`, `nanosec`)."""
+    stamp = msg.header.stamp
+    if hasattr(stamp, "nanosec"):
+        return stamp.sec + stamp.nanosec * 1e-9
+    return stamp.secs + stamp.nsecs * 1e-9
 
 
 def twist_to_command(msg, time_s: float) -> Command:
@@ -64,6 +74,35 @@ class CommandHistory:
         """Drop commands that can no longer label a frame at or after `time_s` (bounds a live history)."""
         keep_from = bisect.bisect_left(self._times, time_s - self.max_command_age_s)
         del self._times[:keep_from], self._commands[:keep_from]
+
+
+class StampPairer:
+    """Live color + depth pairing by header stamp, for any middleware's subscription callbacks.
+
+    Each arriving image is paired with the other role's held image of the nearest stamp if the
+    two are within `slop_s`; a pair uses both images once and drops every held image older than
+    them. Each role holds at most `queue_size` unpaired images (the oldest go first).
+    """
+
+    def __init__(self, slop_s: float = DEFAULT_SLOP_S, queue_size: int = 10):
+        self.slop_s = slop_s
+        self._held = {"color": deque(maxlen=queue_size), "depth": deque(maxlen=queue_size)}  # (stamp_s, msg)
+        self._lock = threading.Lock()
+
+    def add(self, role: str, msg, stamp_s: float) -> tuple[object, object] | None:
+        """Hold `msg` (role 'color' or 'depth'); return (color msg, depth msg) when it completes a pair."""
+        other = "depth" if role == "color" else "color"
+        with self._lock:
+            candidates = self._held[other]
+            nearest = min(candidates, key=lambda held: abs(held[0] - stamp_s), default=None)
+            if nearest is None or abs(nearest[0] - stamp_s) > self.slop_s:
+                self._held[role].append((stamp_s, msg))
+                return None
+            oldest_kept = max(nearest[0], stamp_s)
+            for held in self._held.values():
+                while held and held[0][0] <= oldest_kept:
+                    held.popleft()
+            return (msg, nearest[1]) if role == "color" else (nearest[1], msg)
 
 
 def match_color_depth(

@@ -1,4 +1,4 @@
-"""Which topics fusionnav reads and the message types each may carry (realsense-ros defaults)."""
+"""Which topics fusionnav reads and the message types each may carry (realsense-ros defaults, ROS 1 and ROS 2)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,9 @@ from fusionnav.errors import UserError
 DEFAULT_COLOR_TOPIC = "/camera/color/image_raw"
 DEFAULT_DEPTH_TOPIC = "/camera/aligned_depth_to_color/image_raw"
 DEFAULT_COMMAND_TOPIC = "/cmd_vel"
+# realsense2_camera's ROS 2 launch puts its node at /camera/camera
+ROS2_COLOR_TOPIC = "/camera/camera/color/image_raw"
+ROS2_DEPTH_TOPIC = "/camera/camera/aligned_depth_to_color/image_raw"
 
 # role -> accepted types, in ROS 1 spelling ("pkg/Type"); rosbags' "pkg/msg/Type" is normalized
 ACCEPTED_TYPES = {
