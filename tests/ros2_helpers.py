@@ -94,12 +94,6 @@ class Listener(Helper):
 # ---------------------------------------------------------------- the helper processes (ROS 2 venv)
 
 
-def _reliable_latched():
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
 def _publish(rate_hz: float) -> None:
     import rclpy
     from geometry_msgs.msg import Twist
@@ -112,14 +106,12 @@ def _publish(rate_hz: float) -> None:
     node = rclpy.create_node("fake_camera")
     color_pub = node.create_publisher(Image, "/camera/camera/color/image_raw", 10)
     depth_pub = node.create_publisher(Image, "/camera/camera/aligned_depth_to_color/image_raw", 10)
-    info_pub = node.create_publisher(CameraInfo, "/camera/camera/color/camera_info", _reliable_latched())
+    info_pub = node.create_publisher(CameraInfo, "/camera/camera/color/camera_info", 10)
     cmd_pub = node.create_publisher(Twist, "/cmd_vel", 10)
     clients = {word: node.create_client(Trigger, f"/fusionnav_recorder/{word}") for word in ("start", "stop")}
     camera_on, done = threading.Event(), threading.Event()
     camera_on.set()
     info = CameraInfo(height=48, width=64, k=[50.0, 0, 31.5, 0, 50.0, 23.5, 0, 0, 1])
-    info.header.stamp = node.get_clock().now().to_msg()
-    info_pub.publish(info)
 
     def loop():
         index, next_at = 0, time.monotonic()
@@ -134,9 +126,10 @@ def _publish(rate_hz: float) -> None:
                 stamp = node.get_clock().now().to_msg()
                 color = Image(**color_image_fields(rgb))
                 depth = Image(**depth_image_fields(depth_mm))
-                color.header.stamp = depth.header.stamp = stamp
+                color.header.stamp = depth.header.stamp = info.header.stamp = stamp
                 color_pub.publish(color)
                 depth_pub.publish(depth)
+                info_pub.publish(info)
             index += 1
             next_at += 1.0 / rate_hz
             time.sleep(max(next_at - time.monotonic(), 0.0))

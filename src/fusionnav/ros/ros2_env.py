@@ -153,6 +153,7 @@ class Ros2Node:
     def close(self) -> None:
         if hasattr(self, "executor"):
             self.executor.shutdown(timeout_sec=1.0)
+            self._spinner.join(2.0)  # a spin thread left running aborts the process at exit
         if hasattr(self, "node"):
             self.node.destroy_node()
         self._shutdown()
