@@ -89,13 +89,13 @@ def test_ros2_node_drives_from_the_camera_and_sends_zero_within_a_period_and_the
     for _, angular, linear in driving:
         assert linear == pytest.approx(0.15)
         assert np.min(np.abs(expected - angular)) < 1e-5
-    assert 0.15 < np.median(np.diff([m[0] for m in driving])) < 0.25  # rate:=5 took
     first_zero = next(m for m in twists if m[0] > silent_from and m[1:] == (0.0, 0.0))
     assert first_zero[0] - silent_from < 0.2 + 0.5 + 0.3  # one period + frame timeout + transport
     assert all(m[1:] == (0.0, 0.0) for m in twists if m[0] >= first_zero[0])
     assert twists[-1][1:] == (0.0, 0.0)  # and zero on shutdown
-    warnings = [row for row in listener.lines("rosout") if row[1] == "brain"]
-    assert any("watchdog: base stopped, the newest frames are" in row[2] for row in warnings)  # on /rosout
+    rosout = [row for row in listener.lines("rosout") if row[1] == "brain"]  # [level, node, text]
+    assert any(row[2].endswith(" at 5 Hz") for row in rosout)  # -p rate:=5 (-r /cmd_vel:=... shows in the listener)
+    assert any(row[0] == "30" and "watchdog: base stopped, the newest frames are" in row[2] for row in rosout)  # WARN
 
 
 @needs_ros2

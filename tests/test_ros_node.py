@@ -1,12 +1,13 @@
 """`fusionnav ros node` against a real roscore: a camera process publishes Image messages, a listener
 process records what the node publishes, and the node runs in a third process.
 
-Run as a script this file is that listener (`listen OUT`: every Twist on /cmd_vel and every wheel
-velocity message, one line each) or a camera with a bad encoding (`publish-bad`).
+Run as a script this file is that listener (`listen OUT`: every Twist on /cmd_vel, every wheel
+velocity message and every /rosout_agg line, one line each) or a camera with a bad encoding (`publish-bad`).
 """
 
 from __future__ import annotations
 
+import shlex
 import shutil
 import signal
 import subprocess
@@ -18,7 +19,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_helpers import CLI, Publisher, free_port, ros_env, running_roscore, stop_process, synthetic_frame, wait_for
+from ros_helpers import (
+    CLI,
+    REPO,
+    Publisher,
+    free_port,
+    ros_env,
+    running_roscore,
+    stop_process,
+    synthetic_frame,
+    wait_for,
+)
 
 pytestmark = pytest.mark.skipif(shutil.which("roscore") is None, reason="needs Debian's ROS 1 (roscore)")
 
@@ -51,6 +62,11 @@ class Listener:
     def messages(self, kind="twist"):
         lines = [line.split() for line in self.out.read_text().splitlines()]
         return [tuple(float(v) for v in words[1:]) for words in lines if words and words[0] == kind]
+
+    def rosout(self) -> list[list[str]]:
+        """[level, node, text] of each /rosout_agg message."""
+        rows = [line.split(" ", 3) for line in self.out.read_text().splitlines()]
+        return [row[1:] for row in rows if row[0] == "rosout"]
 
     def close(self):
         stop_process(self.proc)
@@ -181,6 +197,59 @@ def test_node_takes_the_name_parameters_and_remappings_that_roslaunch_appends(ro
     assert "/base_brain:" in (tmp_path / "node.log").read_text()
 
 
+@pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs Debian's python3-roslaunch")
+def test_roslaunch_starts_the_node_with_the_launch_files_parameters_and_the_watchdog_warns_on_rosout(
+    ros, node_run, tmp_path
+):
+    shim = tmp_path / "bin" / "fusionnav"  # the package's scripts run `fusionnav` from the PATH
+    shim.parent.mkdir()
+    shim.write_text(f'#!/bin/sh\nexec {shlex.join(CLI)} "$@"\n')
+    shim.chmod(0o755)
+    env = {**ros, "PATH": f"{shim.parent}:{ros['PATH']}", "ROS_PACKAGE_PATH": str(REPO / "ros1")}
+    listener = Listener(ros, tmp_path / "heard.txt")
+    log = open(tmp_path / "roslaunch.log", "wb")
+    launch = subprocess.Popen(
+        [
+            "roslaunch",
+            str(REPO / "ros1" / "launch" / "node.launch"),
+            f"run:={node_run}",
+            "rate:=4",
+            "frame_timeout:=0.4",
+        ],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+    )
+    camera = None
+    try:
+        wait_for(lambda: listener.messages(), 90, "the node's first Twist")
+        camera = Publisher(ros, tmp_path / "camera.log", "--command-topic", "/teleop_unused")
+        wait_for(lambda: sum(m[2] != 0 for m in listener.messages()) >= 8, 60, "8 driving Twists")
+        camera.close()
+        camera = None
+        wait_for(
+            lambda: any("watchdog: base stopped, the newest frames" in row[2] for row in listener.rosout()),
+            10,
+            "the watchdog's warning on /rosout",
+        )
+        assert stop_process(launch, signal.SIGINT, timeout_s=30) == 0
+        time.sleep(0.5)
+    finally:
+        if camera is not None:
+            camera.close()
+        stop_process(launch)
+        listener.close()
+        log.close()
+    rosout = listener.rosout()
+    assert any(row[1] == "/fusionnav_node" and row[2].endswith(" at 4 Hz") for row in rosout)  # the launch file's rate
+    warning = next(row for row in rosout if "watchdog: base stopped" in row[2])
+    assert (
+        warning[:2] == ["4", "/fusionnav_node"] and "(timeout 0.4 s)" in warning[2]
+    )  # WARN, the launch file's timeout
+    assert listener.messages()[-1][1:] == (0.0, 0.0)
+
+
 def test_node_on_an_exported_onnx_file_imports_no_torch(ros, node_run, tmp_path):
     pytest.importorskip("onnxruntime", reason="needs onnxruntime (pip install 'fusionnav[runtime]')")
     from fusionnav.export.onnx_export import export_onnx
@@ -253,6 +322,9 @@ def _listen(out: str) -> None:
         std_msgs.Float32MultiArray,
         lambda m: write(f"wheels {m.data[0]!r} {m.data[1]!r}"),
         tcp_nodelay=True,
+    )
+    rospy.Subscriber(
+        "/rosout_agg", import_ros("rosgraph_msgs.msg").Log, lambda m: write(f"rosout {m.level} {m.name} {m.msg}")
     )
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

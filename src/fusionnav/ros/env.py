@@ -33,7 +33,6 @@ ROS_APT_PACKAGES = (
     "python3-geometry-msgs",
     "python3-std-msgs",
     "python3-std-srvs",
-    "python3-message-filters",
     "python3-rosmaster",
     "python3-roslaunch",
     "rosout",
@@ -50,7 +49,7 @@ def ensure_ros_on_path() -> None:
 
 
 def import_ros(module_name: str) -> ModuleType:
-    """Import a ROS 1 Python module (`rospy`, `sensor_msgs.msg`, `message_filters`, ...)."""
+    """Import a ROS 1 Python module (`rospy`, `sensor_msgs.msg`, `rosgraph`, ...)."""
     ensure_ros_on_path()
     try:
         return importlib.import_module(module_name)

@@ -1,0 +1,6 @@
+cmake_minimum_required(VERSION 3.0.2)
+project(fusionnav)
+find_package(catkin REQUIRED)
+catkin_package()
+install(PROGRAMS scripts/fusionnav_node scripts/fusionnav_recorder DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+install(DIRECTORY launch DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})

@@ -1,0 +1,22 @@
+<!-- The teleoperation recorder: episodes of color, aligned depth and the commanded velocity in DATA.
+     roslaunch fusionnav record.launch out:=/data/lab environment:="lab corridor" command_topic:=/teleop/cmd_vel
+     Start and stop episodes with 'rosservice call /fusionnav_recorder/start' (or stop).
+     Every setting left empty here takes fusionnav's default ('fusionnav ros record -h' lists them). -->
+<launch>
+  <arg name="out" doc="dataset directory (created if new; an existing dataset gains episodes)"/>
+  <arg name="environment" default="" doc="free text stored with each episode"/>
+  <arg name="idle" default="false" doc="true: wait for a start call before recording"/>
+  <arg name="node_name" default="fusionnav_recorder"/>
+  <arg name="color_topic" default="" doc="sensor_msgs/Image or CompressedImage"/>
+  <arg name="depth_topic" default="" doc="sensor_msgs/Image aligned to color"/>
+  <arg name="command_topic" default="" doc="geometry_msgs/Twist or TwistStamped: the labels"/>
+  <arg name="max_command_age" default="" doc="a frame takes the latest command only if it is at most this old, s"/>
+
+  <node pkg="fusionnav" type="fusionnav_recorder" name="$(arg node_name)" output="screen" required="true"
+        args="--out '$(arg out)' --environment '$(arg environment)'
+              $(eval '--idle' if idle == 'true' else '')
+              $(eval ('--color-topic ' + color_topic) if color_topic else '')
+              $(eval ('--depth-topic ' + depth_topic) if depth_topic else '')
+              $(eval ('--command-topic ' + command_topic) if command_topic else '')
+              $(eval ('--max-command-age ' + max_command_age) if max_command_age else '')"/>
+</launch>
