@@ -107,7 +107,7 @@ def test_ros2_recorder_follows_its_services_and_a_sigkill_loses_no_flushed_frame
     try:
         assert camera.request("ping") == "pong"
         missing = subprocess.run(
-            ros2_cli("ros2", "record", "--out", str(data), "--command-topic", "/teleop", "--topic-wait", "2"),
+            ros2_cli("ros2", "record", "--out", str(data), "--command-topic", "/teleop", "--topic-wait", "5"),
             env=env,
             capture_output=True,
             text=True,
@@ -117,7 +117,7 @@ def test_ros2_recorder_follows_its_services_and_a_sigkill_loses_no_flushed_frame
         assert (
             missing.stderr.strip()
             .splitlines()[-1]
-            .startswith("fusionnav: error: nothing publishes /teleop after 2 s (nodes seen: /fake_camera")
+            .startswith("fusionnav: error: nothing publishes /teleop after 5 s (nodes seen: /fake_camera")
         )
         with open(tmp_path / "recorder.log", "wb") as log:
             recorder = subprocess.Popen(
