@@ -1,11 +1,9 @@
-import dataclasses
 import json
 import logging
 import os
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 
 import numpy as np
@@ -73,15 +71,39 @@ def test_plateau_schedule_and_early_stopping_trigger_when_nothing_can_be_learned
     assert curve[-1]["lr"] < 3e-3
 
 
-def test_interrupted_training_resumes_after_its_finished_epochs(tiny_config, toy_data, tmp_path, monkeypatch):
+def _train_args(data, run, tiny_net, *extra) -> list[str]:
+    """`fusionnav train` arguments of the tiny net (the settings of the tiny_config fixture)."""
+    return [
+        "train",
+        "--model",
+        "netemb",
+        "--data",
+        str(data),
+        "--out",
+        str(run),
+        "--input-hw",
+        "45",
+        "80",
+        "--model-config",
+        json.dumps(tiny_net),
+        "--lr",
+        "1e-3",
+        "--workers",
+        "0",
+        "--threads",
+        "1",
+        "--no-progress",
+        *extra,
+    ]
+
+
+def test_a_killed_train_command_resumes_after_its_finished_epochs_without_running_them_again(
+    tiny_net, toy_data, tmp_path, monkeypatch
+):
     run = tmp_path / "run"
-    config = tiny_config(toy_data, run, max_epochs=200, early_stopping_patience=200)
-    script = textwrap.dedent(f"""
-        from fusionnav.train.config import TrainConfig
-        from fusionnav.train.trainer import train_model
-        train_model(TrainConfig(**{dataclasses.asdict(config)!r}))
-    """)
-    proc = subprocess.Popen([sys.executable, "-c", script])
+    args = _train_args(toy_data, run, tiny_net, "--early-stopping-patience", "200")
+    command = "import sys; from fusionnav.cli import main; sys.exit(main())"
+    proc = subprocess.Popen([sys.executable, "-c", command, *args, "--epochs", "200"])
     curve_file = run / "loss_curve.csv"
     deadline = time.time() + 120
     while time.time() < deadline and not (curve_file.exists() and len(curve_file.read_text().splitlines()) > 3):
@@ -91,7 +113,7 @@ def test_interrupted_training_resumes_after_its_finished_epochs(tiny_config, toy
     proc.wait()
     before = read_loss_curve_csv(curve_file)
     assert len(before) >= 3
-    finished = torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["epoch"] + 1
+    finished = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] + 1
     assert finished in (len(before) - 1, len(before))  # the kill may land between the curve and the checkpoint
     with pytest.raises(UserError, match="has not finished"):
         evaluate_run(run, toy_data, progress=False)
@@ -99,11 +121,70 @@ def test_interrupted_training_resumes_after_its_finished_epochs(tiny_config, toy
     monkeypatch.setattr(
         ImitationModule, "on_train_epoch_start", lambda module: epochs_started.append(module.current_epoch)
     )
-    train_model(tiny_config(toy_data, run, max_epochs=finished + 2, early_stopping_patience=200))
+    assert main([*args, "--epochs", str(finished + 2)]) == 0  # a resumed run may train up to another maximum
     assert epochs_started == [finished, finished + 1]  # 0-based: the finished epochs are not run again
     after = read_loss_curve_csv(curve_file)
     assert [r["epoch"] for r in after] == list(range(1, finished + 3))
     assert after[:finished] == before[:finished]
+
+
+def test_a_rerun_with_other_settings_is_refused_naming_the_setting_but_how_it_runs_may_change(
+    tiny_config, trained_run, toy_data
+):
+    with pytest.raises(UserError, match=r"other settings \(batch_size: 32 -> 16 \(and 1 more\)\).*--overwrite"):
+        train_model(tiny_config(toy_data, trained_run, batch_size=16, seed=3))
+    with pytest.raises(UserError, match=r"input_hw: \[45, 80\] -> \[30, 80\]"):
+        train_model(tiny_config(toy_data, trained_run, input_hw=(30, 80)))
+    with pytest.raises(UserError, match=r"lr: 0.001 -> 'auto'"):
+        train_model(tiny_config(toy_data, trained_run, lr="auto"))
+    how = dict(num_workers=1, threads=2, in_memory="off", accelerator="cpu", progress=True, max_epochs=13)
+    assert train_model(tiny_config(toy_data, trained_run, **how)) == trained_run  # finished: skipped
+
+
+def test_overwrite_discards_the_run_and_trains_anew_with_the_new_settings(tiny_config, toy_data, tmp_path):
+    run = train_model(tiny_config(toy_data, tmp_path / "run", max_epochs=1))
+    train_model(tiny_config(toy_data, run, max_epochs=1, batch_size=16), overwrite=True)
+    config = json.loads((run / "config.json").read_text())
+    assert config["status"] == "complete" and config["training"]["batch_size"] == 16
+
+
+def test_a_damaged_checkpoint_or_config_on_resume_is_one_line(tiny_net, toy_data, tmp_path, capsys):
+    run = tmp_path / "run"
+    args = _train_args(toy_data, run, tiny_net, "--epochs", "2")
+    assert main(args) == 0
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "status": "training"}))  # as if killed in epoch 2
+    checkpoint = run / "checkpoints" / "last.ckpt"
+    checkpoint.write_bytes(checkpoint.read_bytes()[:1000])
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fusionnav: error:") and err.count("\n") == 1
+    assert "last.ckpt is unreadable" in err and "--overwrite" in err
+    (run / "config.json").write_text("[1, 2]")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fusionnav: error:") and err.count("\n") == 1 and "config.json" in err
+    assert main([*args, "--overwrite"]) == 0
+    assert json.loads((run / "config.json").read_text())["status"] == "complete"
+
+
+def test_a_checkpoint_is_written_beside_last_ckpt_and_renamed_over_it_once_complete(tmp_path, monkeypatch):
+    from fusionnav import atomic
+    from fusionnav.train.loop import AtomicCheckpointIO
+
+    path = tmp_path / "checkpoints" / "last.ckpt"
+    AtomicCheckpointIO().save_checkpoint({"epoch": 0}, path)
+
+    def killed_before_the_rename(source, target):
+        assert torch.load(source, weights_only=True) == {"epoch": 1}  # the new checkpoint, whole, beside it
+        raise OSError("killed")
+
+    monkeypatch.setattr(atomic.os, "replace", killed_before_the_rename)
+    with pytest.raises(OSError, match="killed"):
+        AtomicCheckpointIO().save_checkpoint({"epoch": 1}, path)
+    assert torch.load(path, weights_only=True) == {"epoch": 0}
+    assert sorted(p.name for p in path.parent.iterdir()) == ["last.ckpt"]
 
 
 def test_rerunning_a_finished_run_skips_it(tiny_config, trained_run, toy_data, caplog):

@@ -4,11 +4,12 @@ RUN/
   config.json          # model config, input config, modality, data split, training settings
   model.safetensors    # best weights (by validation loss); no pickled code is ever loaded
   loss_curve.csv/.png  # per-epoch train/val loss and learning rate (like the paper's Fig. 7)
-  checkpoints/last.ckpt  # Lightning state for resuming an interrupted run
+  checkpoints/last.ckpt  # Lightning state after the last finished epoch, for resuming an interrupted run
 """
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import torch
@@ -21,6 +22,34 @@ from fusionnav.models import FusionNet, build_model, config_from_json
 from fusionnav.train.run_config import CONFIG_FILE, RunConfig
 
 WEIGHTS_FILE = "model.safetensors"
+LAST_CHECKPOINT = Path("checkpoints") / "last.ckpt"
+RUN_FILES = (CONFIG_FILE, WEIGHTS_FILE, "loss_curve.csv", "loss_curve.png", "checkpoints", "lr_search")
+
+
+def finished_epochs(run_dir: Path) -> int:
+    """How many epochs the run's last checkpoint holds (0 without one); one UserError line when it
+    cannot be read (truncated, corrupt, or holding more than tensors and plain data)."""
+    path = run_dir / LAST_CHECKPOINT
+    if not path.exists():
+        return 0
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+        return int(checkpoint["epoch"]) + 1
+    except Exception as err:  # torch.load raises many types for a damaged file
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise UserError(
+            f"{path} is unreadable ({reason[:200]}); rerun with --overwrite to train {run_dir} anew"
+        ) from None
+
+
+def clear_run(run_dir: Path) -> None:
+    """Remove what a training run wrote into `run_dir` (and only that)."""
+    for name in RUN_FILES:
+        path = run_dir / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
 
 
 def save_weights(model: torch.nn.Module, path: Path) -> None:

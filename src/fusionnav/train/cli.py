@@ -204,9 +204,15 @@ def register(subparsers, formatter_class) -> None:
         description="Train by imitation on a dataset split by episode. The learning rate drops by --plateau-factor "
         "after --plateau-patience epochs without validation improvement; training stops after "
         "--early-stopping-patience. The best weights (or with --keep last, the final epoch's) go to RUN/model.safetensors with RUN/config.json, "
-        "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out to resume an interrupted run.",
+        "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out and settings to resume an interrupted "
+        "run after its last finished epoch (--epochs, --workers, --threads, --data-in-memory may change).",
     )
     train.add_argument("--out", required=True, help="run directory")
+    train.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="discard the run that --out holds (finished or not) and train anew with these settings",
+    )
     train.add_argument(
         "--lr",
         type=_learning_rate,
@@ -270,7 +276,7 @@ def run_lr_search_command(args) -> int:
 def run_train_command(args) -> int:
     from fusionnav.train.trainer import train_model
 
-    run_dir = train_model(config_from_args(args))
+    run_dir = train_model(config_from_args(args), overwrite=args.overwrite)
     from fusionnav.train.run_config import RunConfig
 
     summary = RunConfig.read(run_dir)

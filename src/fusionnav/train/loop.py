@@ -17,8 +17,10 @@ import lightning as L
 import torch
 import torch.nn.functional as F
 from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 from torch.utils.data import DataLoader
 
+from fusionnav.atomic import atomic_path
 from fusionnav.data.dataset import FrameDataset
 from fusionnav.data.in_memory import EpochBatches, PreprocessedFrames, fits_in_memory, preprocessed_nbytes
 from fusionnav.data.transforms import InputConfig
@@ -228,6 +230,16 @@ def memory_loader(
     return DataLoader(frames, sampler=batches, batch_size=None)
 
 
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint writer, written beside the target and renamed over it once complete,
+    so a run killed while saving keeps the previous epoch's checkpoint whole."""
+
+    def save_checkpoint(self, checkpoint, path, storage_options=None):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            super().save_checkpoint(checkpoint, tmp, storage_options)
+
+
 def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir: Path) -> L.Trainer:
     quiet_lightning()
     if config.progress:
@@ -245,4 +257,5 @@ def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir:
         num_sanity_val_steps=0,
         default_root_dir=str(run_dir),
         deterministic=False,
+        plugins=[AtomicCheckpointIO()],
     )

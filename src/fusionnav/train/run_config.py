@@ -119,7 +119,7 @@ class RunConfig:
             return cls.from_json(json.loads(path.read_text()))
         except json.JSONDecodeError as err:
             raise UserError(f"{path} is not valid JSON ({err})") from None
-        except (KeyError, TypeError) as err:
+        except (KeyError, TypeError, ValueError, AttributeError) as err:  # a key missing, a list, a wrong type
             raise UserError(f"{path} is not a fusionnav run config ({err}); train the run again") from None
 
     def write(self, run_dir: str | Path) -> None:

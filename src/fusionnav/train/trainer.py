@@ -3,12 +3,16 @@
 `train_model(TrainConfig(...))` is what `fusionnav train` and `fusionnav reproduce` call. The
 run directory it fills is described in `fusionnav.train.checkpoint`. Rerunning with the same
 output directory resumes an interrupted run from its last finished epoch (checkpoints/last.ckpt,
-written after every epoch) and does nothing for a finished one. Data that fits in memory is
-preprocessed once and trained from RAM (`TrainConfig.in_memory`, `fusionnav.train.loop`).
+written atomically after every epoch) and does nothing for a finished one; a rerun that asks for
+other settings than the run holds is refused, naming the first difference, unless `overwrite`
+discards the run. Only how a run runs may change on a rerun (loader workers, memory or
+streaming, threads, accelerator, progress bars) and its maximum epochs. Data that fits in memory
+is preprocessed once and trained from RAM (`TrainConfig.in_memory`, `fusionnav.train.loop`).
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -23,7 +27,7 @@ from fusionnav.data.dataset import load_split
 from fusionnav.data.transforms import InputConfig, check_modality
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, count_trainable_parameters, make_config
-from fusionnav.train.checkpoint import WEIGHTS_FILE, save_weights
+from fusionnav.train.checkpoint import LAST_CHECKPOINT, WEIGHTS_FILE, clear_run, finished_epochs, save_weights
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES, TrainConfig
 from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
 from fusionnav.train.loop import (
@@ -98,18 +102,67 @@ def _validate(config: TrainConfig) -> None:
         raise UserError(f"keep_weights must be one of {', '.join(KEEP_WEIGHTS_CHOICES)}, got {config.keep_weights!r}")
 
 
-def train_model(config: TrainConfig) -> Path:
-    """Train (or resume, or skip a finished) run and return its directory."""
+# settings that say how a run runs, not what it trains: a resumed run may change them
+HOW_TO_RUN = ("out_dir", "num_workers", "in_memory", "threads", "accelerator", "progress", "max_epochs")
+_DEFAULTS = asdict(TrainConfig())
+
+
+def _plain(value):
+    """`value` as config.json holds it (tuples as lists), for comparing."""
+    return json.loads(json.dumps(value))
+
+
+def setting_differences(previous: RunConfig, config: TrainConfig, input_config: InputConfig) -> list[str]:
+    """'name: stored -> asked' for every setting in which `config` differs from the run `previous`
+    (a setting the run's config.json predates counts as its default), data and input first."""
+    differences = []
+    if Path(previous.data.root).resolve() != Path(config.data_dir).resolve():
+        differences.append(f"data: {previous.data.root} -> {Path(config.data_dir).resolve()}")
+    stored_input, asked_input = _plain(previous.input.to_json()), _plain(input_config.to_json())
+    differences += [f"{k}: {stored_input.get(k)} -> {v}" for k, v in asked_input.items() if stored_input.get(k) != v]
+    stored = {**_DEFAULTS, **previous.training, "lr": previous.training.get("lr_requested", previous.lr)}
+    for name, asked in asdict(config).items():
+        if name in HOW_TO_RUN or name in asked_input or name == "data_dir":
+            continue
+        if _plain(stored[name]) != _plain(asked):
+            differences.append(f"{name}: {stored[name]!r} -> {asked!r}")
+    return differences
+
+
+def _previous_run(run_dir: Path, config: TrainConfig, input_config: InputConfig) -> RunConfig | None:
+    """The run `run_dir` holds, checked against `config`; None when it holds none."""
+    if not (run_dir / CONFIG_FILE).exists():
+        return None
+    try:
+        previous = RunConfig.read(run_dir)
+    except UserError as err:
+        raise UserError(f"{err}; or rerun with --overwrite to train {run_dir} anew") from None
+    if previous.model_name != config.model:
+        raise UserError(
+            f"{run_dir} already holds a {previous.model_name} run; use another --out for {config.model} "
+            "(or --overwrite to replace it)"
+        )
+    differences = setting_differences(previous, config, input_config)
+    if differences:
+        more = f" (and {len(differences) - 1} more)" if len(differences) > 1 else ""
+        raise UserError(
+            f"{run_dir} holds a run trained with other settings ({differences[0]}{more}); rerun with its "
+            "settings to resume it, use another --out, or pass --overwrite to discard it and train anew"
+        )
+    return previous
+
+
+def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
+    """Train (or resume, or skip a finished) run and return its directory; with `overwrite`,
+    first discard whatever run the directory holds."""
     _validate(config)
     run_dir = Path(config.out_dir)
     model_config = make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides)
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
-    previous = RunConfig.read(run_dir) if (run_dir / CONFIG_FILE).exists() else None
+    if overwrite:
+        clear_run(run_dir)
+    previous = _previous_run(run_dir, config, input_config)
     if previous is not None:
-        if previous.model_name != config.model:
-            raise UserError(
-                f"{run_dir} already holds a {previous.model_name} run; use another --out for {config.model}"
-            )
         if previous.complete:
             log.info(f"{run_dir}: training already finished (best val loss {previous.best_val_loss:.6g}); skipping")
             return run_dir
@@ -141,7 +194,7 @@ def train_model(config: TrainConfig) -> Path:
                 "frames": {"train": len(train_set), "val": len(val_set)},
                 "in_memory": in_memory,
             },
-            "training": {**asdict(config), "lr": lr},
+            "training": {**asdict(config), "lr": lr, "lr_requested": config.lr},
         }
     )
     run_config.write(run_dir)
@@ -159,7 +212,10 @@ def train_model(config: TrainConfig) -> Path:
         enable_version_counter=False,
     )
     trainer = make_trainer(config, config.max_epochs, [recorder, stopper, last], run_dir)
-    resume = run_dir / "checkpoints" / "last.ckpt"
+    resume = run_dir / LAST_CHECKPOINT
+    resumed_epochs = finished_epochs(run_dir)  # refuses a damaged checkpoint before any work
+    if resumed_epochs:
+        log.info(f"{run_dir}: resuming after {resumed_epochs} finished epoch(s)")
     started = time.perf_counter()
     with torch_threads(config.threads):
         trainer.fit(
@@ -168,7 +224,7 @@ def train_model(config: TrainConfig) -> Path:
                 train_set, config.batch_size, True, config.num_workers, config.seed, in_memory, config.progress
             ),
             make_loader(val_set, config.batch_size, False, config.num_workers, 0, in_memory, config.progress),
-            ckpt_path=str(resume) if resume.exists() else None,
+            ckpt_path=str(resume) if resumed_epochs else None,
             weights_only=True,
         )
     if trainer.interrupted:  # Lightning swallows Ctrl-C; the finished epochs are in last.ckpt
