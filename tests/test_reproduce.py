@@ -49,6 +49,14 @@ def test_every_stage_finished_and_the_report_links_existing_figures(study):
     assert "simulation" in report and "paper" in report
 
 
+def test_the_report_gives_each_stages_wall_time_from_its_marker_and_their_total(study):
+    rows = _table((study / "report.md").read_text(), "## Stage times")
+    seconds = {name: float(sec) for name, sec, _ in rows if name != "**total**"}
+    for name in ("record", "lr_search", "train", "ablate", "navigate", "dagger", "latency"):
+        assert seconds[name] == json.loads((study / "stages" / f"{name}.json").read_text())["seconds"]
+    assert rows[-1][0] == "**total**" and float(rows[-1][1].strip("*")) == pytest.approx(sum(seconds.values()), abs=0.1)
+
+
 def test_the_saliency_lines_agree_with_the_saliency_files(study):
     report = (study / "report.md").read_text()
     for net, name in (("netemb", "NetEmb"), ("netgated", "NetGated")):

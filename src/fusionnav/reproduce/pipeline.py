@@ -547,7 +547,9 @@ def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> P
         log.info(f"{head} (elapsed {_format_minutes(elapsed)}{eta})")
         stage_started = time.perf_counter()
         result = stage.run(study)
-        write_json_atomic(marker, {"seconds": round(time.perf_counter() - stage_started, 1), "result": result})
+        stage_seconds = time.perf_counter() - stage_started
+        write_json_atomic(marker, {"seconds": round(stage_seconds, 1), "result": result})
+        log.info(f"{head}: done in {_format_minutes(stage_seconds)}")
         weight_done += stage.weight
     log.info(f"study finished in {_format_minutes(time.perf_counter() - started)}; report: {out_dir / 'report.md'}")
     return out_dir / "report.md"

@@ -444,18 +444,28 @@ def write_report(study) -> Path:
         "The paper's robot published a command about every 0.2 s (5 Hz) from a Jetson Nano.",
         "",
         *saliency_markdown(out_dir, figures),
-        "## Stage times",
-        "",
-        "| stage | seconds |",
-        "|---|---|",
-        *[
-            f"| {p.stem} | {json.loads(p.read_text())['seconds']} |"
-            for p in sorted((out_dir / "stages").glob("*.json"), key=lambda p: p.stat().st_mtime)
-        ],
-        "",
+        *stage_times_markdown(out_dir),
     ]
     path = out_dir / "report.md"
     tmp = path.with_name("report.md.tmp")
     tmp.write_text("\n".join(lines))
     tmp.replace(path)
     return path
+
+
+def stage_times_markdown(out_dir: Path) -> list[str]:
+    """Each finished stage's wall time (stages/<stage>.json), in the order the stages ran, and their total."""
+    markers = sorted((out_dir / "stages").glob("*.json"), key=lambda p: p.stat().st_mtime)
+    seconds = {p.stem: float(json.loads(p.read_text())["seconds"]) for p in markers}
+    return [
+        "## Stage times",
+        "",
+        "Wall time of each stage as it ran (a stage finished in an earlier invocation keeps its time; "
+        "this report's own stage is timed after it is written).",
+        "",
+        "| stage | seconds | minutes |",
+        "|---|---:|---:|",
+        *[f"| {name} | {s:.1f} | {s / 60:.1f} |" for name, s in seconds.items()],
+        f"| **total** | **{sum(seconds.values()):.1f}** | **{sum(seconds.values()) / 60:.1f}** |",
+        "",
+    ]
