@@ -50,7 +50,7 @@ def test_every_stage_finished_and_the_report_links_existing_figures(study):
 
 
 def test_the_report_gives_each_stages_wall_time_from_its_marker_and_their_total(study):
-    rows = _table((study / "report.md").read_text(), "## Stage times")
+    rows = _table((study / "report.md").read_text(), "## Stage times")[1:]  # after the header
     seconds = {name: float(sec) for name, sec, _ in rows if name != "**total**"}
     for name in ("record", "lr_search", "train", "ablate", "navigate", "dagger", "latency"):
         assert seconds[name] == json.loads((study / "stages" / f"{name}.json").read_text())["seconds"]
