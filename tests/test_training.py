@@ -141,6 +141,14 @@ def test_a_rerun_with_other_settings_is_refused_naming_the_setting_but_how_it_ru
     assert train_model(tiny_config(toy_data, trained_run, **how)) == trained_run  # finished: skipped
 
 
+def test_a_run_from_before_lr_requested_was_stored_resumes_with_lr_auto(tiny_config, toy_data, tmp_path):
+    run = train_model(tiny_config(toy_data, tmp_path / "run", max_epochs=1))
+    config = json.loads((run / "config.json").read_text())
+    del config["training"]["lr_requested"]  # what older runs hold: only the number "auto" became
+    (run / "config.json").write_text(json.dumps(config))
+    assert train_model(tiny_config(toy_data, run, max_epochs=1, lr="auto")) == run  # finished: skipped
+
+
 def test_overwrite_discards_the_run_and_trains_anew_with_the_new_settings(tiny_config, toy_data, tmp_path):
     run = train_model(tiny_config(toy_data, tmp_path / "run", max_epochs=1))
     train_model(tiny_config(toy_data, run, max_epochs=1, batch_size=16), overwrite=True)

@@ -124,6 +124,8 @@ def setting_differences(previous: RunConfig, config: TrainConfig, input_config: 
     for name, asked in asdict(config).items():
         if name in HOW_TO_RUN or name in asked_input or name == "data_dir":
             continue
+        if name == "lr" and "lr_requested" not in previous.training:
+            continue  # a run from before lr_requested was stored: its "auto" became a number
         if _plain(stored[name]) != _plain(asked):
             differences.append(f"{name}: {stored[name]!r} -> {asked!r}")
     return differences
