@@ -4,14 +4,20 @@ Each part has one job; they are wired here, once. The ROS node and `fusionnav dr
 same loop and differ only in the source and base they pass in.
 
 Every period the loop takes the newest synchronized pair (older ones were overwritten, never
-queued), asks the watchdog whether it may drive, runs the policy on a new pair, clamps the
-angular velocity, turns the twist into wheel velocities (Eq. 9) and sends them. Whatever ends
+queued), asks the watchdog whether it may drive, runs the policy on a new pair with the period's
+end as its deadline, asks the watchdog again (answer in time, finite, frame still fresh), clamps
+the angular velocity, turns the twist into wheel velocities (Eq. 9) and sends them. Whatever ends
 the run (duration over, replay finished, Ctrl-C, a dead camera or serial port, a policy error),
 the last thing the loop does is command zero velocity.
 
+In real time the policy runs in a worker thread (`fusionnav.robot.inference`): a policy that hangs
+or is slower than the period cannot hold the loop, which sends zero at the deadline and every
+period after until the policy answers in time again.
+
 The simulator runs this same loop (`fusionnav.sim.parts`): a simulated camera and base, and a
 clock whose `sleep` runs the simulation instead of waiting, so a trial is faster than real time
-and the same seed drives the same run.
+and the same seed drives the same run. With such a clock the policy runs in the loop's thread and
+its time is read on that clock.
 """
 
 from __future__ import annotations
@@ -28,13 +34,12 @@ import numpy as np
 from fusionnav.errors import UserError
 from fusionnav.robot.base import STOP, Base, BaseLostError, DriveCommand
 from fusionnav.robot.frames import FrameSource
+from fusionnav.robot.inference import InlineInference, Policy, ThreadedInference
 from fusionnav.robot.kinematics import DiffDrive
 from fusionnav.robot.spec import PAPER_ROBOT
 from fusionnav.robot.watchdog import BASE_SILENT, Watchdog
 
 log = logging.getLogger("fusionnav.robot")
-
-Policy = Callable[..., float]  # policy(color_hwc_uint8, depth_hw_uint16, depth_scale_m) -> rad/s
 
 
 @dataclass
@@ -49,6 +54,11 @@ class LoopConfig:
             raise ValueError(f"control rate must be positive, got {self.rate_hz} Hz")
         if not self.max_angular_velocity_radps >= 0:
             raise ValueError(f"angular velocity bound must be >= 0, got {self.max_angular_velocity_radps} rad/s")
+        if not 0 < self.frame_timeout_s < math.inf:
+            raise ValueError(
+                f"frame timeout must be a finite number of seconds above 0, got {self.frame_timeout_s}; "
+                f"pass e.g. --frame-timeout {PAPER_ROBOT.frame_timeout_s:g}"
+            )
 
     @property
     def period_s(self) -> float:
@@ -123,7 +133,9 @@ class LoopStats:
 class ControlLoop:
     """The loop over its parts. `clock()` gives the time in seconds; `sleep(seconds)`, when given,
     waits for the next period instead of waiting on `run`'s stop event (the simulator's clock runs
-    the simulation there); `logger` takes the watchdog's lines."""
+    the simulation there), and the policy then runs in the loop's thread, timed on `clock`; without
+    it the policy runs in a worker thread the loop waits on only until the deadline. `logger`
+    takes the watchdog's lines."""
 
     def __init__(
         self,
@@ -145,9 +157,11 @@ class ControlLoop:
         self.sleep = sleep
         self.log = logger
         self.watchdog = Watchdog(self.config.frame_timeout_s, logger)
+        self.inference = ThreadedInference() if sleep is None else InlineInference(clock)
         self.stats = LoopStats(self.config.period_s)
-        self._last_sequence: int | None = None
-        self._policy_output = math.nan
+        self._last_sequence: int | None = None  # of the last frame the policy was given
+        self._policy_output = math.nan  # its answer, repeated until a new frame comes
+        self._policy_fault: tuple[str, str] | None = None  # the watchdog's verdict on that answer
 
     def command_for(self, angular_velocity_radps: float) -> DriveCommand:
         """Clamp the angular velocity and add the wheel velocities that realize the twist (Eq. 9)."""
@@ -166,9 +180,12 @@ class ControlLoop:
         new_output = None
         if fault is None:
             if frame.sequence != self._last_sequence:
-                self._policy_output = new_output = float(self.policy(frame.color, frame.depth, frame.depth_scale_m))
                 self._last_sequence = frame.sequence
-            fault = self.watchdog.check_output(self._policy_output)
+                budget_s = start + self.config.period_s - now
+                new_output = self.inference.infer(self.policy, frame, budget_s)
+                self._policy_output = math.nan if new_output is None else new_output
+                self._policy_fault = self.watchdog.check_output(new_output, budget_s)
+            fault = self._policy_fault or self.watchdog.check_frame(frame, self.clock())
         probing = fault is None and self.watchdog.fault == BASE_SILENT  # drive again only once a stop is heard
         command = STOP if fault or probing else self.command_for(self._policy_output)
         acknowledged = self.base.send(command)
@@ -218,6 +235,7 @@ class ControlLoop:
                     scheduled = self.clock()
         finally:
             self.stop_base()
+            self.inference.close()
         return self.stats
 
     def stop_base(self) -> None:

@@ -256,11 +256,13 @@ def _add_node(commands, formatter_class) -> None:
 
 
 def _run_node(args) -> int:
-    from fusionnav.ros.node import run_node
+    from fusionnav.robot.loop import loop_parts_from
+    from fusionnav.ros.node import NodeSettings, run_node
 
     log_to_stderr()
     internal = ("run", "node_name", "duration", "stats", "func", "takes_ros_arguments", "ros_arguments")
     flags = {k: v for k, v in vars(args).items() if k not in internal}
+    loop_parts_from(NodeSettings.resolve(flags, lambda name, default: default))  # a bad flag ends here, before ROS
     with stop_on_sigterm() as stop:
         stats = run_node(
             args.run,
