@@ -126,6 +126,16 @@ def test_drive_with_an_unavailable_onnx_provider_never_touches_the_base(
     assert emulator.received == []
 
 
+@pytest.mark.parametrize("command", [["drive"], ["ros", "node"]])
+@pytest.mark.parametrize("frame_timeout", ["nan", "inf", "0", "-0.5"])
+def test_a_frame_timeout_that_is_not_finite_and_positive_is_refused_in_one_line(
+    command, frame_timeout, tmp_path, capsys
+):
+    assert main([*command, str(tmp_path / "run.onnx"), f"--frame-timeout={frame_timeout}"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fusionnav: error: frame timeout must be a finite number") and err.count("\n") == 1
+
+
 def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "pyrealsense2", None)
     assert main(["drive", str(robot_run), "--port", emulator.port]) == 2

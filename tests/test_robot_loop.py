@@ -145,6 +145,45 @@ def test_watchdog_stops_base_when_policy_output_is_not_finite(bad_output):
     assert tick.fault is None and base.sent[-1].angular_velocity_radps == pytest.approx(0.1)
 
 
+def simulated_time_loop(thinking_s):
+    """A loop with an injected clock and sleep, as the simulator's: the policy runs inline, and
+    takes `thinking_s` seconds on that clock."""
+    clock = FakeClock()
+    source, base = LatestFrame(), RecordingBase()
+
+    def policy(color, depth, depth_scale_m):
+        clock.now_s += thinking_s
+        return 0.3
+
+    def sleep(seconds):
+        clock.now_s += seconds
+
+    loop = ControlLoop(source, policy, base, DiffDrive(0.035, 0.115), LoopConfig(), clock=clock, sleep=sleep)
+    return loop, clock, source, base
+
+
+def test_a_policy_slower_than_the_period_on_the_injected_clock_stops_the_base():
+    loop, clock, source, base = simulated_time_loop(thinking_s=0.35)
+    source.put(COLOR, DEPTH, 0.001, clock.now_s)
+    tick = loop.step()
+    assert tick.fault == "slow_policy" and tick.policy_output_radps is None and base.sent == [STOP]
+    clock.now_s += 0.05
+    assert loop.step().fault == "slow_policy" and base.sent[-1] == STOP  # no new frame: still stopped
+
+
+def test_a_command_from_a_frame_that_went_stale_during_inference_is_never_sent():
+    loop, clock, source, base = simulated_time_loop(thinking_s=0.1)
+    source.put(COLOR, DEPTH, 0.001, clock.now_s - 0.45)  # fresh when the period starts, 0.55 s old after the policy
+    tick = loop.step()
+    assert tick.fault == "stale_frames" and base.sent == [STOP]
+
+
+@pytest.mark.parametrize("frame_timeout_s", [0.0, -0.5, math.nan, math.inf])
+def test_frame_timeout_must_be_finite_and_positive(frame_timeout_s):
+    with pytest.raises(ValueError, match="frame timeout must be a finite number of seconds above 0"):
+        LoopConfig(frame_timeout_s=frame_timeout_s)
+
+
 def test_watchdog_stops_base_when_it_stops_acknowledging_and_drives_again_once_it_answers():
     loop, clock, source, policy, base = make_loop()
     source.put(COLOR, DEPTH, 0.001, clock.now_s)
