@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import queue
 import shutil
 import time
@@ -33,7 +34,7 @@ from tqdm import tqdm
 from fusionnav import __version__
 from fusionnav.data.episodes import DatasetError, Episode, EpisodeMeta, EpisodeWriter, init_dataset
 from fusionnav.errors import UserError
-from fusionnav.parallel import child_environment
+from fusionnav.parallel import child_environment, run_with_parent
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.parts import simulated_loop
@@ -224,7 +225,11 @@ def _record_in_parallel(root: Path, seeds: list[int], settings: RecordSettings, 
     next_index, results = context.Value("i", 0), context.Queue()
     with child_environment(LP_NUM_THREADS="1"):  # the workers share the cores; one Mesa thread each
         children = [
-            context.Process(target=_worker, args=(root, seeds, settings, next_index, results), daemon=True)
+            context.Process(
+                target=run_with_parent,
+                args=(os.getpid(), _worker, root, seeds, settings, next_index, results),
+                daemon=True,
+            )
             for _ in range(workers - 1)
         ]
         for child in children:
