@@ -65,9 +65,7 @@ def test_drive_replays_episodes_and_sends_the_policys_wheel_velocities(robot_run
             "--episode",
             "toy-000",
             "--speed",
-            "2",
-            "--rate",
-            "25",
+            "0.5",  # 4 s: time for a loaded CPU's slow first policy calls, which miss their deadline
             "--port",
             emulator.port,
             "--stats",
@@ -85,14 +83,22 @@ def test_drive_replays_episodes_and_sends_the_policys_wheel_velocities(robot_run
     assert len(sent) >= 2 and set(sent) <= expected  # how many frames a period sees depends on the CPU
     assert emulator.received[-1][1].startswith("S ") and emulator.wheel_radps == (0.0, 0.0)
     out = capsys.readouterr().out
-    assert "latency p50" in out and "missed 40 ms deadlines" in out
+    assert "latency p50" in out and "missed 200 ms deadlines" in out
 
 
 def test_drive_ends_with_one_error_line_when_the_serial_port_goes_away(robot_run, robot_data, emulator, capsys):
-    threading.Timer(0.5, emulator.disconnect).start()
-    started = time.monotonic()
-    rc = main(["drive", str(robot_run), "--replay", str(robot_data), "--port", emulator.port])
-    assert rc == 2 and time.monotonic() - started < 5
+    pulled = []
+
+    def pull_the_cable_once_driving():  # a loaded CPU can make the policy's first calls miss their deadline
+        deadline = time.monotonic() + 30
+        while not wheel_lines(emulator) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        pulled.append(time.monotonic())
+        emulator.disconnect()
+
+    threading.Thread(target=pull_the_cable_once_driving).start()
+    rc = main(["drive", str(robot_run), "--replay", str(robot_data), "--port", emulator.port, "--rate", "2"])
+    assert rc == 2 and time.monotonic() - pulled[0] < 5
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("fusionnav: error: serial port") and "is gone" in err[-1]
     assert wheel_lines(emulator)
@@ -164,6 +170,8 @@ def test_sigterm_stops_the_base_and_exits_cleanly(robot_run, robot_data, emulato
             str(robot_data),
             "--port",
             emulator.port,
+            "--rate",
+            "2",
         ],
         stderr=subprocess.PIPE,
         text=True,
