@@ -30,6 +30,23 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 INDEX_BLOCK = 16
 
+PUBLISHER_NEEDS = ("rospy", "sensor_msgs.msg", "geometry_msgs.msg", "std_msgs.msg")  # std_srvs.srv for start/stop
+NODE_NEEDS = ("rospy", "rosgraph", "message_filters", "sensor_msgs.msg", "geometry_msgs.msg", "std_msgs.msg")
+RECORDER_NEEDS = (*NODE_NEEDS, "std_srvs.srv")
+
+
+def skip_unless_ros_imports(*modules: str) -> None:
+    """Skip the calling test module unless each of ROS 1's Python `modules` imports (each is one Debian
+    package: std_srvs.srv is python3-std-srvs), so a missing optional part is a skip, never a failure."""
+    import pytest
+
+    from fusionnav.ros.env import ensure_ros_on_path
+
+    ensure_ros_on_path()
+    for module in modules:
+        package = "python3-" + module.split(".")[0].replace("_", "-")
+        pytest.importorskip(module, reason=f"needs ROS 1's {module} (apt-get install {package})", exc_type=ImportError)
+
 
 # ---------------------------------------------------------------- synthetic frames
 
@@ -352,7 +369,6 @@ def _publish_main(argv: list[str]) -> None:
     sensor_msgs = import_ros("sensor_msgs.msg")
     geometry_msgs = import_ros("geometry_msgs.msg")
     std_msgs = import_ros("std_msgs.msg")
-    std_srvs = import_ros("std_srvs.srv")
     rospy.init_node("fake_camera", disable_signals=True)
     color_pub = rospy.Publisher("/camera/color/image_raw", sensor_msgs.Image, queue_size=10, tcp_nodelay=True)
     depth_pub = rospy.Publisher(
@@ -402,7 +418,7 @@ def _publish_main(argv: list[str]) -> None:
             try:
                 service = f"{args.recorder}/{words[0]}"
                 rospy.wait_for_service(service, timeout=10)
-                reply = rospy.ServiceProxy(service, std_srvs.Trigger)()
+                reply = rospy.ServiceProxy(service, import_ros("std_srvs.srv").Trigger)()
                 answer = f"{reply.success} {reply.message}"
             except Exception as err:  # report, keep serving
                 answer = f"error {err}"

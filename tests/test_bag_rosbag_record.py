@@ -9,11 +9,21 @@ import pytest
 
 from fusionnav.data.episodes import list_episodes
 
-from ros_helpers import Publisher, cli_main, command_for, index_from_color, index_from_depth, running_roscore
+from ros_helpers import (
+    PUBLISHER_NEEDS,
+    Publisher,
+    cli_main,
+    command_for,
+    index_from_color,
+    index_from_depth,
+    running_roscore,
+    skip_unless_ros_imports,
+)
 
 pytestmark = pytest.mark.skipif(
     shutil.which("rosbag") is None or shutil.which("roscore") is None, reason="needs Debian's ROS 1 (roscore, rosbag)"
 )
+skip_unless_ros_imports(*PUBLISHER_NEEDS, "rosbag")
 
 TOPICS = [
     "/camera/color/image_raw",

@@ -1,5 +1,6 @@
 """`fusionnav drive`: replayed episodes -> policy -> serial base, and every way it can fail."""
 
+import ctypes.util
 import os
 import signal
 import subprocess
@@ -150,9 +151,12 @@ def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, 
 
 
 def test_drive_without_a_camera_says_no_realsense_camera_found(robot_run, emulator, capsys):
-    pytest.importorskip(
-        "pyrealsense2", exc_type=ImportError, reason="pyrealsense2 needs libusb-1.0 (apt-get install libusb-1.0-0)"
-    )
+    try:
+        import pyrealsense2  # noqa: F401
+    except ImportError as err:
+        if ctypes.util.find_library("usb-1.0") is None:
+            pytest.skip(f"pyrealsense2 needs libusb-1.0 (apt-get install libusb-1.0-0): {err}")
+        pytest.skip(f"needs pyrealsense2 (pip install 'fusionnav[realsense]'): {err}")
     assert main(["drive", str(robot_run), "--port", emulator.port]) == 2
     assert "no RealSense camera found" in capsys.readouterr().err
     assert emulator.received == []

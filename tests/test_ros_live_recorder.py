@@ -12,6 +12,7 @@ import pytest
 from fusionnav.data.episodes import Episode, list_episodes
 
 from ros_helpers import (
+    RECORDER_NEEDS,
     CliProcess,
     Publisher,
     command_for,
@@ -21,10 +22,12 @@ from ros_helpers import (
     index_from_depth,
     ros_env,
     running_roscore,
+    skip_unless_ros_imports,
     wait_for,
 )
 
 pytestmark = pytest.mark.skipif(shutil.which("roscore") is None, reason="needs Debian's ROS 1 (roscore)")
+skip_unless_ros_imports(*RECORDER_NEEDS)
 
 RATE_HZ = 10.0
 

@@ -18,9 +18,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_helpers import CLI, Publisher, free_port, ros_env, running_roscore, stop_process, synthetic_frame, wait_for
+from ros_helpers import (
+    CLI,
+    NODE_NEEDS,
+    Publisher,
+    free_port,
+    ros_env,
+    running_roscore,
+    skip_unless_ros_imports,
+    stop_process,
+    synthetic_frame,
+    wait_for,
+)
 
 pytestmark = pytest.mark.skipif(shutil.which("roscore") is None, reason="needs Debian's ROS 1 (roscore)")
+skip_unless_ros_imports(*NODE_NEEDS)
 
 NODE = [*CLI, "ros", "node"]  # `fusionnav ros node`, with only the data and ros commands loaded
 FRAMES_PUBLISHED_AT_HZ = 10.0
