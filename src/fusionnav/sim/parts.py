@@ -15,6 +15,8 @@ run it with these parts instead, wired once in `simulated_loop`:
 
 The watchdog is the robot's: a non-finite policy output or a stale frame stops the simulated base
 for that period (it stands still while time and the walkers move on), exactly as on the robot.
+With this clock the loop calls the policy in its own thread and times it on simulated time, which
+stands still while the policy thinks: no thread, no real deadline, the same run for the same seed.
 The simulation runs in whole control periods: it never cuts one short, so a run does not depend
 on the rounding of the loop's schedule.
 """
