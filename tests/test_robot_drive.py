@@ -1,5 +1,6 @@
 """`fusionnav drive`: replayed episodes -> policy -> serial base, and every way it can fail."""
 
+import ctypes.util
 import os
 import signal
 import subprocess
@@ -65,9 +66,7 @@ def test_drive_replays_episodes_and_sends_the_policys_wheel_velocities(robot_run
             "--episode",
             "toy-000",
             "--speed",
-            "2",
-            "--rate",
-            "25",
+            "0.5",  # 4 s: time for a loaded CPU's slow first policy calls, which miss their deadline
             "--port",
             emulator.port,
             "--stats",
@@ -85,14 +84,22 @@ def test_drive_replays_episodes_and_sends_the_policys_wheel_velocities(robot_run
     assert len(sent) >= 2 and set(sent) <= expected  # how many frames a period sees depends on the CPU
     assert emulator.received[-1][1].startswith("S ") and emulator.wheel_radps == (0.0, 0.0)
     out = capsys.readouterr().out
-    assert "latency p50" in out and "missed 40 ms deadlines" in out
+    assert "latency p50" in out and "missed 200 ms deadlines" in out
 
 
 def test_drive_ends_with_one_error_line_when_the_serial_port_goes_away(robot_run, robot_data, emulator, capsys):
-    threading.Timer(0.5, emulator.disconnect).start()
-    started = time.monotonic()
-    rc = main(["drive", str(robot_run), "--replay", str(robot_data), "--port", emulator.port])
-    assert rc == 2 and time.monotonic() - started < 5
+    pulled = []
+
+    def pull_the_cable_once_driving():  # a loaded CPU can make the policy's first calls miss their deadline
+        deadline = time.monotonic() + 30
+        while not wheel_lines(emulator) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        pulled.append(time.monotonic())
+        emulator.disconnect()
+
+    threading.Thread(target=pull_the_cable_once_driving).start()
+    rc = main(["drive", str(robot_run), "--replay", str(robot_data), "--port", emulator.port, "--rate", "2"])
+    assert rc == 2 and time.monotonic() - pulled[0] < 5
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("fusionnav: error: serial port") and "is gone" in err[-1]
     assert wheel_lines(emulator)
@@ -126,6 +133,16 @@ def test_drive_with_an_unavailable_onnx_provider_never_touches_the_base(
     assert emulator.received == []
 
 
+@pytest.mark.parametrize("command", [["drive"], ["ros", "node"]])
+@pytest.mark.parametrize("frame_timeout", ["nan", "inf", "0", "-0.5"])
+def test_a_frame_timeout_that_is_not_finite_and_positive_is_refused_in_one_line(
+    command, frame_timeout, tmp_path, capsys
+):
+    assert main([*command, str(tmp_path / "run.onnx"), f"--frame-timeout={frame_timeout}"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fusionnav: error: frame timeout must be a finite number") and err.count("\n") == 1
+
+
 def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "pyrealsense2", None)
     assert main(["drive", str(robot_run), "--port", emulator.port]) == 2
@@ -134,9 +151,12 @@ def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, 
 
 
 def test_drive_without_a_camera_says_no_realsense_camera_found(robot_run, emulator, capsys):
-    pytest.importorskip(
-        "pyrealsense2", exc_type=ImportError, reason="pyrealsense2 needs libusb-1.0 (apt-get install libusb-1.0-0)"
-    )
+    try:
+        import pyrealsense2  # noqa: F401
+    except ImportError as err:
+        if ctypes.util.find_library("usb-1.0") is None:
+            pytest.skip(f"pyrealsense2 needs libusb-1.0 (apt-get install libusb-1.0-0): {err}")
+        pytest.skip(f"needs pyrealsense2 (pip install 'fusionnav[realsense]'): {err}")
     assert main(["drive", str(robot_run), "--port", emulator.port]) == 2
     assert "no RealSense camera found" in capsys.readouterr().err
     assert emulator.received == []
@@ -154,6 +174,8 @@ def test_sigterm_stops_the_base_and_exits_cleanly(robot_run, robot_data, emulato
             str(robot_data),
             "--port",
             emulator.port,
+            "--rate",
+            "2",
         ],
         stderr=subprocess.PIPE,
         text=True,

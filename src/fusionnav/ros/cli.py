@@ -349,10 +349,14 @@ def _add_node(commands, formatter_class, generation: int) -> None:
 
 
 def _run_node(args) -> int:
+    from fusionnav.robot.loop import loop_parts_from
+    from fusionnav.ros.control import NodeSettings
+
     log_to_stderr()
     internal = ("run", "node_name", "duration", "stats", "func", "takes_ros_arguments", "ros_arguments", "topic_wait")
     flags = {k: v for k, v in vars(args).items() if k not in internal}
     common = {"node_name": args.node_name, "duration_s": args.duration, "ros_arguments": args.ros_arguments}
+    loop_parts_from(NodeSettings.resolve(flags, lambda name, default: default))  # a bad flag ends here, before ROS
     with stop_on_sigterm() as stop:
         if args.takes_ros_arguments == 1:
             from fusionnav.ros.node import run_node
