@@ -93,6 +93,7 @@ ARMS = {
     "fit60": {**FIT, "episodes": 60},
     # the fit recipe at the paper's input size: does a corner's one-edge cue show at 90x160?
     "fit60_hw90": {**FIT, "episodes": 60, "input_hw": (90, 160)},
+    "fit20_hw90": {**FIT, "input_hw": (90, 160)},
     "fit150": {**FIT, "episodes": 150},
     "rays60": {**FIT, "episodes": 60, "view_ray_weight": 1.0},
     "rays150": {**FIT, "episodes": 150, "view_ray_weight": 1.0},
