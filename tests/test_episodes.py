@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 
 from fusionnav.cli import main
-from fusionnav.data.episodes import DatasetError, Episode, EpisodeMeta, EpisodeWriter, init_dataset, list_episodes
+from fusionnav.data.episodes import (
+    DatasetError,
+    Episode,
+    EpisodeMeta,
+    EpisodeWriter,
+    close_unfinished,
+    init_dataset,
+    list_episodes,
+)
 from fusionnav.data.synthetic import write_synthetic_dataset
 
 META = EpisodeMeta(source="test", environment="bench", family="synthetic", color_shape=(6, 8, 3), depth_shape=(6, 8))
@@ -33,7 +41,7 @@ def test_written_frames_read_back_exactly(tmp_path):
     assert episode.meta.family == "synthetic" and episode.duration_s == pytest.approx(0.8)
 
 
-def test_killed_recording_keeps_every_flushed_frame(tmp_path):
+def test_killed_recording_is_refused_until_closed_with_every_flushed_frame(tmp_path):
     script = textwrap.dedent(f"""
         import numpy as np, sys, time
         from fusionnav.data.episodes import EpisodeMeta, EpisodeWriter
@@ -49,8 +57,11 @@ def test_killed_recording_keeps_every_flushed_frame(tmp_path):
     time.sleep(0.2)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    with pytest.raises(DatasetError, match="killed is unfinished.*fusionnav data close"):
+        Episode(tmp_path / "episodes" / "killed")
+    assert list(close_unfinished(tmp_path)) == ["killed"]
     episode = Episode(tmp_path / "episodes" / "killed")
-    assert len(episode) > 20
+    assert len(episode) > 20 and episode.meta.frames == len(episode)
     assert int(episode.color[len(episode) - 1][0, 0, 0]) == (len(episode) - 1) % 256
 
 
@@ -114,10 +125,13 @@ def test_corrupt_episode_makes_train_exit_non_zero_with_one_line(tmp_path, capsy
 
 
 def test_a_row_cut_mid_number_is_not_taken_for_a_committed_frame(tmp_path):
-    with EpisodeWriter(tmp_path, "cut", META) as writer:
-        for i in range(3):
-            writer.append(*_frame(i), angular_velocity_radps=0.05, linear_velocity_mps=0.1, timestamp_s=i)
+    writer = EpisodeWriter(tmp_path, "cut", META)
+    for i in range(3):
+        writer.append(*_frame(i), angular_velocity_radps=0.05, linear_velocity_mps=0.1, timestamp_s=i)
+    writer.close(complete=False)  # as a kill leaves it
     frames = tmp_path / "episodes" / "cut" / "frames.csv"
     frames.write_text(frames.read_text()[:-2])  # "...,0.05,0.1\n" cut to "...,0.05,0."
-    episode = Episode(tmp_path / "episodes" / "cut")
+    episode = Episode(tmp_path / "episodes" / "cut", unfinished_ok=True)
     assert len(episode) == 2 and episode.linear_velocity_mps.tolist() == [0.1, 0.1]
+    assert close_unfinished(tmp_path) == {"cut": 2}
+    assert len(Episode(tmp_path / "episodes" / "cut")) == 2

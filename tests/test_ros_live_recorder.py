@@ -9,7 +9,7 @@ import signal
 
 import pytest
 
-from fusionnav.data.episodes import Episode, list_episodes
+from fusionnav.data.episodes import Episode, close_unfinished, list_episodes
 
 from ros_helpers import (
     CliProcess,
@@ -77,6 +77,7 @@ def test_a_recorder_killed_mid_episode_keeps_every_frame_it_wrote(ros, tmp_path)
         on_disk_before_kill = frames_on_disk(episode_dirs(data)[0])
         recorder.stop(signal.SIGKILL)
         [killed] = episode_dirs(data)
+        close_unfinished(data)  # a SIGKILL leaves the episode marked unfinished; its frames are kept
         episode = Episode(killed)
         assert len(episode) >= on_disk_before_kill
         assert_labels_follow_the_rule(episode, 0.3)

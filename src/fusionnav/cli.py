@@ -12,6 +12,7 @@ import importlib
 import sys
 
 from fusionnav import __version__
+from fusionnav.checks import one_line, os_error_line
 from fusionnav.errors import UserError
 from fusionnav.reporting import report_on_stdout
 
@@ -55,8 +56,16 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
         return super()._get_help_string(action)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An option error is one line, like every other expected error (`--help` shows the usage)."""
+
+    def error(self, message: str):
+        command = self.prog.removeprefix("fusionnav").strip()
+        self.exit(2, f"fusionnav: error: {command + ': ' if command else ''}{one_line(message)}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fusionnav",
         description="Record RGB-D demonstrations, train the paper's fusion CNNs, evaluate and deploy them.",
         formatter_class=_HelpFormatter,
@@ -96,7 +105,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = args.func(args)
     except UserError as err:
-        print(f"fusionnav: error: {err}", file=sys.stderr)
+        print(f"fusionnav: error: {one_line(err)}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
+        return 0
+    except OSError as err:  # disk full, permission denied, read-only: one line naming the path
+        if err.errno is None:
+            raise
+        print(f"fusionnav: error: {os_error_line(err)}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as err:
         missing = (err.name or "").split(".")[0]
@@ -111,9 +128,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fusionnav: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # output piped into `head` and the like
-        sys.stderr.close()
-        return 0
     return int(result or 0)
 
 

@@ -1,4 +1,4 @@
-"""`fusionnav data info|show`: check a dataset (`fusionnav import-bag`, which builds one from bags, is in fusionnav.ros.cli)."""
+"""`fusionnav data info|show|close`: check a dataset (`fusionnav import-bag`, which builds one from bags, is in fusionnav.ros.cli)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ an MP4 of every frame (needs: pip install imageio-ffmpeg). The --out suffix pick
 
 
 def register(subparsers, formatter_class) -> None:
-    """Add `data` (info, show)."""
+    """Add `data` (info, close, show)."""
     data = subparsers.add_parser(
         "data",
         help="inspect a dataset: summary, contact sheet, video",
@@ -43,6 +43,17 @@ def register(subparsers, formatter_class) -> None:
     )
     info.add_argument("data", type=Path, metavar="DATA", help="dataset directory")
     info.set_defaults(func=_run_info)
+
+    close = commands.add_parser(
+        "close",
+        help="keep the frames of episodes whose recording was cut short",
+        description="An episode whose recorder was killed (or hit a full disk) stays marked unfinished, and every "
+        "command refuses it. This marks each such episode of DATA complete with the frames it holds, "
+        "dropping a frame that was cut in the middle.",
+        formatter_class=formatter_class,
+    )
+    close.add_argument("data", type=Path, metavar="DATA", help="dataset directory")
+    close.set_defaults(func=_run_close)
 
     show = commands.add_parser(
         "show",
@@ -64,6 +75,16 @@ def _run_info(args: argparse.Namespace) -> int:
     episodes, problems = open_dataset(args.data)
     print(describe_dataset(args.data, episodes, problems))
     return 1 if problems else 0
+
+
+def _run_close(args: argparse.Namespace) -> int:
+    from fusionnav.data.episodes import close_unfinished
+
+    closed = close_unfinished(args.data)
+    for name, frames in closed.items():
+        print(f"closed {name} with {frames} frames")
+    print(f"{len(closed)} unfinished episode(s) closed in {args.data}")
+    return 0
 
 
 def _run_show(args: argparse.Namespace) -> int:

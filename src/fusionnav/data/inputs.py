@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fusionnav import checks
 from fusionnav.errors import UserError
 
 DEPTH_ENCODINGS = ("nearness", "depth")
@@ -35,6 +36,8 @@ class InputConfig:
     depth_encoding: str = "depth"  # see the module docstring
 
     def __post_init__(self):
+        self.input_hw = checks.sizes(self.input_hw, "input_hw", length=2)
+        checks.number(self.max_depth_m, "max_depth_m", low=0, low_open=True)
         check_depth_encoding(self.depth_encoding)
 
     def to_json(self) -> dict:

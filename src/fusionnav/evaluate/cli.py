@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fusionnav import checks
+
 
 def register(subparsers, formatter_class) -> None:
     parser = subparsers.add_parser(
@@ -54,6 +56,10 @@ def register(subparsers, formatter_class) -> None:
 def run(args) -> int:
     from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
 
+    checks.count(args.batch_size, "--batch-size")
+    if args.out:
+        checks.output_directory(args.out)
+
     rows = [
         evaluate_run(run_dir, args.data, args.split, args.modality, args.batch_size, not args.no_progress)
         for run_dir in args.runs
@@ -67,6 +73,9 @@ def run(args) -> int:
 
 def run_saliency(args) -> int:
     from fusionnav.evaluate.saliency import describe, saliency_report
+
+    checks.count(args.frames, "--frames")
+    checks.output_directory(args.out)
 
     summary = saliency_report(args.run, args.out, args.data, args.frames, args.modality)
     print(

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from fusionnav import checks
 from fusionnav.errors import UserError
 
 
@@ -33,6 +36,12 @@ def run_export(args) -> int:
 
     if not args.onnx:
         raise UserError("choose an export format: --onnx")
+    checks.count(args.frames, "--frames")
+    checks.number(args.tolerance, "--tolerance", low=0, low_open=True)
+    if args.out:
+        out = Path(args.out)
+        if out.is_dir() or not out.parent.is_dir():
+            raise UserError(f"--out {out} must name a file in an existing directory")
     report = export_onnx(
         args.run,
         out_path=args.out,

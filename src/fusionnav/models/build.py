@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from fusionnav import checks
 from fusionnav.errors import UserError
 from fusionnav.models.nets import MODELS, FusionNet, ModelConfig
 from fusionnav.models.registry import check_model
@@ -19,7 +20,16 @@ def make_config(name: str, **overrides) -> ModelConfig:
     if unknown:
         raise UserError(f"{name} has no setting {', '.join(sorted(unknown))}; it has {', '.join(sorted(known))}")
     overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
-    return config_class(**overrides)
+    config = config_class(**overrides)
+    for field_name, default in config_class.__dataclass_fields__.items():
+        value, what = getattr(config, field_name), f"{name} setting {field_name}"
+        if field_name == "dropout":
+            checks.number(value, what, low=0, high=1, high_open=True)
+        elif isinstance(default.default, tuple) or field_name == "input_hw":
+            checks.sizes(value, what, length=2 if field_name == "input_hw" else None)
+        else:
+            checks.count(value, what)
+    return config
 
 
 def config_from_json(raw: dict) -> ModelConfig:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fusionnav import checks
 from fusionnav.data.inputs import InputConfig, preprocess_numpy
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
@@ -101,13 +102,19 @@ class OnnxPolicy:
                 f"{path} was not exported by fusionnav (no '{METADATA_KEY}' metadata); "
                 "export it with 'fusionnav export RUN --onnx'"
             )
-        self.metadata = json.loads(raw)
         self.path = path
-        self.name = self.metadata["model"]
-        self.input_config = InputConfig.from_json(self.metadata["input"])
-        self.modality = check_modality(modality or self.metadata["modality"])
-        self.raw_frames = bool(self.metadata["raw_frames"])
-        self.frame_hw = tuple(self.metadata["frame_hw"])
+        try:
+            self.metadata = json.loads(raw)
+            self.name = str(self.metadata["model"])
+            self.input_config = InputConfig.from_json(self.metadata["input"])
+            self.raw_frames = bool(self.metadata["raw_frames"])
+            self.frame_hw = checks.sizes(self.metadata["frame_hw"], "frame_hw", length=2)
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, UserError) as err:
+            reason = f"{err.args[0]!r} is missing" if isinstance(err, KeyError) else str(err)
+            raise UserError(
+                f"{path}'s '{METADATA_KEY}' metadata is corrupt ({reason}); export it again with 'fusionnav export'"
+            ) from None
+        self.modality = check_modality(modality or self.metadata.get("modality", "fused"))
         h, w = self.input_config.input_hw
         self.factors = (self.frame_hw[0] // h, self.frame_hw[1] // w)
         self._blank: dict[tuple, np.ndarray] = {}

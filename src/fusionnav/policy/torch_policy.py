@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from fusionnav.data.transforms import InputConfig, check_modality, preprocess
+from fusionnav.errors import UserError
 from fusionnav.models import FusionNet
 from fusionnav.train.run_config import RunConfig
 
@@ -30,6 +31,12 @@ class TorchPolicy:
         from fusionnav.train.checkpoint import load_run
 
         model, input_config, config = load_run(run_dir)
+        bad = [name for name, tensor in model.state_dict().items() if not torch.isfinite(tensor).all()]
+        if bad:
+            raise UserError(
+                f"{run_dir} holds NaN or infinite weights ({bad[0]}{' and others' if len(bad) > 1 else ''}); "
+                "its training diverged: train it again with a lower --lr"
+            )
         return cls(model, input_config, modality or config.modality, config)
 
     @property

@@ -26,11 +26,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from fusionnav import checks
 from fusionnav.atomic import atomic_path, write_json_atomic
 from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
 from fusionnav.parallel import child_environment, run_side_by_side
 from fusionnav.reproduce.profiles import NETS, Profile
+from fusionnav.train.lr_search import STATE_FILE, read_state
 from fusionnav.train.run_config import RunConfig
 from fusionnav.train.trainer import TrainConfig, train_model
 
@@ -93,7 +95,13 @@ class Study:
         bar.close()
 
     def best_lr(self, net: str) -> float:
-        return json.loads((self.out_dir / "lr_search" / net / "lr_search.json").read_text())["best_lr"]
+        path = self.out_dir / "lr_search" / net / STATE_FILE
+        state = read_state(path)
+        if "best_lr" not in state:
+            raise UserError(
+                f"{path} holds no best_lr; delete {self.out_dir / 'stages' / 'lr_search.json'} to search again"
+            )
+        return state["best_lr"]
 
     def trial_runs(self) -> list[tuple[str, str, tuple[str, ...]]]:
         """(label, run directory name, inputs it is driven with) of every net that goes into closed-loop trials."""
@@ -144,8 +152,8 @@ def stage_lr_search(study: Study) -> dict:
     for net in NETS:
         out = study.out_dir / "lr_search" / net
         result = run_lr_search(study.train_config(net, out), out, processes=study.profile.train.parallel)
-        state = json.loads((out / "lr_search.json").read_text())
-        write_json_atomic(out / "lr_search.json", {**state, "best_lr": result.best_lr})
+        state = read_state(out / STATE_FILE)
+        write_json_atomic(out / STATE_FILE, {**state, "best_lr": result.best_lr})
         rows[net] = {
             "train_loss_by_lr": {f"{lr:g}": v for lr, v in result.train_loss_by_lr.items()},
             "best_lr": result.best_lr,
@@ -303,7 +311,7 @@ def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what:
         bar.close()
     rows = []
     for label, run_name, family, modality, out in cells:
-        summary = json.loads((out / "trials.json").read_text())
+        summary = checks.read_json(out / "trials.json", "trial results")
         rows.append(
             {
                 "net": label,
@@ -389,7 +397,7 @@ def stage_dagger(study: Study) -> dict:
                 policy_name=f"{d.net} ({label})",
                 progress=study.progress,
             )
-        trials = json.loads((out / "trials.json").read_text())
+        trials = checks.read_json(out / "trials.json", "trial results")
         config = RunConfig.read(run)
         rows.append(
             {
@@ -506,17 +514,26 @@ def _format_minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f} min"
 
 
+def _check_stage_marker(marker: Path) -> None:
+    """A finished stage's marker must be whole; a corrupt one is refused rather than trusted."""
+    done = checks.read_json(marker, "stage marker")
+    if not isinstance(done.get("seconds"), (int, float)) or "result" not in done:
+        raise UserError(f"stage marker {marker} is incomplete; delete it to run the stage again")
+
+
 def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> Path:
     """Run every unfinished stage; return the report's path."""
-    out_dir = Path(out_dir)
+    out_dir = checks.output_directory(out_dir, "--out")
     profile.validate()  # bad settings fail now, not after minutes of training
     study = Study(profile, out_dir, progress)
+    for net in NETS:  # and every net's training settings, as each stage will train it
+        study.train_config(net, out_dir / "runs" / net).validate()
     profile_file = out_dir / "profile.json"
     if profile_file.exists():
-        previous = json.loads(profile_file.read_text())
+        previous = checks.read_json(profile_file, "study profile")
         if previous != json.loads(json.dumps(profile.to_json())):
             raise UserError(
-                f"{out_dir} was made with different settings (profile {previous['name']!r}); "
+                f"{out_dir} was made with different settings (profile {previous.get('name')!r}); "
                 "rerun with the same --profile and --set values, or use a new --out"
             )
     elif out_dir.exists() and any(out_dir.iterdir()):
@@ -535,6 +552,7 @@ def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> P
         marker = out_dir / "stages" / f"{stage.name}.json"
         head = f"[{index}/{len(STAGES)}] {stage.title}"
         if marker.exists():
+            _check_stage_marker(marker)
             log.info(f"{head}: done earlier, skipping")
             total_weight -= stage.weight
             continue

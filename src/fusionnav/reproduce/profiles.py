@@ -10,12 +10,13 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from fusionnav import checks
 from fusionnav.data.inputs import DEPTH_ENCODINGS
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
 from fusionnav.models.registry import MODEL_NAMES as NETS
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
-from fusionnav.sim.world_params import check_family
+from fusionnav.sim.world_params import check_family, world_params
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES
 
 
@@ -67,6 +68,7 @@ class TrialSettings:
     workers: int = 2
 
     def validate(self) -> None:
+        checks.count(self.workers, "trials.workers")
         if self.per_cell < 1 or self.full_length_trials < 0:
             raise UserError(
                 f"trials.per_cell must be >= 1 and trials.full_length_trials >= 0, "
@@ -113,6 +115,21 @@ class Profile:
     def validate(self) -> None:
         """UserError on settings that no study could run with, before anything is recorded or trained."""
         self.trials.validate()
+        checks.sizes(self.record.camera_hw, "record.camera_hw", length=2)
+        checks.number(self.record.noise_injection, "record.noise_injection", low=0, high=1)
+        checks.count(self.record.workers, "record.workers")
+        checks.count(self.record.seed_start, "record.seed_start", minimum=0)
+        checks.sizes(self.nets.input_hw, "nets.input_hw", length=2)
+        checks.sizes(self.nets.netconemb_fusion_dims, "nets.netconemb_fusion_dims")
+        checks.count(self.train.parallel, "train.parallel")
+        checks.count(self.latency_frames, "latency_frames")
+        checks.number(self.dagger.beta, "dagger.beta", low=0, high=1)
+        if not isinstance(self.worlds, dict):
+            raise UserError(f"worlds must be a JSON object of family -> world parameters, got {self.worlds!r}")
+        for family, overrides in self.worlds.items():
+            if not isinstance(overrides, dict):
+                raise UserError(f"worlds.{family} must be a JSON object of world parameters, got {overrides!r}")
+            world_params(family, overrides)
         if self.record.episodes < 3:
             raise UserError(
                 f"record.episodes must be >= 3 (a train/val/test split by episode), got {self.record.episodes}"
@@ -235,6 +252,14 @@ def _coerce(text: str, current):
     if isinstance(current, (tuple, list)):
         value = _json_or_text(text)
         items = value if isinstance(value, list) else [_json_or_text(x) for x in text.split(",")]
+        kinds = {type(x) for x in current} or {type(x) for x in items}
+        if float in kinds:
+            kinds.add(int)  # 1 is a fine rate where 1e-4 is expected
+        wrong = [x for x in items if type(x) not in kinds]
+        if wrong:
+            wanted = " or ".join(sorted(k.__name__ for k in kinds))
+            raise UserError(f"expected a list of {wanted} like {','.join(map(str, current))}, got {text!r}")
+        items = [float(x) if float in kinds and isinstance(x, int) else x for x in items]
         return tuple(items) if isinstance(current, tuple) else items
     return text
 
@@ -261,6 +286,10 @@ def resolve_profile(name: str, settings: list[str] | None = None) -> Profile:
             raise UserError(
                 f"{section_name} has no setting {field_name!r}; it has {', '.join(section.__dataclass_fields__)}"
             )
-        section = replace(section, **{field_name: _coerce(text, getattr(section, field_name))})
+        try:
+            value = _coerce(text, getattr(section, field_name))
+        except UserError as err:
+            raise UserError(f"--set {key}: {err}") from None
+        section = replace(section, **{field_name: value})
         profile = replace(profile, **{section_name: section})
     return profile

@@ -15,7 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from fusionnav import paper  # noqa: E402
+from fusionnav import checks, paper  # noqa: E402
 from fusionnav.evaluate.metrics import table2_markdown, table3_markdown  # noqa: E402
 from fusionnav.models.registry import DISPLAY_NAMES  # noqa: E402
 from fusionnav.reproduce.profiles import NETS  # noqa: E402
@@ -51,7 +51,7 @@ TARGETS = (
 
 
 def _stage(out_dir: Path, name: str) -> dict:
-    return json.loads((out_dir / "stages" / f"{name}.json").read_text())["result"]
+    return checks.read_json(out_dir / "stages" / f"{name}.json", "stage marker")["result"]
 
 
 def _display(label: str) -> str:

@@ -9,6 +9,7 @@ import signal
 import sys
 import threading
 
+from fusionnav import checks
 from fusionnav.robot.spec import PAPER_ROBOT
 
 EMULATOR_PORT = "emulator"
@@ -100,6 +101,26 @@ def add_loop_arguments(parser, ros_params: bool = False) -> None:
     option("--stats", "print frame->command latency p50/p99 and missed deadlines at the end", action="store_true")
 
 
+# what each control-loop option may be: (low, high, low excluded)
+LOOP_LIMITS = {
+    "rate": (0, 100, True),
+    "linear_velocity": (0, 2, False),
+    "max_angular_velocity": (0, 10, False),
+    "frame_timeout": (0, 60, True),
+    "wheel_radius": (0, 1, True),
+    "half_track": (0, 2, True),
+    "duration": (0, None, True),
+}
+
+
+def check_loop_arguments(settings: dict) -> None:
+    """UserError naming the first control-loop option (flag or ROS parameter) that is not a number in its range;
+    options not given (None, or absent) are skipped."""
+    for name, (low, high, low_open) in LOOP_LIMITS.items():
+        if settings.get(name) is not None:
+            checks.number(settings[name], f"--{name.replace('_', '-')}", low=low, high=high, low_open=low_open)
+
+
 class _StderrHandler(logging.StreamHandler):
     """Writes to whatever sys.stderr is at the time (rospy and test harnesses swap it)."""
 
@@ -153,6 +174,10 @@ def run_drive(args) -> int:
     from fusionnav.robot.loop import ControlLoop, loop_parts_from
 
     log_to_stderr()
+    check_loop_arguments(vars(args))
+    checks.number(args.speed, "--speed", low=0, low_open=True)
+    checks.number(args.ack_timeout, "--ack-timeout", low=0, low_open=True)
+    checks.count(args.fps, "--fps")
     config, drive = loop_parts_from(args)
     policy = load_policy(args.run, args.modality, parse_onnx_providers(args.onnx_providers))
     with contextlib.ExitStack() as stack:

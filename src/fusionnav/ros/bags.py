@@ -26,7 +26,15 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from fusionnav.data.episodes import CameraIntrinsics, DatasetError, EpisodeMeta, EpisodeWriter, init_dataset
+from fusionnav import checks
+from fusionnav.data.episodes import (
+    CameraIntrinsics,
+    DatasetError,
+    EpisodeMeta,
+    EpisodeWriter,
+    check_frame_size,
+    init_dataset,
+)
 from fusionnav.errors import UserError
 from fusionnav.ros.images import (
     ImageError,
@@ -120,6 +128,8 @@ def _opened(path: Path):
         raise UserError(f"{path} does not exist")
     if path.is_dir() and not (path / "metadata.yaml").is_file():
         raise UserError(f"{path} is a directory but not a ROS 2 bag (it has no metadata.yaml)")
+    if not path.is_dir():
+        checks.regular_file(path, "bag")
     if path.suffix == ".active":
         raise UserError(
             f"{path} is an unfinished recording (rosbag record did not close it); "
@@ -355,6 +365,7 @@ def write_episode(scan: BagScan, dataset_root: str | Path, name: str, progress: 
             "slop_s": scan.options.slop_s,
         },
     )
+    check_frame_size(root, meta)
     counts = replace(scan.counts)
     staging = root / f".import-{os.getpid()}-{name}"
     try:

@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fusionnav.robot.cli import add_loop_arguments, log_to_stderr, stop_on_sigterm
+from fusionnav import checks
+from fusionnav.robot.cli import add_loop_arguments, check_loop_arguments, log_to_stderr, stop_on_sigterm
 from fusionnav.ros.pairing import DEFAULT_MAX_COMMAND_AGE_S, DEFAULT_SLOP_S
 from fusionnav.ros.topics import DEFAULT_COLOR_TOPIC, DEFAULT_COMMAND_TOPIC, DEFAULT_DEPTH_TOPIC, CameraTopics
 
@@ -261,6 +262,7 @@ def _run_node(args) -> int:
     log_to_stderr()
     internal = ("run", "node_name", "duration", "stats", "func", "takes_ros_arguments", "ros_arguments")
     flags = {k: v for k, v in vars(args).items() if k not in internal}
+    check_loop_arguments(vars(args))
     with stop_on_sigterm() as stop:
         stats = run_node(
             args.run,
@@ -285,6 +287,8 @@ def _run_import(args: argparse.Namespace) -> int:
         environment=args.environment,
         family=args.family,
     )
+    if not args.dry_run:
+        checks.output_directory(args.out, inputs=[bag for bag in args.bags if bag.is_dir()])
     if args.dry_run:
         for bag in args.bags:
             print(scan_bag(bag, options).describe())

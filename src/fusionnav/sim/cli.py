@@ -6,6 +6,7 @@ import functools
 import textwrap
 from pathlib import Path
 
+from fusionnav import checks
 from fusionnav.errors import UserError
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START
 
@@ -264,6 +265,8 @@ def run_record(args) -> int:
     from fusionnav.sim.record import record_dataset
 
     params, camera, sensor = _settings(args)
+    checks.number(args.noise_probability, "--noise-probability", low=0, high=1)
+    checks.output_directory(args.out)
     demonstrator = DemonstratorParams(noise_probability=args.noise_probability, steering=args.steering)
     summary = record_dataset(
         args.out,
@@ -322,6 +325,9 @@ def run_dagger(args) -> int:
         raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
+    checks.number(args.beta, "--beta", low=0, high=1)
+    checks.number(args.time_limit_factor, "--time-limit-factor", low=0, low_open=True)
+    checks.output_directory(args.out, inputs=[run])
     policy = load_policy(run, onnx_threads=args.threads)
     set_torch_threads(args.threads)
     episodes = aggregate(
@@ -359,6 +365,8 @@ def run_navigate(args) -> int:
         raise UserError(f"--threads and --workers must be >= 1, got {args.threads} and {args.workers}")
     if args.video < 0:
         raise UserError(f"--video must be >= 0 (how many failed trials to film), got {args.video}")
+    checks.number(args.time_limit_factor, "--time-limit-factor", low=0, low_open=True)
+    checks.count(args.plot_trials, "--plot-trials", minimum=0)
     if args.failure_filter is not None:
         if not args.video:
             raise UserError("--failure-filter picks which failed trials --video films; give --video K as well")
@@ -384,6 +392,7 @@ def run_navigate(args) -> int:
             if args.out
             else (run if run.is_dir() else run.parent) / "navigate" / f"{args.family}-{args.modality}"
         )
+    checks.output_directory(out)
     policy = make_policy()  # also in the parent with --workers: a bad run fails here, in one line
     common = dict(
         family=args.family,

@@ -22,6 +22,9 @@ START_OFFSET_M = 0.5  # the robot starts this far along the centreline from the 
 GOAL_OFFSET_M = 0.6  # the goal line lies this far before the wall at the corridor's end
 ROBOT_RADIUS_M = RobotParams.radius_m  # the default robot disc; the passability check takes the real one
 LAB_BENCH_DEPTH_M = 0.6  # lab lanes: from the bench fronts to the tiled wall behind them
+MAX_LENGTH_M = 200.0  # longer corridors take minutes to build and hours to drive at 0.1 m/s
+MAX_WIDTH_M = 10.0
+MAX_TURNS = 12
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,10 @@ class WorldParams:
 
     def validate(self, robot_radius_m: float = ROBOT_RADIUS_M) -> None:
         """Raise UserError naming the first parameter that no world could satisfy."""
+        for item in fields(self):
+            value = getattr(self, item.name)
+            if item.name != "obstacle_kinds" and not all(math.isfinite(v) for v in np.atleast_1d(value)):
+                raise UserError(f"world parameter {item.name} must be finite, got {value}")
         for name in (
             "length_m",
             "width_m",
@@ -79,6 +86,19 @@ class WorldParams:
                 raise UserError(
                     f"world parameter {name} must be a range low,high with 0 <= low <= high, got {low},{high}"
                 )
+        limits = {"length_m": MAX_LENGTH_M, "width_m": MAX_WIDTH_M, "turns": MAX_TURNS}
+        for name, most in limits.items():
+            if getattr(self, name)[1] > most:
+                raise UserError(f"world parameter {name} must be at most {most:g}, got {getattr(self, name)[1]:g}")
+        if self.start_clear_m < 0 or self.goal_clear_m < 0:
+            raise UserError(
+                f"start_clear_m and goal_clear_m must be >= 0, got {self.start_clear_m:g} and {self.goal_clear_m:g}"
+            )
+        if self.start_clear_m + self.goal_clear_m >= self.length_m[0]:
+            raise UserError(
+                f"start_clear_m {self.start_clear_m:g} + goal_clear_m {self.goal_clear_m:g} leave no room in "
+                f"corridors of length_m {self.length_m[0]:g}"
+            )
         least_gap = 2 * robot_radius_m + 0.06
         if self.min_gap_m < least_gap:
             raise UserError(

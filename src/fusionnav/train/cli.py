@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fusionnav import paper
+from fusionnav import checks, paper
 from fusionnav.models.registry import MODEL_NAMES
 from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, TrainConfig
 
@@ -181,7 +181,10 @@ def config_from_args(args, **fixed) -> TrainConfig:
         progress=not args.no_progress,
     )
     values.update(fixed)
-    return TrainConfig(**values)
+    config = TrainConfig(**values).validate()
+    if config.out_dir:
+        checks.output_directory(config.out_dir, inputs=[config.data_dir])
+    return config
 
 
 def register(subparsers, formatter_class) -> None:

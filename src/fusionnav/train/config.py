@@ -4,10 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from fusionnav import paper
+from fusionnav import checks, paper
+from fusionnav.data.inputs import DEPTH_ENCODINGS
+from fusionnav.errors import UserError
+from fusionnav.modalities import check_modality
+from fusionnav.models.registry import check_model
 
 IN_MEMORY_CHOICES = ("auto", "on", "off")
 KEEP_WEIGHTS_CHOICES = ("best", "last")
+ACCELERATORS = ("auto", "cpu", "gpu", "cuda", "mps")
 
 
 @dataclass
@@ -49,3 +54,55 @@ class TrainConfig:
     threads: int = 0  # torch threads for the training step; 0 = torch's default (all cores)
     accelerator: str = "auto"
     progress: bool = True
+
+    def validate(self) -> TrainConfig:
+        """UserError naming the first setting no run could train with, before any data is read."""
+        check_model(self.model)
+        checks.sizes(self.input_hw, "the input size (--input-hw H W)", length=2)
+        checks.number(self.max_depth_m, "--max-depth-m", low=0, low_open=True)
+        checks.choice(self.depth_encoding, "--depth-encoding", DEPTH_ENCODINGS)
+        check_modality(self.modality)
+        checks.number(self.modality_dropout, "--modality-dropout", low=0, high=1, high_open=True)
+        checks.number(self.mirror_augment, "--mirror", low=0, high=1)
+        if self.lr != "auto":
+            checks.number(self.lr, "--lr", low=0, low_open=True)
+        if isinstance(self.lr_grid, (str, bytes)) or not self.lr_grid:
+            raise UserError(f"--lr-grid must hold at least one rate, got {self.lr_grid!r}")
+        for lr in self.lr_grid:
+            checks.number(lr, "every rate of --lr-grid", low=0, low_open=True)
+        checks.count(self.lr_search_epochs, "--lr-search-epochs")
+        checks.count(self.batch_size, "--batch-size")
+        checks.count(self.max_epochs, "--epochs")
+        checks.number(self.plateau_factor, "--plateau-factor", low=0, high=1, low_open=True, high_open=True)
+        checks.count(self.plateau_patience, "--plateau-patience", minimum=0)
+        checks.count(self.early_stopping_patience, "--early-stopping-patience", minimum=0)
+        checks.number(self.view_ray_weight, "--view-ray-weight", low=0)
+        checks.number(self.turn_weight_per_radps, "--turn-weight", low=0)
+        checks.choice(self.keep_weights, "--keep", KEEP_WEIGHTS_CHOICES)
+        checks.number(self.weight_decay, "--weight-decay", low=0)
+        checks.number(self.seed, "--seed", low=0, high=2**32 - 1, integer=True)
+        checks.number(self.split_seed, "--split-seed", low=0, high=2**32 - 1, integer=True)
+        checks.number(self.val_fraction, "--val-fraction", low=0, high=1, low_open=True, high_open=True)
+        checks.number(self.test_fraction, "--test-fraction", low=0, high=1, low_open=True, high_open=True)
+        if self.val_fraction + self.test_fraction >= 1:
+            raise UserError(
+                f"--val-fraction and --test-fraction must sum to less than 1, got {self.val_fraction:g} "
+                f"and {self.test_fraction:g}"
+            )
+        checks.count(self.num_workers, "--workers", minimum=0)
+        checks.choice(self.in_memory, "--data-in-memory", IN_MEMORY_CHOICES)
+        checks.count(self.threads, "--threads", minimum=0)
+        checks.choice(self.accelerator, "--accelerator", ACCELERATORS)
+        if not isinstance(self.model_overrides, dict):
+            raise UserError(f"--model-config must be a JSON object, got {self.model_overrides!r}")
+        from fusionnav.models.build import make_config  # torch: only a run that trains checks its net's sizes
+
+        make_config(self.model, input_hw=tuple(self.input_hw), **self.model_overrides)
+        if self.accelerator in ("gpu", "cuda"):
+            import torch
+
+            if not torch.cuda.is_available():
+                raise UserError(
+                    f"--accelerator {self.accelerator} needs a CUDA GPU, and torch sees none; use cpu or auto"
+                )
+        return self

@@ -7,7 +7,6 @@ an interrupted search resumes where it stopped.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from dataclasses import dataclass
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import lightning as L
 
+from fusionnav import checks
 from fusionnav.atomic import write_json_atomic
 from fusionnav.data.dataset import load_split
 from fusionnav.data.transforms import InputConfig
@@ -34,6 +34,28 @@ from fusionnav.train.loop import (
 log = logging.getLogger("fusionnav.train")
 
 
+STATE_FILE = "lr_search.json"
+
+
+def read_state(path: str | Path) -> dict:
+    """A grid search's lr_search.json ({"model", "epochs", "train_loss_by_lr", and once chosen "best_lr"}), checked."""
+    state = checks.read_json(path, "grid-search state")
+    losses = state.get("train_loss_by_lr")
+    if not isinstance(state.get("model"), str) or not isinstance(losses, dict):
+        raise UserError(f"grid-search state {path} lacks its model or losses; delete it to search again")
+    for lr, loss in losses.items():
+        try:
+            lr_value = float(lr)
+        except ValueError:
+            raise UserError(f"grid-search state {path} holds a rate {lr!r}; delete it to search again") from None
+        checks.number(lr_value, f"{path}: a searched rate", low=0, low_open=True)
+        if isinstance(loss, bool) or not isinstance(loss, (int, float)) or math.isnan(loss):
+            raise UserError(f"grid-search state {path} holds a loss {loss!r} for lr {lr}; delete it to search again")
+    if "best_lr" in state:
+        checks.number(state["best_lr"], f"{path}: best_lr", low=0, low_open=True)
+    return state
+
+
 @dataclass
 class LRSearchResult:
     train_loss_by_lr: dict[float, float]
@@ -51,10 +73,10 @@ def run_lr_search(
     if split is None:
         split = load_split(config.data_dir, config.split_seed, config.val_fraction, config.test_fraction)
     out_dir.mkdir(parents=True, exist_ok=True)
-    state_path = out_dir / "lr_search.json"
+    state_path = out_dir / STATE_FILE
     done: dict[str, float] = {}
     if state_path.exists():
-        previous = json.loads(state_path.read_text())
+        previous = read_state(state_path)
         if previous["model"] != config.model:
             raise UserError(f"{out_dir} holds a grid search for {previous['model']}; use another --out")
         done = previous["train_loss_by_lr"]

@@ -7,15 +7,16 @@ The input size lives once, in `input` (an `InputConfig`); files written before t
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from fusionnav import checks
 from fusionnav.atomic import write_json_atomic
 from fusionnav.data.inputs import InputConfig
 from fusionnav.errors import UserError
 
 CONFIG_FILE = "config.json"
+STATUSES = ("training", "complete")
 _INPUT_KEYS = ("input_hw", "max_depth_m", "depth_encoding")  # in `input` only; older files repeat them
 
 
@@ -115,12 +116,20 @@ class RunConfig:
         path = run_dir / CONFIG_FILE
         if not path.is_file():
             raise UserError(f"{run_dir} is not a fusionnav run (no {CONFIG_FILE}); train one with 'fusionnav train'")
+        raw = checks.read_json(path, "run config")
         try:
-            return cls.from_json(json.loads(path.read_text()))
-        except json.JSONDecodeError as err:
-            raise UserError(f"{path} is not valid JSON ({err})") from None
-        except (KeyError, TypeError) as err:
+            config = cls.from_json(raw)
+            if not isinstance(config.model.get("name"), str) or not isinstance(config.training, dict):
+                raise TypeError("model.name and training are missing")
+            if config.status not in STATUSES:
+                raise ValueError(f"status {config.status!r} is not one of {', '.join(STATUSES)}")
+            if "lr" in config.training or config.complete:
+                checks.number(config.training.get("lr"), "training.lr", low=0, low_open=True)
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
             raise UserError(f"{path} is not a fusionnav run config ({err}); train the run again") from None
+        except UserError as err:
+            raise UserError(f"{path} is not a valid run config: {err}; train the run again") from None
+        return config
 
     def write(self, run_dir: str | Path) -> None:
         write_json_atomic(Path(run_dir) / CONFIG_FILE, self.to_json())
