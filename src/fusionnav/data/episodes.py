@@ -167,18 +167,18 @@ def _check_marker(root: Path) -> None:
         raise DatasetError(f"{root} uses dataset format version {version}; upgrade fusionnav to read it")
 
 
-def check_frame_size(root: Path, meta: EpisodeMeta) -> None:
-    """A dataset holds frames of one size: refuse a new episode whose size differs from an existing one's."""
+def check_frame_size(root: Path, color_shape: tuple[int, int, int]) -> None:
+    """A dataset holds frames of one size: refuse new (H, W, 3) frames whose size differs from an existing episode's."""
     for path in sorted(_episodes_dir(root).iterdir()):
         try:
             other = EpisodeMeta.from_json(checks.read_json(path / "meta.json", "episode metadata"))
         except (UserError, KeyError, TypeError, ValueError):
             continue  # a broken episode is reported by its readers
-        if tuple(other.color_shape) != tuple(meta.color_shape):
+        if tuple(other.color_shape) != tuple(color_shape):
             height, width = other.color_shape[:2]
             raise DatasetError(
-                f"{root} holds {height}x{width} episodes (e.g. {path.name}) but this one is "
-                f"{meta.color_shape[0]}x{meta.color_shape[1]}; record it into another dataset"
+                f"{root} holds {height}x{width} (HxW) episodes, e.g. {path.name}, and these frames are "
+                f"{color_shape[0]}x{color_shape[1]}; record them into another dataset"
             )
         return
 
@@ -198,7 +198,7 @@ class EpisodeWriter:
         self.path = root / "episodes" / name
         if self.path.exists():
             raise DatasetError(f"episode {self.path} already exists; pick a new name or a new --out directory")
-        check_frame_size(root, meta)
+        check_frame_size(root, tuple(meta.color_shape))
         self.path.mkdir(parents=True)
         self.meta = replace(meta, status=RECORDING, frames=None)
         self._color_shape = tuple(meta.color_shape)
@@ -408,7 +408,7 @@ def list_episodes(root: str | Path) -> list[Episode]:
     root = Path(root)
     if not root.exists():
         raise DatasetError(f"dataset {root} does not exist")
-    if not (root / "dataset.json").is_file():
+    if not (root / checks.DATASET_MARKER).exists():
         raise DatasetError(
             f"{root} is not a fusionnav dataset (no dataset.json); record one with 'fusionnav sim record'"
         )

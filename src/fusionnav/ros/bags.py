@@ -365,7 +365,7 @@ def write_episode(scan: BagScan, dataset_root: str | Path, name: str, progress: 
             "slop_s": scan.options.slop_s,
         },
     )
-    check_frame_size(root, meta)
+    check_frame_size(root, tuple(meta.color_shape))
     counts = replace(scan.counts)
     staging = root / f".import-{os.getpid()}-{name}"
     try:

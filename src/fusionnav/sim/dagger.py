@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from fusionnav import __version__
 from fusionnav.atomic import write_json_atomic
-from fusionnav.data.episodes import EpisodeMeta, EpisodeWriter, init_dataset
+from fusionnav.data.episodes import EpisodeMeta, EpisodeWriter, check_frame_size, init_dataset
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
@@ -89,6 +89,7 @@ def aggregate(
         "time_limit_factor": time_limit_factor,
     }
     root = init_dataset(out_dir)
+    check_frame_size(root, (camera.height, camera.width, 3))
     done: list[DaggerEpisode] = []
     bar = tqdm(
         range(seed_start, seed_start + episodes), unit="episode", desc=f"sim dagger {family}", disable=not progress

@@ -31,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fusionnav import __version__
-from fusionnav.data.episodes import DatasetError, Episode, EpisodeMeta, EpisodeWriter, init_dataset
+from fusionnav.data.episodes import DatasetError, Episode, EpisodeMeta, EpisodeWriter, check_frame_size, init_dataset
 from fusionnav.errors import UserError
 from fusionnav.parallel import child_environment
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorModel, SensorParams
@@ -314,6 +314,7 @@ def record_dataset(
     )
     params.validate(settings.robot.radius_m)
     root = init_dataset(out_dir)
+    check_frame_size(root, (settings.camera.height, settings.camera.width, 3))
     seeds = list(range(seed_start, seed_start + episodes))
     started = time.perf_counter()
     done: list[dict] = []

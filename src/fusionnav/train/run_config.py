@@ -114,7 +114,7 @@ class RunConfig:
         if not run_dir.is_dir():
             raise UserError(f"run directory {run_dir} does not exist; train one with 'fusionnav train'")
         path = run_dir / CONFIG_FILE
-        if not path.is_file():
+        if not path.exists():
             raise UserError(f"{run_dir} is not a fusionnav run (no {CONFIG_FILE}); train one with 'fusionnav train'")
         raw = checks.read_json(path, "run config")
         try:
