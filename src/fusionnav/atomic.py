@@ -23,6 +23,10 @@ def atomic_path(path: str | Path, temporary_name: str | None = None) -> Iterator
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as err:
+        if err.filename is None:  # a failed write() names no file; a full disk's error then says which
+            raise OSError(err.errno, err.strerror, str(path)) from err
+        raise
     finally:
         if tmp.is_dir() and not tmp.is_symlink():
             shutil.rmtree(tmp, ignore_errors=True)

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from fusionnav import checks
-from fusionnav.atomic import write_json_atomic
+from fusionnav.atomic import write_json_atomic, write_text_atomic
 from fusionnav.errors import UserError
 
 FORMAT_NAME = "fusionnav-episodes"
@@ -241,12 +241,15 @@ class EpisodeWriter:
                 raise DatasetError(f"frame {self.num_frames} needs {self._ray_count} finite view-ray distances")
         elif view_rays_m is not None:
             raise DatasetError("this episode's meta.json declares no view_rays; its frames take none")
-        _write_all(self._color, np.ascontiguousarray(color).tobytes())
-        _write_all(self._depth, np.ascontiguousarray(depth, dtype="<u2").tobytes())
-        if self._rays is not None:
-            _write_all(self._rays, rays.tobytes())
-        self._frames.write(f"{values[0]:.6f},{values[1]:.9g},{values[2]:.9g}\n")
-        self._frames.flush()
+        try:
+            _write_all(self._color, np.ascontiguousarray(color).tobytes())
+            _write_all(self._depth, np.ascontiguousarray(depth, dtype="<u2").tobytes())
+            if self._rays is not None:
+                _write_all(self._rays, rays.tobytes())
+            self._frames.write(f"{values[0]:.6f},{values[1]:.9g},{values[2]:.9g}\n")
+            self._frames.flush()
+        except OSError as err:  # a full disk: name the episode, which stays unfinished
+            raise OSError(err.errno, err.strerror, str(self.path)) from err
         self.num_frames += 1
         if self._fsync_every and self.num_frames % self._fsync_every == 0:
             for handle in self._handles():
@@ -380,11 +383,13 @@ def close_unfinished(root: str | Path) -> dict[str, int]:
         if episode.meta.status == COMPLETE:
             continue
         n = len(episode)
-        rows = checks.read_text(path / "frames.csv", "episode labels").splitlines(keepends=True)[: n + 1]
-        (path / "frames.csv").write_text("".join(rows))
         arrays = [episode.color, episode.depth] + ([episode.view_rays_m] if episode.view_rays_m is not None else [])
         for array, filename in zip(arrays, ("color.u8", "depth.u16", "view_rays.f32")):
-            os.truncate(path / filename, n * array[0].nbytes if n else 0)
+            os.truncate(path / filename, n * array[0].nbytes if n else 0)  # first: a full disk gets room back
+        text = checks.read_text(path / "frames.csv", "episode labels")
+        rows = text.splitlines(keepends=True)[: n + 1]
+        if len(rows) < len(text.splitlines(keepends=True)) or not text.endswith("\n"):
+            write_text_atomic(path / "frames.csv", "".join(rows))
         write_json_atomic(path / "meta.json", replace(episode.meta, status=COMPLETE, frames=n).to_json())
         closed[path.name] = n
     return closed

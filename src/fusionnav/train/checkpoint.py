@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from fusionnav.atomic import atomic_path
@@ -25,7 +26,10 @@ WEIGHTS_FILE = "model.safetensors"
 
 def save_weights(model: torch.nn.Module, path: Path) -> None:
     with atomic_path(path) as tmp:
-        save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp))
+        try:
+            save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp))
+        except SafetensorError as err:  # safetensors reports a failed write (a full disk) as its own error
+            raise UserError(f"cannot write {path} ({err}); free some space and rerun") from None
 
 
 def load_run(run_dir: str | Path, expect_model: str | None = None) -> tuple[FusionNet, InputConfig, RunConfig]:
