@@ -135,3 +135,10 @@ def test_a_row_cut_mid_number_is_not_taken_for_a_committed_frame(tmp_path):
     assert len(episode) == 2 and episode.linear_velocity_mps.tolist() == [0.1, 0.1]
     assert close_unfinished(tmp_path) == {"cut": 2}
     assert len(Episode(tmp_path / "episodes" / "cut")) == 2
+
+
+def test_an_episode_without_frames_is_left_out_with_a_warning(tmp_path, caplog):
+    write_synthetic_dataset(tmp_path, episodes=1, frames_per_episode=3, height=6, width=8)
+    EpisodeWriter(tmp_path, "empty", META).close()
+    assert [e.name for e in list_episodes(tmp_path)] == ["toy-000"]
+    assert "1 episode(s) hold no frames and are left out: empty" in caplog.text

@@ -189,6 +189,7 @@ def _add_record(commands, formatter_class) -> None:
 def _run_record(args: argparse.Namespace) -> int:
     from fusionnav.ros.recorder import RecorderConfig, run_recorder
 
+    checks.output_directory(args.out)
     config = RecorderConfig(
         out=args.out,
         topics=topics_from_args(args),
