@@ -47,7 +47,18 @@ def bold_steering(color, depth, depth_scale_m=0.001):  # beyond the robot's angu
 
 
 def digest(folder: Path) -> dict:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+    return {p.name: hashlib.sha256(episode_bytes(p)).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def episode_bytes(path: Path) -> bytes:
+    """A file's bytes; meta.json's without the fields that came after the golden file (its status and frame count)."""
+    if path.name != "meta.json":
+        return path.read_bytes()
+    text = path.read_text()
+    second_line = text.splitlines()[1]
+    meta = json.loads(text)
+    assert meta.pop("status") == "complete" and meta.pop("frames") > 0
+    return (json.dumps(meta, indent=len(second_line) - len(second_line.lstrip())) + "\n").encode()
 
 
 @pytest.mark.parametrize("family", FAMILIES)
