@@ -246,7 +246,7 @@ def test_roslaunch_starts_the_node_with_the_launch_files_parameters_and_the_watc
         log.close()
     rosout = listener.rosout()
     assert any(row[1] == "/fusionnav_node" and row[2].endswith(" at 4 Hz") for row in rosout)  # the launch file's rate
-    warning = next(row for row in rosout if "watchdog: base stopped" in row[2])
+    warning = next(row for row in rosout if "watchdog: base stopped, the newest frames" in row[2])
     assert (
         warning[:2] == ["4", "/fusionnav_node"] and "(timeout 0.4 s)" in warning[2]
     )  # WARN, the launch file's timeout

@@ -14,7 +14,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fusionnav.robot.cli import add_loop_arguments, log_to_stderr, stop_on_sigterm
+from fusionnav import checks
+from fusionnav.robot.cli import add_loop_arguments, check_loop_arguments, log_to_stderr, stop_on_sigterm
 from fusionnav.ros.pairing import DEFAULT_MAX_COMMAND_AGE_S, DEFAULT_SLOP_S
 from fusionnav.ros.ros2_env import DEFAULT_TOPIC_WAIT_S
 from fusionnav.ros.topics import (
@@ -251,6 +252,7 @@ def _add_record(commands, formatter_class, generation: int) -> None:
 def _run_record(args: argparse.Namespace) -> int:
     from fusionnav.ros.recording import RecorderConfig
 
+    checks.output_directory(args.out)
     config = RecorderConfig(
         out=args.out,
         topics=topics_from_args(args),
@@ -356,6 +358,7 @@ def _run_node(args) -> int:
     internal = ("run", "node_name", "duration", "stats", "func", "takes_ros_arguments", "ros_arguments", "topic_wait")
     flags = {k: v for k, v in vars(args).items() if k not in internal}
     common = {"node_name": args.node_name, "duration_s": args.duration, "ros_arguments": args.ros_arguments}
+    check_loop_arguments(vars(args))
     loop_parts_from(NodeSettings.resolve(flags, lambda name, default: default))  # a bad flag ends here, before ROS
     with stop_on_sigterm() as stop:
         if args.takes_ros_arguments == 1:
@@ -381,6 +384,8 @@ def _run_import(args: argparse.Namespace) -> int:
         environment=args.environment,
         family=args.family,
     )
+    if not args.dry_run:
+        checks.output_directory(args.out, inputs=[bag for bag in args.bags if bag.is_dir()])
     if args.dry_run:
         for bag in args.bags:
             print(scan_bag(bag, options).describe())

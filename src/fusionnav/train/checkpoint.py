@@ -13,6 +13,7 @@ import shutil
 from pathlib import Path
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from fusionnav.atomic import atomic_path
@@ -54,7 +55,10 @@ def clear_run(run_dir: Path) -> None:
 
 def save_weights(model: torch.nn.Module, path: Path) -> None:
     with atomic_path(path) as tmp:
-        save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp))
+        try:
+            save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp))
+        except SafetensorError as err:  # safetensors reports a failed write (a full disk) as its own error
+            raise UserError(f"cannot write {path} ({err}); free some space and rerun") from None
 
 
 def load_run(run_dir: str | Path, expect_model: str | None = None) -> tuple[FusionNet, InputConfig, RunConfig]:
