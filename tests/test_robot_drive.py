@@ -140,7 +140,7 @@ def test_a_frame_timeout_that_is_not_finite_and_positive_is_refused_in_one_line(
 ):
     assert main([*command, str(tmp_path / "run.onnx"), f"--frame-timeout={frame_timeout}"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("fusionnav: error: frame timeout must be a finite number") and err.count("\n") == 1
+    assert err.startswith("fusionnav: error: --frame-timeout must be a finite number") and err.count("\n") == 1
 
 
 def test_drive_without_pyrealsense2_says_how_to_install_it(robot_run, emulator, monkeypatch, capsys):

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from fusionnav.data.episodes import Episode, list_episodes
+from fusionnav.data.episodes import Episode, close_unfinished, list_episodes
 from ros2_helpers import Helper, Listener, ros2_cli, ros2_env, ros2_missing
 
 from ros_helpers import (
@@ -138,6 +138,7 @@ def test_ros2_recorder_follows_its_services_and_a_sigkill_loses_no_flushed_frame
         if recorder is not None:
             stop_process(recorder)
         camera.close()
+    close_unfinished(data)  # a SIGKILL leaves the episode marked unfinished; its frames are kept
     first, killed = list_episodes(data)
     assert len(first) == int(answer.split()[-2]) and len(killed) >= on_disk_before_kill
     for episode in (first, killed):

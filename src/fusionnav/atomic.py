@@ -24,7 +24,7 @@ def atomic_path(path: str | Path, temporary_name: str | None = None) -> Iterator
         yield tmp
         os.replace(tmp, path)
     except OSError as err:
-        if err.filename is None:  # a failed write() names no file; a full disk's error then says which
+        if err.filename is None and err.errno is not None:  # a failed write() names no file; say which
             raise OSError(err.errno, err.strerror, str(path)) from err
         raise
     finally:
