@@ -49,26 +49,22 @@ nets=(net-demos-0)
 for ((k = 1; k <= ROUNDS; k++)); do nets+=("net-demos-$k" "net-dagger-$k"); done
 for net in "${nets[@]}"; do trials "$net"; done
 
-python3 - "$ROUNDS" <<'EOF'
-import csv, sys
-from math import comb
+"$(dirname "$FUSIONNAV")/python" - "$ROUNDS" <<'EOF'
+import json, sys
+from fusionnav.sim.trials import paired_comparison, successes_by_seed
 
 rounds = int(sys.argv[1])
 def successes(net):
-    return [int(row["success"]) for row in csv.DictReader(open(f"trials-{net}/trials.csv"))]
-
-def mcnemar(a, b):
-    only_a = sum(x and not y for x, y in zip(a, b)); only_b = sum(y and not x for x, y in zip(a, b))
-    n = only_a + only_b
-    return only_a, only_b, min(1.0, 2 * sum(comb(n, k) for k in range(min(only_a, only_b) + 1)) / 2 ** n) if n else 1.0
+    with open(f"trials-{net}/trials.json") as f:
+        return successes_by_seed(json.load(f))
 
 base = successes("net-demos-0")
-print(f"20 demonstrations: {sum(base)}/{len(base)}")
+print(f"20 demonstrations: {sum(base.values())}/{len(base)}")
 for k in range(1, rounds + 1):
     demos, dagger = successes(f"net-demos-{k}"), successes(f"net-dagger-{k}")
-    a, b, p = mcnemar(dagger, demos)
-    _, _, p0 = mcnemar(dagger, base)
-    print(f"+{10 * k} episodes: demonstrations {sum(demos)}/{len(demos)}, DAgger ({k} round{'s' if k > 1 else ''}) {sum(dagger)}/{len(dagger)}; "
+    a, b, p = paired_comparison(dagger, demos)
+    _, _, p0 = paired_comparison(dagger, base)
+    print(f"+{10 * k} episodes: demonstrations {sum(demos.values())}/{len(demos)}, DAgger ({k} round{'s' if k > 1 else ''}) {sum(dagger.values())}/{len(dagger)}; "
           f"DAgger vs demonstrations: {a} worlds only DAgger, {b} only demonstrations, McNemar p = {p:.3f}; "
           f"DAgger vs the 20-demonstration net p = {p0:.3f}")
 EOF

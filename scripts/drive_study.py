@@ -22,7 +22,6 @@ import os
 import sys
 import time
 from functools import partial
-from math import comb
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -328,14 +327,6 @@ def drive(
     return successes_by_seed(json.loads((target / "trials.json").read_text()))
 
 
-def mcnemar_p(only_a: int, only_b: int) -> float:
-    n = only_a + only_b
-    if n == 0:
-        return 1.0
-    k = min(only_a, only_b)
-    return min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2**n)
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", type=Path)
@@ -405,6 +396,8 @@ def main(argv=None) -> int:
 
 
 def write_table(out: Path, results: dict) -> None:
+    from fusionnav.sim.trials import mcnemar_exact_p
+
     cells = sorted({c for e in results.values() for c in e["cells"]})
     lines = [
         "| arm | " + " | ".join(cells) + " | vs base: only arm / only base, McNemar p |",
@@ -425,7 +418,7 @@ def write_table(out: Path, results: dict) -> None:
                         if other is not None:
                             a += ok and not other
                             b += other and not ok
-            paired = f"{a} / {b}, p = {mcnemar_p(a, b):.3g}"
+            paired = f"{a} / {b}, p = {mcnemar_exact_p(a, b):.3g}"
         lines.append(f"| {name} | " + " | ".join(row) + f" | {paired} |")
     lines += ["", *feature_table(out, results)]
     (out / "study.md").write_text("\n".join(lines) + "\n")

@@ -12,7 +12,13 @@ from fusionnav.errors import UserError
 from fusionnav.sim.camera import CameraParams, SensorParams
 from fusionnav.sim.demonstrator import DemonstratorPolicy
 from fusionnav.sim.seeds import TRIAL_SEED_START
-from fusionnav.sim.trials import run_trials, run_trials_in_processes, wilson_interval
+from fusionnav.sim.trials import (
+    mcnemar_exact_p,
+    paired_comparison,
+    run_trials,
+    run_trials_in_processes,
+    wilson_interval,
+)
 
 SHORT = {"length_m": "5"}
 TINY_CAMERA = CameraParams(width=48, height=27)
@@ -62,6 +68,41 @@ def test_wilson_interval_matches_known_values():
     assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
     assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
     assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+
+
+def _hand_wilson(successes, trials, z=1.96):
+    """The closed form the code used before scipy's."""
+    p = successes / trials
+    denom = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@pytest.mark.parametrize(
+    "successes, trials", [(0, 1), (1, 1), (0, 10), (3, 10), (10, 10), (0, 100), (37, 100), (100, 100)]
+)
+def test_wilson_interval_from_scipy_equals_the_closed_form(successes, trials):
+    # 1.96 against scipy's exact 97.5% quantile (1.95996...) moves a bound by less than 1e-5.
+    assert wilson_interval(successes, trials) == pytest.approx(_hand_wilson(successes, trials), abs=1e-5)
+
+
+def test_wilson_interval_of_no_trials_is_the_whole_range():
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+@pytest.mark.parametrize("only_a, only_b", [(0, 1), (1, 0), (3, 7), (10, 18), (5, 5), (0, 20), (32, 31)])
+def test_mcnemar_exact_p_from_scipy_equals_the_binomial_sum(only_a, only_b):
+    n = only_a + only_b
+    by_hand = min(1.0, 2 * sum(math.comb(n, k) for k in range(min(only_a, only_b) + 1)) / 2**n)
+    assert mcnemar_exact_p(only_a, only_b) == pytest.approx(by_hand, rel=1e-9)
+
+
+def test_paired_comparison_counts_discordant_worlds_and_is_one_without_any():
+    a = {1: True, 2: True, 3: False, 4: True}
+    b = {1: True, 2: False, 3: True, 4: False}
+    assert paired_comparison(a, b) == (2, 1, pytest.approx(1.0))
+    assert paired_comparison(a, a) == (0, 0, 1.0)
 
 
 @pytest.mark.parametrize("modality, zeroed", [("color", "depth"), ("depth", "color"), ("fused", None)])

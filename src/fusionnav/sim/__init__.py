@@ -39,6 +39,7 @@ _EXPORTS = {
     "TRIAL_SEED_START": "seeds",
     "run_trials": "trials",
     "wilson_interval": "trials",
+    "mcnemar_exact_p": "trials",
     "MODALITIES": "trials",
     "classify_failure": "failures",
     "FAILURE_CLASSES": "failures",

@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import binomtest
 from tqdm import tqdm
 
 from fusionnav.atomic import atomic_path, write_json_atomic
@@ -64,15 +65,19 @@ CSV_FIELDS = [
 ]
 
 
-def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a success rate (95% for z = 1.96)."""
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a success rate (scipy's); (0, 1) when there were no trials."""
     if trials <= 0:
         return 0.0, 1.0
-    p = successes / trials
-    denom = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    interval = binomtest(successes, trials).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(interval.low), float(interval.high)
+
+
+def mcnemar_exact_p(only_a: int, only_b: int) -> float:
+    """McNemar's exact two-sided p from the discordant pairs: worlds only `a` succeeded in, only `b`."""
+    if only_a + only_b == 0:
+        return 1.0
+    return float(binomtest(min(only_a, only_b), only_a + only_b, 0.5).pvalue)
 
 
 @dataclass
@@ -428,10 +433,7 @@ def paired_comparison(a: dict[int, bool], b: dict[int, bool]) -> tuple[int, int,
         raise ValueError("the two sets of trials are not on the same worlds")
     only_a = sum(a[seed] and not b[seed] for seed in a)
     only_b = sum(b[seed] and not a[seed] for seed in a)
-    n = only_a + only_b
-    if n == 0:
-        return 0, 0, 1.0
-    return only_a, only_b, min(1.0, 2 * sum(math.comb(n, k) for k in range(min(only_a, only_b) + 1)) / 2**n)
+    return only_a, only_b, mcnemar_exact_p(only_a, only_b)
 
 
 def successes_by_seed(trials_json: dict) -> dict[int, bool]:
