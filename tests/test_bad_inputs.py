@@ -675,10 +675,9 @@ def test_drive_refuses_a_missing_onnx_file(data, tmp_path, capsys):
 
 
 EXPORT_OPTIONS = {
-    "frames_0": (["--onnx", "--frames", "0"], "--frames"),
-    "tolerance_nan": (["--onnx", "--tolerance", "nan"], "--tolerance"),
-    "tolerance_negative": (["--onnx", "--tolerance", "-1"], "--tolerance"),
-    "no_format": ([], "--onnx"),
+    "frames_0": (["--frames", "0"], "--frames"),
+    "tolerance_nan": (["--tolerance", "nan"], "--tolerance"),
+    "tolerance_negative": (["--tolerance", "-1"], "--tolerance"),
 }
 
 
@@ -689,24 +688,24 @@ def test_export_refuses_option(case, tiny_run, tmp_path, capsys):
 
 
 def test_export_refuses_out_in_a_missing_directory(tiny_run, tmp_path, capsys):
-    assert_refused(capsys, ["export", tiny_run, "--onnx", "--out", tmp_path / "no" / "m.onnx"], says="existing")
+    assert_refused(capsys, ["export", tiny_run, "--out", tmp_path / "no" / "m.onnx"], says="existing")
 
 
 def test_export_refuses_out_that_is_a_directory(tiny_run, tmp_path, capsys):
-    assert_refused(capsys, ["export", tiny_run, "--onnx", "--out", tmp_path], says="existing")
+    assert_refused(capsys, ["export", tiny_run, "--out", tmp_path], says="existing")
 
 
 def test_export_refuses_nan_weights(nan_run, tmp_path, capsys):
-    assert_refused(capsys, ["export", nan_run, "--onnx", "--out", tmp_path / "m.onnx"], tmp_path, "NaN")
+    assert_refused(capsys, ["export", nan_run, "--out", tmp_path / "m.onnx"], tmp_path, "NaN")
 
 
 def test_export_refuses_a_missing_run(tmp_path, capsys):
-    assert_refused(capsys, ["export", tmp_path / "none", "--onnx"], says="does not exist")
+    assert_refused(capsys, ["export", tmp_path / "none"], says="does not exist")
 
 
 def test_export_refuses_parity_data_that_is_no_dataset(tiny_run, tmp_path, capsys):
     (tmp_path / "plain").mkdir()
-    argv = ["export", tiny_run, "--onnx", "--out", tmp_path / "m.onnx", "--data", tmp_path / "plain"]
+    argv = ["export", tiny_run, "--out", tmp_path / "m.onnx", "--data", tmp_path / "plain"]
     assert_refused(capsys, argv, tmp_path, "dataset")
 
 

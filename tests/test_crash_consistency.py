@@ -95,7 +95,7 @@ def test_export_on_a_full_disk_is_one_line_and_writes_no_model(small_disk, tiny_
     pytest.importorskip("onnx")
     pytest.importorskip("onnxruntime")
     fill(small_disk)
-    line = one_error_line(capsys, ["export", tiny_run, "--onnx", "--no-quantize", "--out", small_disk / "m.onnx"])
+    line = one_error_line(capsys, ["export", tiny_run, "--no-quantize", "--out", small_disk / "m.onnx"])
     assert "no space left" in line
     assert not (small_disk / "m.onnx").exists() and not list(small_disk.glob("m.onnx*"))
 
@@ -107,7 +107,7 @@ def test_an_unfinished_run_is_refused_by_every_reader(tiny_run, toy_data, tmp_pa
     (run / "config.json").write_text(json.dumps({**config, "status": "training"}))
     for argv in (
         ["evaluate", run, "--data", toy_data, "--no-progress"],
-        ["export", run, "--onnx", "--out", tmp_path / "m.onnx"],
+        ["export", run, "--out", tmp_path / "m.onnx"],
         ["navigate", run, "--trials", "1", "--out", tmp_path / "nav", "--no-progress"],
     ):
         assert "has not finished" in one_error_line(capsys, argv)

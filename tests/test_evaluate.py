@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -50,6 +51,23 @@ def test_evaluate_cli_writes_table_2_json_and_markdown(gated_run, toy_data, tmp_
     assert "| NetGated |" in out and f"{1e3 * metrics['mae_radps']:.2f}" in out
     assert json.loads((tmp_path / "table2.json").read_text())["rows"][0]["model"] == "netgated"
     assert "MedAE ×10³" in (gated_run / "metrics.md").read_text()
+
+
+def test_evaluate_without_data_uses_the_dataset_the_run_was_trained_on(gated_run, toy_data, capsys):
+    assert main(["evaluate", str(gated_run), "--data", str(toy_data), "--no-progress"]) == 0
+    with_data = json.loads((gated_run / "metrics.json").read_text())
+    assert main(["evaluate", str(gated_run), "--no-progress"]) == 0
+    assert json.loads((gated_run / "metrics.json").read_text()) == with_data
+
+
+def test_evaluate_without_data_whose_run_dataset_is_gone_says_pass_data(gated_run, tmp_path, capsys):
+    moved = shutil.copytree(gated_run, tmp_path / "run")
+    config = json.loads((moved / "config.json").read_text())
+    config["data"]["root"] = str(tmp_path / "gone")
+    (moved / "config.json").write_text(json.dumps(config))
+    assert main(["evaluate", str(moved), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"({tmp_path / 'gone'})" in err and "pass --data DATA" in err and err.count("\n") == 1
 
 
 def test_evaluate_on_a_dataset_without_the_runs_episodes_fails_clearly(gated_run, tmp_path, capsys):

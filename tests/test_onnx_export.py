@@ -1,4 +1,4 @@
-"""`fusionnav export RUN --onnx` and the ONNX Runtime policy: parity with torch on dataset frames."""
+"""`fusionnav export RUN` and the ONNX Runtime policy: parity with torch on dataset frames."""
 
 import numpy as np
 import onnx
@@ -46,7 +46,7 @@ def run_downscaling(tiny_config, onnx_data, tmp_path_factory):  # 45x80 frames -
 
 @pytest.fixture(scope="module")
 def exported(run_at_frame_size):  # float32 throughout: the graph must equal torch's preprocessing and net
-    assert main(["export", str(run_at_frame_size), "--onnx", "--no-quantize"]) == 0
+    assert main(["export", str(run_at_frame_size), "--no-quantize"]) == 0
     return run_at_frame_size / "model.onnx"
 
 
@@ -99,6 +99,7 @@ def test_export_writes_an_onnx_file_matching_torch_on_dataset_frames(run_at_fram
 
 
 def test_export_reports_the_parity_it_measured(run_downscaling, tmp_path, capsys):
+    # --onnx, the old spelling, still works
     assert main(["export", str(run_downscaling), "--onnx", "--out", str(tmp_path / "m.onnx"), "--frames", "5"]) == 0
     out = capsys.readouterr().out
     assert "parity on 5 dataset frames: max abs error" in out and "preprocessing fused" in out
@@ -202,18 +203,13 @@ def test_onnx_policy_rejects_frames_of_another_size(exported):
 
 def test_export_names_a_missing_parity_dataset(run_at_frame_size, tmp_path, capsys):
     missing = tmp_path / "gone"
-    assert (
-        main(["export", str(run_at_frame_size), "--onnx", "--data", str(missing), "--out", str(tmp_path / "m.onnx")])
-        == 2
-    )
+    assert main(["export", str(run_at_frame_size), "--data", str(missing), "--out", str(tmp_path / "m.onnx")]) == 2
     assert f"dataset {missing} does not exist" in capsys.readouterr().err
     assert not (tmp_path / "m.onnx").exists()
 
 
-def test_export_needs_a_format_and_an_existing_run(tmp_path, capsys):
-    assert main(["export", str(tmp_path)]) == 2
-    assert "--onnx" in capsys.readouterr().err
-    assert main(["export", str(tmp_path / "nope"), "--onnx"]) == 2
+def test_export_needs_an_existing_run(tmp_path, capsys):
+    assert main(["export", str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
 
 

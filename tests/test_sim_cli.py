@@ -52,10 +52,6 @@ def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (
-            ["sim", "record", "--family", "garage", "--episodes", "1", "--out", "{tmp}/d"],
-            "unknown world family 'garage'",
-        ),
         (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--world-param", "width_m=0.3"], "width_m 0.3"),
         (
             ["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--world-param", "height=3"],
@@ -65,7 +61,6 @@ def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
         (["navigate", "{tmp}/no-such-run", "--trials", "1"], "does not exist"),
         (["navigate", "--trials", "1", "--out", "{tmp}/n"], "either a RUN directory or --demonstrator"),
         (["navigate", "--demonstrator", "--trials", "1", "--out", "{tmp}/n", "--seed-start", "3"], "1,000,000"),
-        (["navigate", "--demonstrator", "--out", "{tmp}/n", "--modality", "sonar"], "unknown modality 'sonar'"),
         (["navigate", "--demonstrator", "--out", "{tmp}/n", "--workers", "0"], "--workers must be >= 1"),
     ],
 )
@@ -73,6 +68,22 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(argv, message, tmp_path, 
     assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("fusionnav: error: ") and message in err and "\n" not in err
+    assert not (tmp_path / "d").exists() and not (tmp_path / "n").exists()
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["sim", "record", "--family", "garage", "--episodes", "1", "--out", "{tmp}/d"], "'known', 'unknown'"),
+        (["navigate", "--demonstrator", "--out", "{tmp}/n", "--modality", "sonar"], "'fused', 'color', 'depth'"),
+    ],
+)
+def test_a_family_or_modality_outside_the_choices_is_refused_with_the_choices(argv, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([a.replace("{tmp}", str(tmp_path)) for a in argv])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fusionnav: error: ") and "invalid choice" in err and message in err and "\n" not in err
     assert not (tmp_path / "d").exists() and not (tmp_path / "n").exists()
 
 

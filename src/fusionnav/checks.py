@@ -112,6 +112,17 @@ def read_json(path: str | Path, what: str = "file", expect: type = dict):
     return value
 
 
+def dataset_of_run(data_dir: str | Path | None, run_dataset: str | None, purpose: str) -> Path:
+    """The dataset a command reads: `--data` when given, else the one the run was trained on (`run_dataset`,
+    from its config.json), which must still be at hand."""
+    if data_dir is not None:
+        return Path(data_dir)
+    if not run_dataset or not Path(run_dataset).is_dir():
+        where = f" ({run_dataset})" if run_dataset else ""
+        raise UserError(f"{purpose} needs the run's dataset{where}, which is not at hand; pass --data DATA")
+    return Path(run_dataset)
+
+
 def output_directory(path: str | Path, what: str = "--out", inputs: Sequence[str | Path] = ()) -> Path:
     """An output directory that may be made or added to: not a file, not inside a dataset (unless it is
     that dataset), and neither inside nor around any of `inputs`."""

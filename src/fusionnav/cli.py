@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 
 from fusionnav import __version__
@@ -50,13 +51,26 @@ EXTRA_OF_MODULE = {
 }
 
 
-class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Shows defaults, except empty ones, and keeps descriptions' line breaks."""
+def readable_default(value) -> str:
+    """An option's default as a user would type it: sequences space-separated (`45 80`), dicts as JSON."""
+    if isinstance(value, (tuple, list)):
+        return " ".join(str(item) for item in value)
+    if isinstance(value, dict):
+        return json.dumps(value)
+    return str(value)
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Shows each option's default, 0 included, in readable form, except where there is none (None, '', [],
+    an on/off flag) or the help already says it; keeps descriptions' line breaks."""
 
     def _get_help_string(self, action):
-        if action.required or action.default in (None, False, "", []):
-            return action.help
-        return super()._get_help_string(action)
+        text = action.help or ""
+        default = action.default
+        no_default = default is None or default is argparse.SUPPRESS or default in ("", [], ())
+        if action.required or no_default or action.nargs == 0 or not action.option_strings or "default" in text:
+            return text
+        return f"{text} (default: {readable_default(default).replace('%', '%%')})"
 
 
 class _Parser(argparse.ArgumentParser):

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fusionnav import checks
+from fusionnav.modalities import MODALITIES
 
 
 def register(subparsers, formatter_class) -> None:
@@ -17,17 +18,19 @@ def register(subparsers, formatter_class) -> None:
         "to --out. --modality zeroes an input at evaluation time to simulate a failed sensor.",
     )
     parser.add_argument("runs", nargs="+", metavar="RUN", help="run directories made by 'fusionnav train'")
-    parser.add_argument("--data", required=True, help="the dataset the runs were trained on")
-    parser.add_argument("--split", default="test", choices=["train", "val", "test"])
+    parser.add_argument("--data", default=None, help="the dataset (default: the one each run was trained on)")
+    parser.add_argument(
+        "--split", default="test", choices=["train", "val", "test"], help="which of the run's episode splits"
+    )
     parser.add_argument(
         "--modality",
-        choices=["fused", "color", "depth"],
+        choices=MODALITIES,
         default=None,
         help="inputs at evaluation time (default: what each run was trained on)",
     )
-    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--batch-size", type=int, default=64, help="frames per forward pass")
     parser.add_argument("--out", default=None, help="directory for the combined table2.{json,md}")
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
     saliency = subparsers.add_parser(
@@ -46,7 +49,7 @@ def register(subparsers, formatter_class) -> None:
     saliency.add_argument("--frames", type=int, default=6, help="frames, evenly spread over the test split")
     saliency.add_argument(
         "--modality",
-        choices=["fused", "color", "depth"],
+        choices=MODALITIES,
         default=None,
         help="inputs (default: what the run was trained on)",
     )

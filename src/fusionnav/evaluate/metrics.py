@@ -14,7 +14,7 @@ import torch
 from sklearn.metrics import explained_variance_score, mean_absolute_error, mean_squared_error, median_absolute_error
 from tqdm import tqdm
 
-from fusionnav import paper
+from fusionnav import checks, paper
 from fusionnav.atomic import write_json_atomic
 from fusionnav.data.dataset import FrameDataset
 from fusionnav.errors import UserError
@@ -46,19 +46,21 @@ def predict_split(
 
 def evaluate_run(
     run_dir: str | Path,
-    data_dir: str | Path,
+    data_dir: str | Path | None = None,
     split: str = "test",
     modality: str | None = None,
     batch_size: int = 64,
     progress: bool = True,
 ) -> dict:
-    """Metrics of a finished run on one split of its dataset; written to RUN/metrics[-MODALITY].{json,md}."""
+    """Metrics of a finished run on one split of its dataset (`data_dir`, or by default the one it was trained
+    on); written to RUN/metrics[-MODALITY].{json,md}."""
     run_dir = Path(run_dir)
     policy = TorchPolicy.from_run(run_dir, modality)
     config = policy.run_config
     episodes = config.data.episodes(split)
     if not episodes:
         raise UserError(f"{run_dir} has no {split!r} split; choose train, val or test")
+    data_dir = checks.dataset_of_run(data_dir, config.data.root, "evaluate")
     dataset = FrameDataset(data_dir, episodes, policy.input_config, policy.modality)
     predicted = predict_split(policy, dataset, batch_size, progress)
     if not np.isfinite(predicted).all():

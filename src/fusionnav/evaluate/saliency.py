@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fusionnav import checks
 from fusionnav.errors import UserError
 from fusionnav.policy.torch_policy import TorchPolicy
 
@@ -52,9 +53,7 @@ def pick_frames(policy: TorchPolicy, data_dir: str | Path | None, count: int) ->
     from fusionnav.data.episodes import list_episodes
 
     data = policy.run_config.data if policy.run_config else None
-    root = data_dir or (data.root if data else None)
-    if data_dir is None and not (root and Path(root).exists()):
-        raise UserError(f"the run's dataset ({root}) is not at hand; pass --data DATA")
+    root = checks.dataset_of_run(data_dir, data.root if data else None, "saliency")
     if count < 1:
         raise UserError(f"--frames must be >= 1, got {count}")
     episodes = list_episodes(root)

@@ -1,4 +1,4 @@
-"""`fusionnav export RUN --onnx`: a trained run -> an ONNX file that passed the parity check."""
+"""`fusionnav export RUN`: a trained run -> an ONNX file that passed the parity check."""
 
 from __future__ import annotations
 
@@ -18,7 +18,9 @@ def register(subparsers, formatter_class) -> None:
         formatter_class=formatter_class,
     )
     export.add_argument("run", metavar="RUN", help="run directory")
-    export.add_argument("--onnx", action="store_true", help="export to ONNX (the only format so far)")
+    export.add_argument(
+        "--onnx", action="store_true", help="export to ONNX: the only format and what export does without it"
+    )
     export.add_argument("--out", metavar="FILE", help="output file; none: RUN/model.onnx")
     export.add_argument(
         "--data",
@@ -34,8 +36,6 @@ def register(subparsers, formatter_class) -> None:
 def run_export(args) -> int:
     from fusionnav.export.onnx_export import export_onnx
 
-    if not args.onnx:
-        raise UserError("choose an export format: --onnx")
     checks.count(args.frames, "--frames")
     checks.number(args.tolerance, "--tolerance", low=0, low_open=True)
     if args.out:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fusionnav import checks
 from fusionnav.errors import UserError
 
 Frame = tuple[np.ndarray, np.ndarray, float]  # color (H, W, 3) uint8, depth (H, W) uint16, depth_scale_m
@@ -18,9 +19,7 @@ def parity_frames(run_config, data_dir: str | Path | None, count: int) -> list[F
     from fusionnav.data.episodes import list_episodes
 
     data = run_config.data if run_config else None
-    root = data_dir or (data.root if data else None)
-    if data_dir is None and not (root and Path(root).exists()):
-        raise UserError("the parity check needs real frames and the run's dataset is not at hand; pass --data DATA")
+    root = checks.dataset_of_run(data_dir, data.root if data else None, "the parity check")
     episodes = list_episodes(root)
     test_names = set(data.episodes("test")) if data and data_dir is None else set()
     chosen = [e for e in episodes if e.name in test_names] or episodes

@@ -23,7 +23,7 @@ def load_policy(
     if onnx_providers:
         raise UserError(
             f"ONNX Runtime providers were given but {path} is a run directory (torch); "
-            "pass the .onnx file that 'fusionnav export RUN --onnx' wrote"
+            "pass the .onnx file that 'fusionnav export RUN' wrote"
         )
     from fusionnav.policy.torch_policy import TorchPolicy
 

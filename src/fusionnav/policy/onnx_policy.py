@@ -84,7 +84,7 @@ class OnnxPolicy:
         ort = import_onnxruntime()
         path = Path(path)
         if not path.is_file():
-            raise UserError(f"ONNX policy {path} does not exist; export one with 'fusionnav export RUN --onnx'")
+            raise UserError(f"ONNX policy {path} does not exist; export one with 'fusionnav export RUN'")
         missing = [p for p in providers or [] if p not in ort.get_available_providers()]
         if missing:  # ONNX Runtime would only warn and fall back to the CPU, which may miss every deadline
             raise UserError(
@@ -100,7 +100,7 @@ class OnnxPolicy:
         if raw is None:
             raise UserError(
                 f"{path} was not exported by fusionnav (no '{METADATA_KEY}' metadata); "
-                "export it with 'fusionnav export RUN --onnx'"
+                "export it with 'fusionnav export RUN'"
             )
         self.path = path
         try:

@@ -30,6 +30,7 @@ from fusionnav import checks
 from fusionnav.atomic import atomic_path, write_json_atomic
 from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
+from fusionnav.modalities import MODALITIES
 from fusionnav.parallel import child_environment, run_side_by_side
 from fusionnav.reproduce.profiles import NETS, Profile
 from fusionnav.train.lr_search import STATE_FILE, read_state
@@ -212,7 +213,7 @@ def stage_train_dropout(study: Study) -> dict:
             **_run_summary(run),
             "offline": {
                 modality: evaluate_run(run, study.data_dir, modality=modality, progress=study.progress)
-                for modality in ("fused", "color", "depth")
+                for modality in MODALITIES
             },
         }
     return results

@@ -13,10 +13,10 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from fusionnav import checks
 from fusionnav.data.inputs import DEPTH_ENCODINGS
 from fusionnav.errors import UserError
-from fusionnav.modalities import check_modality
+from fusionnav.modalities import MODALITIES, check_modality
 from fusionnav.models.registry import MODEL_NAMES as NETS
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
-from fusionnav.sim.world_params import check_family, world_params
+from fusionnav.sim.world_params import FAMILIES, check_family, world_params
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES
 
 
@@ -61,8 +61,8 @@ class TrainSettings:
 class TrialSettings:
     per_cell: int = 50  # closed-loop trials per net x modality x family
     seed_start: int = HEADLINE_SEED_START  # the block no tuning ever used (tuning: 1,000,000-1,999,999)
-    families: tuple[str, ...] = ("known", "unknown")
-    modalities: tuple[str, ...] = ("fused", "color", "depth")
+    families: tuple[str, ...] = FAMILIES
+    modalities: tuple[str, ...] = MODALITIES
     dropout_modalities: tuple[str, ...] = ("depth",)  # inputs the modality-dropout nets are driven with
     full_length_trials: int = 30  # per net and family, fused, in the family's default (full-length) worlds; 0 skips
     workers: int = 2

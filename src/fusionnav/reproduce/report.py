@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from fusionnav import checks, paper  # noqa: E402
 from fusionnav.evaluate.metrics import table2_markdown, table3_markdown  # noqa: E402
+from fusionnav.modalities import MODALITIES  # noqa: E402
 from fusionnav.models.registry import DISPLAY_NAMES  # noqa: E402
 from fusionnav.reproduce.profiles import NETS  # noqa: E402
 from fusionnav.sim.failures import FAILURE_CLASSES, STUCK_PROGRESS_M, STUCK_WINDOW_S  # noqa: E402
@@ -418,7 +419,7 @@ def write_report(study) -> Path:
         "|---|---|---|---|",
         *[
             f"| {DISPLAY_NAMES[n]} + dropout | "
-            + " | ".join(f"{1e3 * d['offline'][m]['mae_radps']:.2f}" for m in ("fused", "color", "depth"))
+            + " | ".join(f"{1e3 * d['offline'][m]['mae_radps']:.2f}" for m in MODALITIES)
             + " |"
             for n, d in dropout.items()
         ],

@@ -10,6 +10,7 @@ import sys
 import threading
 
 from fusionnav import checks
+from fusionnav.modalities import MODALITIES
 from fusionnav.robot.spec import PAPER_ROBOT
 
 EMULATOR_PORT = "emulator"
@@ -82,7 +83,7 @@ def add_loop_arguments(parser, ros_params: bool = False) -> None:
     option(
         "--modality",
         "zero an input at run time (sensor-failure test); none: the run's own",
-        choices=("fused", "color", "depth"),
+        choices=MODALITIES,
     )
     option("--rate", "control rate, Hz", type=float)
     option("--linear-velocity", "fixed forward speed, m/s", type=float)

@@ -8,7 +8,9 @@ from pathlib import Path
 
 from fusionnav import checks
 from fusionnav.errors import UserError
+from fusionnav.modalities import MODALITIES
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START
+from fusionnav.sim.world_params import FAMILIES
 
 WORLD_HELP = f"""\
 worlds:
@@ -43,7 +45,7 @@ def _describe(text: str, *blocks: str) -> str:
 
 
 def _add_world_flags(parser, default_width: int = 424, default_height: int = 240) -> None:
-    parser.add_argument("--family", default="known", help="world family: known or unknown")
+    parser.add_argument("--family", default="known", choices=FAMILIES, help="world family")
     parser.add_argument(
         "--world-param",
         action="append",
@@ -62,9 +64,8 @@ def _add_world_flags(parser, default_width: int = 424, default_height: int = 240
 
 def _settings(args):
     from fusionnav.sim.camera import CameraParams, SensorParams
-    from fusionnav.sim.world_params import check_family, parse_overrides, world_params
+    from fusionnav.sim.world_params import parse_overrides, world_params
 
-    check_family(args.family)
     params = world_params(args.family, parse_overrides(args.world_param))
     camera = CameraParams(width=args.width, height=args.height)
     sensor = SensorParams.ideal() if args.ideal_sensor else SensorParams()
@@ -201,6 +202,7 @@ def register(subparsers, formatter_class) -> None:
     navigate.add_argument(
         "--modality",
         default="fused",
+        choices=MODALITIES,
         help="fused, or color / depth to zero the other input at run time (a failed sensor)",
     )
     navigate.add_argument("--out", metavar="DIR", help="results directory; without it, RUN/navigate/FAMILY-MODALITY")
@@ -349,7 +351,6 @@ def run_dagger(args) -> int:
 
 
 def run_navigate(args) -> int:
-    from fusionnav.modalities import check_modality
     from fusionnav.sim.demonstrator import DemonstratorParams, DemonstratorPolicy
     from fusionnav.sim.failures import check_failure_class
     from fusionnav.sim.seeds import check_trial_seeds
@@ -358,7 +359,6 @@ def run_navigate(args) -> int:
 
     params, camera, sensor = _settings(args)
     check_trial_seeds(args.seed_start, args.trials)
-    check_modality(args.modality)
     if args.demonstrator == bool(args.run):
         raise UserError("give either a RUN directory or --demonstrator (exactly one)")
     if args.threads < 1 or args.workers < 1:
