@@ -4,6 +4,7 @@ stderr that starts `fusionnav: error:`, and nothing in the output directory that
 The cases run the CLI's `main(argv)` in this process; a FIFO is read under an alarm, so a command that
 opened one instead of refusing it fails the test instead of hanging it."""
 
+import importlib.util
 import json
 import shutil
 import signal
@@ -201,6 +202,7 @@ TRAIN_OPTIONS = {
     "model_bogus": (["--model", "bogus"], "--model"),
     "depth_encoding_bogus": (["--depth-encoding", "log"], "--depth-encoding"),
     "data_in_memory_bogus": (["--data-in-memory", "maybe"], "--data-in-memory"),
+    "logger_bogus": (["--logger", "wandb"], "--logger"),
 }
 
 
@@ -209,6 +211,22 @@ def test_train_refuses_option(case, data, tmp_path, capsys):
     flags, says = TRAIN_OPTIONS[case]
     out = tmp_path / "run"
     assert_refused(capsys, [*TRAIN, "--data", data, "--out", out, *flags], out, says)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["train", "lr-search", "reproduce"])
+def test_logger_tensorboard_without_tensorboard_installed_names_the_extra_before_any_work(
+    command, data, tmp_path, capsys, monkeypatch
+):
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "tensorboard" else find_spec(name, *a)
+    )
+    out = tmp_path / "out"
+    flags = ["--profile", "tiny"] if command == "reproduce" else ["--model", "netemb", "--data", data]
+    assert_refused(
+        capsys, [command, *flags, "--out", out, "--logger", "tensorboard"], out, "pip install 'fusionnav[logs]'"
+    )
     assert not out.exists()
 
 

@@ -14,7 +14,7 @@ from fusionnav.reproduce.profiles import resolve_profile
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("study") / "out"
-    assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--no-progress"]) == 0
+    assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--no-progress", "--logger", "csv"]) == 0
     return out
 
 
@@ -147,7 +147,17 @@ def test_table_1_marks_the_learning_rate_each_net_was_trained_with(study):
         assert json.loads((study / "runs" / net / "config.json").read_text())["training"]["lr"] == best
 
 
+def test_every_run_and_grid_search_of_the_study_logs_its_epochs_with_the_logger_asked_for(study):
+    for net in ("netemb", "netconemb", "netgated"):
+        (train_log,) = (study / "runs" / net / "logs" / "train").glob("version_*/metrics.csv")
+        header = train_log.read_text().splitlines()[0].split(",")
+        assert {"epoch", "train_loss", "val_loss", "lr"} <= set(header)
+        assert ("val_gate_depth" in header) is (net == "netgated")
+        assert len(list((study / "lr_search" / net / "logs").glob("lr_*/version_*/metrics.csv"))) == 2
+
+
 def test_rerun_skips_finished_stages(study, capsys):
+    # without --logger: how a study runs is no profile setting, so it may change on a rerun
     before = (study / "report.md").stat().st_mtime_ns
     assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress"]) == 0
     assert capsys.readouterr().out.count("done earlier, skipping") == 11

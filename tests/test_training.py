@@ -1,3 +1,4 @@
+import csv
 import json
 import logging
 import os
@@ -137,7 +138,7 @@ def test_a_rerun_with_other_settings_is_refused_naming_the_setting_but_how_it_ru
         train_model(tiny_config(toy_data, trained_run, input_hw=(30, 80)))
     with pytest.raises(UserError, match=r"lr: 0.001 -> 'auto'"):
         train_model(tiny_config(toy_data, trained_run, lr="auto"))
-    how = dict(num_workers=1, threads=2, in_memory="off", accelerator="cpu", progress=True, max_epochs=13)
+    how = dict(num_workers=1, threads=2, in_memory="off", accelerator="cpu", progress=True, logger="csv", max_epochs=13)
     assert train_model(tiny_config(toy_data, trained_run, **how)) == trained_run  # finished: skipped
 
 
@@ -215,6 +216,44 @@ def test_lr_search_picks_the_lowest_training_loss_and_writes_table_1_row(tiny_co
     table = (tmp_path / "search" / "lr_search.md").read_text()
     assert "| netemb |" in table and f"**{result.train_loss_by_lr[1e-3]:.6f}**" in table
     assert (tmp_path / "search" / "lr_search.csv").read_text().splitlines()[1].endswith(",0.001")
+
+
+def _csv_rows(path):
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def test_csv_logger_writes_one_row_per_epoch_with_the_losses_and_learning_rate(tiny_config, toy_data, tmp_path):
+    run = train_model(tiny_config(toy_data, tmp_path / "run", max_epochs=2, logger="csv"))
+    rows = _csv_rows(run / "logs" / "train" / "version_0" / "metrics.csv")
+    curve = read_loss_curve_csv(run / "loss_curve.csv")
+    assert [int(r["epoch"]) for r in rows] == [int(r["step"]) for r in rows] == [1, 2]
+    for row, point in zip(rows, curve):
+        for name in ("train_loss", "val_loss", "lr"):
+            assert float(row[name]) == pytest.approx(point[name])
+    assert not any("gate" in name for name in rows[0])  # NetEmb has no gates
+
+
+def test_netgated_logs_its_mean_gate_weights_per_epoch(tiny_config, toy_data, tmp_path):
+    run = train_model(tiny_config(toy_data, tmp_path / "run", model="netgated", max_epochs=2, logger="csv"))
+    rows = _csv_rows(run / "logs" / "train" / "version_0" / "metrics.csv")
+    assert len(rows) == 2
+    for row in rows:
+        for split in ("train", "val"):
+            color, depth = float(row[f"{split}_gate_color"]), float(row[f"{split}_gate_depth"])
+            assert 0 < color < 1 and color + depth == pytest.approx(1, abs=1e-5)
+
+
+def test_tensorboard_logger_writes_an_events_file_per_searched_rate(tiny_config, toy_data, tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_lr_search(tiny_config(toy_data, tmp_path, lr_grid=(1e-3,), lr_search_epochs=2, logger="tensorboard"), tmp_path)
+    (events,) = (tmp_path / "logs" / "lr_0.001" / "version_0").glob("events.out.tfevents.*")
+    scalars = EventAccumulator(str(events)).Reload()
+    assert {"train_loss", "lr"} <= set(scalars.Tags()["scalars"])
+    assert [e.step for e in scalars.Scalars("train_loss")] == [1, 2]
+    assert [e.value for e in scalars.Scalars("lr")] == pytest.approx([1e-3, 1e-3])
 
 
 def test_train_cli_rejects_nan_labels_with_one_line(tmp_path, capsys):

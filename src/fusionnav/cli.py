@@ -47,6 +47,7 @@ EXTRA_OF_MODULE = {
     "pyarrow": "lerobot",
     "av": "lerobot",
     "PIL": "lerobot",
+    "tensorboard": "logs",
 }
 
 

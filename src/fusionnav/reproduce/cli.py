@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from fusionnav.reproduce.profiles import PROFILES, resolve_profile
+from fusionnav.train.cli import add_logger_flag
 
 
 def register(subparsers, formatter_class) -> None:
@@ -27,12 +28,15 @@ def register(subparsers, formatter_class) -> None:
         help="override a profile value, e.g. --set trials.per_cell=20 (see profiles.py); repeatable",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_logger_flag(parser)  # how the study runs, not what it trains: not a profile setting, free to change on a rerun
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
     from fusionnav.reproduce.pipeline import run_study
 
-    report = run_study(resolve_profile(args.profile, args.set), args.out, progress=not args.no_progress)
+    report = run_study(
+        resolve_profile(args.profile, args.set), args.out, progress=not args.no_progress, logger=args.logger
+    )
     print(report.read_text().split("\n## ")[0])
     return 0

@@ -44,6 +44,7 @@ class Study:
     profile: Profile
     out_dir: Path
     progress: bool = True
+    logger: str = "none"  # TrainConfig.logger of every run and grid search
 
     @property
     def data_dir(self) -> Path:
@@ -77,6 +78,7 @@ class Study:
             num_workers=p.train.workers,
             threads=p.train.threads,
             progress=self.progress and p.train.parallel <= 1,
+            logger=self.logger,
         )  # side-by-side runs would mix their bars
         values.update(overrides)
         return TrainConfig(**values)
@@ -521,11 +523,12 @@ def _check_stage_marker(marker: Path) -> None:
         raise UserError(f"stage marker {marker} is incomplete; delete it to run the stage again")
 
 
-def run_study(profile: Profile, out_dir: str | Path, progress: bool = True) -> Path:
-    """Run every unfinished stage; return the report's path."""
+def run_study(profile: Profile, out_dir: str | Path, progress: bool = True, logger: str = "none") -> Path:
+    """Run every unfinished stage, each training run and grid search logging to `logger`
+    (TrainConfig.logger); return the report's path."""
     out_dir = checks.output_directory(out_dir, "--out")
     profile.validate()  # bad settings fail now, not after minutes of training
-    study = Study(profile, out_dir, progress)
+    study = Study(profile, out_dir, progress, logger)
     for net in NETS:  # and every net's training settings, as each stage will train it
         study.train_config(net, out_dir / "runs" / net).validate()
     profile_file = out_dir / "profile.json"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from fusionnav import checks, paper
 from fusionnav.models.registry import MODEL_NAMES
-from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, TrainConfig
+from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, LOGGER_CHOICES, TrainConfig
 
 DEFAULTS = TrainConfig()
 
@@ -144,6 +144,18 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
     )
     parser.add_argument("--accelerator", default=DEFAULTS.accelerator, help="cpu, gpu, or auto")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_logger_flag(parser)
+
+
+def add_logger_flag(parser) -> None:
+    """`--logger`, for every command that trains (reproduce too)."""
+    parser.add_argument(
+        "--logger",
+        choices=list(LOGGER_CHOICES),
+        default=DEFAULTS.logger,
+        help="also log every epoch (losses, learning rate, NetGated's mean gate weights) to logs/ in each "
+        "run's directory while it trains: 'csv' (metrics.csv) or 'tensorboard' (tensorboard --logdir OUT)",
+    )
 
 
 def config_from_args(args, **fixed) -> TrainConfig:
@@ -179,6 +191,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         threads=args.threads,
         accelerator=args.accelerator,
         progress=not args.no_progress,
+        logger=args.logger,
     )
     values.update(fixed)
     config = TrainConfig(**values).validate()
@@ -208,7 +221,7 @@ def register(subparsers, formatter_class) -> None:
         "after --plateau-patience epochs without validation improvement; training stops after "
         "--early-stopping-patience. The best weights (or with --keep last, the final epoch's) go to RUN/model.safetensors with RUN/config.json, "
         "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out and settings to resume an interrupted "
-        "run after its last finished epoch (--epochs, --workers, --threads, --data-in-memory may change).",
+        "run after its last finished epoch (--epochs, --workers, --threads, --data-in-memory, --logger may change).",
     )
     train.add_argument("--out", required=True, help="run directory")
     train.add_argument(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 
 from fusionnav import checks, paper
@@ -13,6 +14,7 @@ from fusionnav.models.registry import check_model
 IN_MEMORY_CHOICES = ("auto", "on", "off")
 KEEP_WEIGHTS_CHOICES = ("best", "last")
 ACCELERATORS = ("auto", "cpu", "gpu", "cuda", "mps")
+LOGGER_CHOICES = ("none", "csv", "tensorboard")  # Lightning's CSVLogger and TensorBoardLogger
 
 
 @dataclass
@@ -54,6 +56,7 @@ class TrainConfig:
     threads: int = 0  # torch threads for the training step; 0 = torch's default (all cores)
     accelerator: str = "auto"
     progress: bool = True
+    logger: str = "none"  # also log every epoch to RUN/logs: "csv" or "tensorboard" (fusionnav.train.loop)
 
     def validate(self) -> TrainConfig:
         """UserError naming the first setting no run could train with, before any data is read."""
@@ -93,6 +96,9 @@ class TrainConfig:
         checks.choice(self.in_memory, "--data-in-memory", IN_MEMORY_CHOICES)
         checks.count(self.threads, "--threads", minimum=0)
         checks.choice(self.accelerator, "--accelerator", ACCELERATORS)
+        checks.choice(self.logger, "--logger", LOGGER_CHOICES)
+        if self.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
+            raise ModuleNotFoundError("tensorboard is not installed", name="tensorboard")  # the CLI names its extra
         if not isinstance(self.model_overrides, dict):
             raise UserError(f"--model-config must be a JSON object, got {self.model_overrides!r}")
         from fusionnav.models.build import make_config  # torch: only a run that trains checks its net's sizes

@@ -4,6 +4,10 @@ A loader streams the dataset (frames read from the memory maps and preprocessed 
 loader processes, for data larger than RAM) or serves it from memory (preprocessed once, whole
 batches gathered from tensors; `fusionnav.data.in_memory`). `--data-in-memory auto` picks memory
 when the preprocessed frames fit comfortably (at most 4 GiB and a quarter of the memory available).
+
+`--logger csv|tensorboard` adds one of Lightning's loggers, written after every epoch under
+RUN/logs/NAME/version_N (a resumed run adds a version), so that a long run can be watched while it
+trains: the losses, the learning rate and, for NetGated, the mean gate weights (`EpochLog`).
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ from pathlib import Path
 import lightning as L
 import torch
 import torch.nn.functional as F
-from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 from torch.utils.data import DataLoader
 
@@ -25,6 +30,7 @@ from fusionnav.data.dataset import FrameDataset
 from fusionnav.data.in_memory import EpochBatches, PreprocessedFrames, fits_in_memory, preprocessed_nbytes
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
+from fusionnav.models.nets import NetGated
 from fusionnav.train.config import IN_MEMORY_CHOICES, TrainConfig
 
 
@@ -42,6 +48,10 @@ class ImitationModule(L.LightningModule):
     With `turn_weight_per_radps` = k > 0 the training loss weighs each sample by 1 + k |label|
     (label in rad/s), normalised by the batch's total weight, so that the rarer sharp turns count
     more than driving straight; validation stays the plain MSE.
+
+    The metrics are logged for the callbacks (the run's recorder, early stopping, the LR schedule);
+    `EpochLog` passes them on to a `--logger`. With one, NetGated's batch-mean gate weights are
+    logged too, as `{train,val}_gate_{color,depth}` (their epoch means are the epoch's sample means).
     """
 
     def __init__(
@@ -86,8 +96,10 @@ class ImitationModule(L.LightningModule):
             on_step=False,
             on_epoch=True,
             prog_bar=True,
+            logger=False,
             batch_size=len(angular_velocity),
         )
+        self._log_gates("train", len(angular_velocity))
         if self.turn_weight_per_radps > 0:
             weights = 1.0 + self.turn_weight_per_radps * angular_velocity.abs()
             loss = (weights * squared_error).sum() / weights.sum()
@@ -95,14 +107,25 @@ class ImitationModule(L.LightningModule):
             loss = squared_error.mean()
         if ray_loss is None:
             return loss
-        self.log("train_ray_loss", ray_loss, on_step=False, on_epoch=True, batch_size=len(angular_velocity))
+        self.log(
+            "train_ray_loss", ray_loss, on_step=False, on_epoch=True, logger=False, batch_size=len(angular_velocity)
+        )
         return loss + self.view_ray_weight * ray_loss
 
     def validation_step(self, batch, batch_idx):
         command_loss, ray_loss = self._losses(batch)
-        self.log("val_loss", command_loss, on_epoch=True, prog_bar=True, batch_size=len(batch[2]))
+        self.log("val_loss", command_loss, on_epoch=True, prog_bar=True, logger=False, batch_size=len(batch[2]))
+        self._log_gates("val", len(batch[2]))
         if ray_loss is not None:
-            self.log("val_ray_loss", ray_loss, on_epoch=True, batch_size=len(batch[2]))
+            self.log("val_ray_loss", ray_loss, on_epoch=True, logger=False, batch_size=len(batch[2]))
+
+    def _log_gates(self, split: str, batch_size: int) -> None:
+        """NetGated with a logger: the latest batch's mean [color, depth] gate weights."""
+        if not isinstance(self.net, NetGated) or not self.loggers:
+            return
+        color, depth = self.net.last_gate_weights.mean(dim=0)
+        for name, weight in (("color", color), ("depth", depth)):
+            self.log(f"{split}_gate_{name}", weight, on_step=False, on_epoch=True, logger=False, batch_size=batch_size)
 
     def configure_optimizers(self):
         optimizer = torch.optim.Adam(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
@@ -160,6 +183,7 @@ def quiet_lightning() -> None:
     warnings.filterwarnings("ignore", ".*tensorboardX.*")
     warnings.filterwarnings("ignore", ".*have no `val_dataloader`.*")
     warnings.filterwarnings("ignore", ".*exists and is not empty.*")  # a resumed run's checkpoints/
+    warnings.filterwarnings("ignore", ".*smaller than the logging interval.*")  # --logger logs per epoch only
 
 
 @contextlib.contextmanager
@@ -240,16 +264,44 @@ class AtomicCheckpointIO(TorchCheckpointIO):
             super().save_checkpoint(checkpoint, tmp, storage_options)
 
 
-def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir: Path) -> L.Trainer:
+class EpochLog(Callback):
+    """After each epoch, one row to the trainer's loggers at step = the epoch (from 1): the epoch's
+    metrics (train_loss, val_loss, and the ray losses and gate weights where logged) and the
+    learning rate it trained with."""
+
+    def on_train_epoch_end(self, trainer, module):
+        epoch = trainer.current_epoch + 1
+        metrics = {name: float(value) for name, value in trainer.callback_metrics.items()}
+        metrics.update(epoch=epoch, lr=trainer.optimizers[0].param_groups[0]["lr"])
+        for logger in trainer.loggers:
+            logger.log_metrics(metrics, step=epoch)
+            logger.save()  # on disk now, for whoever watches the run
+
+
+def epoch_logger(choice: str, run_dir: Path, name: str) -> CSVLogger | TensorBoardLogger | None:
+    """The `--logger` choice writing under RUN/logs/NAME/version_N; None for 'none'."""
+    if choice == "csv":
+        return CSVLogger(run_dir / "logs", name=name)
+    if choice == "tensorboard":
+        return TensorBoardLogger(run_dir / "logs", name=name, default_hp_metric=False)
+    return None
+
+
+def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir: Path, log_name: str) -> L.Trainer:
+    """A Lightning trainer with the config's accelerator, progress bars and logger (its files
+    under RUN/logs/`log_name`)."""
     quiet_lightning()
     if config.progress:
         callbacks = [*callbacks, TQDMProgressBar(leave=True)]
+    logger = epoch_logger(config.logger, run_dir, log_name)
+    if logger is not None:
+        callbacks = [*callbacks, EpochLog()]
     checkpointing = any(isinstance(c, ModelCheckpoint) for c in callbacks)
     return L.Trainer(
         max_epochs=max_epochs,
         accelerator=config.accelerator,
         devices=1,
-        logger=False,
+        logger=logger or False,
         callbacks=callbacks,
         enable_checkpointing=checkpointing,
         enable_progress_bar=config.progress,

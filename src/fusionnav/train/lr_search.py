@@ -2,7 +2,8 @@
 
 Each rate trains a fresh net (same seed) for a few epochs with a constant rate; the rate with
 the lowest final-epoch *training* loss wins, as in the paper. Results are saved per rate, so
-an interrupted search resumes where it stopped.
+an interrupted search resumes where it stopped. With `--logger`, each rate's epochs are logged
+under OUT/logs/lr_RATE/.
 """
 
 from __future__ import annotations
@@ -110,7 +111,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     L.seed_everything(config.seed, verbose=False)
     net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides))
     module = imitation_module(net, config, lr, train_set, plateau_patience=-1)
-    trainer = make_trainer(config, config.lr_search_epochs, [], out_dir)
+    trainer = make_trainer(config, config.lr_search_epochs, [], out_dir, log_name=f"lr_{lr:g}")
     with torch_threads(config.threads):
         trainer.fit(
             module,

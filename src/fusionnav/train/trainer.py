@@ -6,7 +6,7 @@ output directory resumes an interrupted run from its last finished epoch (checkp
 written atomically after every epoch) and does nothing for a finished one; a rerun that asks for
 other settings than the run holds is refused, naming the first difference, unless `overwrite`
 discards the run. Only how a run runs may change on a rerun (loader workers, memory or
-streaming, threads, accelerator, progress bars) and its maximum epochs. Data that fits in memory
+streaming, threads, accelerator, progress bars, logger) and its maximum epochs. Data that fits in memory
 is preprocessed once and trained from RAM (`TrainConfig.in_memory`, `fusionnav.train.loop`).
 """
 
@@ -103,7 +103,7 @@ def _validate(config: TrainConfig) -> None:
 
 
 # settings that say how a run runs, not what it trains: a resumed run may change them
-HOW_TO_RUN = ("out_dir", "num_workers", "in_memory", "threads", "accelerator", "progress", "max_epochs")
+HOW_TO_RUN = ("out_dir", "num_workers", "in_memory", "threads", "accelerator", "progress", "logger", "max_epochs")
 _DEFAULTS = asdict(TrainConfig())
 
 
@@ -213,7 +213,7 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
         save_on_train_epoch_end=True,
         enable_version_counter=False,
     )
-    trainer = make_trainer(config, config.max_epochs, [recorder, stopper, last], run_dir)
+    trainer = make_trainer(config, config.max_epochs, [recorder, stopper, last], run_dir, log_name="train")
     resume = run_dir / LAST_CHECKPOINT
     resumed_epochs = finished_epochs(run_dir)  # refuses a damaged checkpoint before any work
     if resumed_epochs:
