@@ -6,9 +6,6 @@ import pytest
 
 from fusionnav.cli import build_parser, readable_default
 
-# train/cli.py's options without a help line; they get one with that file's --logger change.
-AWAITING_HELP = {"lr-search", "train", "ablate"}
-
 
 def commands(parser: argparse.ArgumentParser, name: str = "fusionnav"):
     """(command name, its parser) for every command and subcommand."""
@@ -24,12 +21,7 @@ COMMANDS = dict(commands(build_parser()))
 
 @pytest.mark.parametrize(
     "command",
-    [
-        pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="train/cli.py"))
-        if c.split()[-1] in AWAITING_HELP
-        else c
-        for c in COMMANDS
-    ],
+    list(COMMANDS),
 )
 def test_every_option_has_a_help_line(command):
     missing = [

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from fusionnav import checks, paper
+from fusionnav.modalities import MODALITIES
 from fusionnav.models.registry import MODEL_NAMES
 from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, LOGGER_CHOICES, TrainConfig
 
@@ -38,7 +39,7 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         parser.add_argument(
             "--modality",
             default=DEFAULTS.modality,
-            choices=["fused", "color", "depth"],
+            choices=list(MODALITIES),
             help="inputs to train on; 'color' or 'depth' zeroes the other, as in the paper's ablation",
         )
     parser.add_argument(
@@ -80,7 +81,7 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         metavar="JSON",
         help='override net sizes, e.g. \'{"trunk_channels": [8, 16, 32, 32], "embed_dim": 128}\'',
     )
-    parser.add_argument("--batch-size", type=int, default=DEFAULTS.batch_size)
+    parser.add_argument("--batch-size", type=int, default=DEFAULTS.batch_size, help="frames per training step")
     parser.add_argument("--epochs", type=int, default=DEFAULTS.max_epochs, help="maximum epochs")
     parser.add_argument(
         "--plateau-factor",
@@ -88,8 +89,18 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         default=DEFAULTS.plateau_factor,
         help="ReduceLROnPlateau factor on validation loss",
     )
-    parser.add_argument("--plateau-patience", type=int, default=DEFAULTS.plateau_patience)
-    parser.add_argument("--early-stopping-patience", type=int, default=DEFAULTS.early_stopping_patience)
+    parser.add_argument(
+        "--plateau-patience",
+        type=int,
+        default=DEFAULTS.plateau_patience,
+        help="epochs without a better validation loss before the learning rate drops by --plateau-factor",
+    )
+    parser.add_argument(
+        "--early-stopping-patience",
+        type=int,
+        default=DEFAULTS.early_stopping_patience,
+        help="epochs without a better validation loss before training stops",
+    )
     parser.add_argument(
         "--keep",
         dest="keep_weights",
@@ -116,13 +127,22 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         help="weigh each training sample by 1 + K x |angular velocity label| in rad/s (beyond the "
         "paper: sharp turns are rare, and a plain MSE learns to under-steer); 0 = plain MSE",
     )
-    parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay)
+    parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay, help="Adam's L2 weight decay")
     parser.add_argument("--lr-grid", type=float, nargs="+", default=paper.LR_GRID, help="rates the grid search tries")
-    parser.add_argument("--lr-search-epochs", type=int, default=DEFAULTS.lr_search_epochs)
+    parser.add_argument(
+        "--lr-search-epochs", type=int, default=DEFAULTS.lr_search_epochs, help="epochs per rate in the grid search"
+    )
     parser.add_argument("--seed", type=int, default=DEFAULTS.seed, help="weight init and shuffling")
     parser.add_argument("--split-seed", type=int, default=DEFAULTS.split_seed, help="train/val/test split by episode")
-    parser.add_argument("--val-fraction", type=float, default=DEFAULTS.val_fraction)
-    parser.add_argument("--test-fraction", type=float, default=DEFAULTS.test_fraction)
+    parser.add_argument(
+        "--val-fraction", type=float, default=DEFAULTS.val_fraction, help="share of episodes held out for validation"
+    )
+    parser.add_argument(
+        "--test-fraction",
+        type=float,
+        default=DEFAULTS.test_fraction,
+        help="share of episodes held out for the test split",
+    )
     parser.add_argument(
         "--workers",
         type=int,
@@ -245,9 +265,13 @@ def register(subparsers, formatter_class) -> None:
         description="Retrain each net on color only and on depth only (the other input zeroed), evaluate each on "
         "the test split, and write OUT/table3.{json,md}.",
     )
-    ablate.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=list(MODEL_NAMES))
+    ablate.add_argument(
+        "--models", nargs="+", default=list(MODEL_NAMES), choices=list(MODEL_NAMES), help="nets to ablate"
+    )
     ablate.add_argument("--out", required=True, help="output directory (one run per net and modality)")
-    ablate.add_argument("--lr", type=_learning_rate, default=DEFAULTS.lr)
+    ablate.add_argument(
+        "--lr", type=_learning_rate, default=DEFAULTS.lr, help="learning rate for every net and modality"
+    )
     add_training_flags(ablate, with_model=False, with_modality=False)
     ablate.set_defaults(func=run_ablate_command)
 
