@@ -8,6 +8,7 @@ import pytest
 
 from fusionnav.cli import main
 from fusionnav.errors import UserError
+from fusionnav.reproduce.pipeline import profile_differences
 from fusionnav.reproduce.profiles import resolve_profile
 
 
@@ -164,9 +165,22 @@ def test_rerun_skips_finished_stages(study, capsys):
     assert (study / "report.md").stat().st_mtime_ns == before
 
 
-def test_a_directory_made_with_other_settings_is_refused(study, capsys):
+def test_a_directory_made_with_other_settings_is_refused_naming_the_setting(study, capsys):
     assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--set", "trials.per_cell=3"]) == 2
-    assert "different settings" in capsys.readouterr().err
+    assert "different settings (trials.per_cell: 1 -> 3)" in capsys.readouterr().err
+
+
+def test_a_rerun_may_change_how_fast_the_study_runs(study, capsys):
+    faster = ["--set", "trials.workers=1", "--set", "train.parallel=1", "--set", "record.workers=1"]
+    assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress", *faster]) == 0
+    assert capsys.readouterr().out.count("done earlier, skipping") == 11
+
+
+def test_profile_differences_name_each_setting_but_the_speed_ones():
+    stored = {"name": "quick", "record": {"episodes": 20, "workers": 2}, "train": {"parallel": 2, "lr": 1e-3}}
+    asked = {"name": "quick", "record": {"episodes": 40, "workers": 1}, "train": {"parallel": 1, "lr": 1e-3}}
+    assert profile_differences(stored, asked) == ["record.episodes: 20 -> 40"]
+    assert profile_differences([], asked) == ["profile.json: not a settings object"]
 
 
 def test_profile_overrides_are_typed_and_checked():

@@ -517,6 +517,33 @@ def _format_minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f} min"
 
 
+# settings that change only how fast a study runs, not what it computes: a resumed study may change them
+HOW_FAST = ("record.workers", "train.workers", "train.parallel", "trials.workers")
+
+
+def _flat(settings: dict, prefix: str = "") -> dict:
+    """{'section.key': value} for a profile's nested JSON."""
+    flat = {}
+    for key, value in settings.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def profile_differences(stored: dict, asked: dict) -> list[str]:
+    """'key: stored -> asked' for every setting but those in HOW_FAST in which two profiles differ."""
+    if not isinstance(stored, dict):
+        return ["profile.json: not a settings object"]
+    before, after = _flat(stored), _flat(json.loads(json.dumps(asked)))
+    return [
+        f"{key}: {before.get(key)!r} -> {after.get(key)!r}"
+        for key in sorted(before.keys() | after.keys(), key=lambda k: (k != "name", k))
+        if key not in HOW_FAST and before.get(key) != after.get(key)
+    ]
+
+
 def _check_stage_marker(marker: Path) -> None:
     """A finished stage's marker must be whole; a corrupt one is refused rather than trusted."""
     done = checks.read_json(marker, "stage marker")
@@ -534,10 +561,11 @@ def run_study(profile: Profile, out_dir: str | Path, progress: bool = True, logg
         study.train_config(net, out_dir / "runs" / net).validate()
     profile_file = out_dir / "profile.json"
     if profile_file.exists():
-        previous = checks.read_json(profile_file, "study profile")
-        if previous != json.loads(json.dumps(profile.to_json())):
+        differences = profile_differences(checks.read_json(profile_file, "study profile"), profile.to_json())
+        if differences:
+            more = f" (and {len(differences) - 1} more)" if len(differences) > 1 else ""
             raise UserError(
-                f"{out_dir} was made with different settings (profile {previous.get('name')!r}); "
+                f"{out_dir} was made with different settings ({differences[0]}{more}); "
                 "rerun with the same --profile and --set values, or use a new --out"
             )
     elif out_dir.exists() and any(out_dir.iterdir()):
