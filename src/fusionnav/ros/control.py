@@ -20,7 +20,7 @@ from dataclasses import dataclass, fields
 from fusionnav.robot.base import STOP, DriveCommand
 from fusionnav.robot.frames import Frame, FrameSourceError
 from fusionnav.robot.spec import PAPER_ROBOT
-from fusionnav.ros.pairing import DEFAULT_SLOP_S
+from fusionnav.ros.pairing import DEFAULT_SLOP_S, StampPairer, header_stamp_s
 from fusionnav.ros.topics import DEFAULT_COLOR_TOPIC, DEFAULT_COMMAND_TOPIC, DEFAULT_DEPTH_TOPIC
 
 FINAL_STOP_FLUSH_S = 0.3  # time for the last zero Twist to leave before the node shuts down
@@ -85,6 +85,22 @@ class PairFrameSource:
         with self._lock:
             self._sequence += 1
             self._pair = (color_msg, depth_msg, captured_s, self._sequence)
+
+    def image_callbacks(self, settings: NodeSettings, now_s: Callable[[], float]) -> dict:
+        """{'color': callback, 'depth': callback} for the adapter's subscriptions: messages are paired
+        by header stamp (`settings.slop`) and each pair is put here, aged by the middleware's clock `now_s`."""
+        pairer = StampPairer(settings.slop, settings.queue_size)
+
+        def on_image(role):
+            def callback(msg):
+                pair = pairer.add(role, msg, header_stamp_s(msg))
+                if pair is not None:
+                    stamp_s = header_stamp_s(pair[0])
+                    self.put(*pair, now_s() - stamp_s if stamp_s > 0 else 0.0)
+
+            return callback
+
+        return {"color": on_image("color"), "depth": on_image("depth")}
 
     def fail(self, message: str) -> None:
         self._error = message

@@ -24,7 +24,6 @@ from fusionnav.ros.control import (
     run_control_loop,
 )
 from fusionnav.ros.env import import_ros, master_uri, message_class, require_master, resolve_topic_types
-from fusionnav.ros.pairing import StampPairer, header_stamp_s
 from fusionnav.ros.topics import CameraTopics
 
 MASTER_CHECK_PERIOD_S = 1.0
@@ -61,20 +60,10 @@ class MasterWatch:
 def subscribe_pairs(rospy, settings: NodeSettings, source: PairFrameSource) -> list:
     """Subscribe to color and depth; each pair goes to `source`. Returns the subscribers."""
     types = resolve_topic_types(CameraTopics(settings.color_topic, settings.depth_topic, "", ""))
-    pairer = StampPairer(settings.slop, settings.queue_size)
-
-    def on_image(role):
-        def callback(msg):
-            pair = pairer.add(role, msg, header_stamp_s(msg))
-            if pair is not None:
-                stamp_s = header_stamp_s(pair[0])
-                source.put(*pair, rospy.get_time() - stamp_s if stamp_s > 0 else 0.0)
-
-        return callback
-
+    callbacks = source.image_callbacks(settings, rospy.get_time)
     options = {"queue_size": settings.queue_size, "buff_size": 2**24, "tcp_nodelay": True}
     return [
-        rospy.Subscriber(topic, message_class(types[role]), on_image(role), **options)
+        rospy.Subscriber(topic, message_class(types[role]), callbacks[role], **options)
         for role, topic in (("color", settings.color_topic), ("depth", settings.depth_topic))
     ]
 

@@ -23,7 +23,6 @@ from fusionnav.ros.control import (
     middleware_logger,
     run_control_loop,
 )
-from fusionnav.ros.pairing import StampPairer, header_stamp_s
 from fusionnav.ros.ros2_env import DEFAULT_TOPIC_WAIT_S, Ros2Node, import_ros2, message_class
 from fusionnav.ros.topics import ROS2_COLOR_TOPIC, ROS2_DEPTH_TOPIC
 
@@ -41,19 +40,9 @@ def subscribe_pairs(ros: Ros2Node, settings: NodeSettings, source: PairFrameSour
     """Wait for the camera topics, subscribe, and put each pair into `source`; returns the unsubscriber."""
     topics = {"color": settings.color_topic, "depth": settings.depth_topic}
     types = ros.wait_for_topics(topics, wait_s)
-    pairer = StampPairer(settings.slop, settings.queue_size)
-
-    def on_image(role):
-        def callback(msg):
-            pair = pairer.add(role, msg, header_stamp_s(msg))
-            if pair is not None:
-                stamp_s = header_stamp_s(pair[0])
-                source.put(*pair, ros.now_s() - stamp_s if stamp_s > 0 else 0.0)
-
-        return callback
-
+    callbacks = source.image_callbacks(settings, ros.now_s)
     subscriptions = [
-        ros.node.create_subscription(message_class(types[role]), topic, on_image(role), image_qos(settings.queue_size))
+        ros.node.create_subscription(message_class(types[role]), topic, callbacks[role], image_qos(settings.queue_size))
         for role, topic in topics.items()
     ]
     return lambda: [ros.node.destroy_subscription(subscription) for subscription in subscriptions]
