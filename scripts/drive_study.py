@@ -67,6 +67,7 @@ SHORT_WORLDS = {
 }
 # the `fit` training: 15 epochs with no early stop or LR drop within them, the last epoch's weights, nearness depth
 FIT = dict(max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness")
+TURN_CLASSES = [-0.5, -0.3, -0.15, -0.05, 0.0, 0.05, 0.15, 0.3, 0.5]  # the demonstrator's rates
 CONTINUOUS = tuple(round(x * 0.05, 2) for x in range(-10, 11))  # 21 rates, 0.05 rad/s apart
 
 ARMS = {
@@ -112,6 +113,10 @@ ARMS = {
     # the fit recipe on labels from demonstrators that steer by the geometry in view (turn while the opening shows)
     "fitprog60": {**FIT, "episodes": 60, "demo": dict(steering="progress", view_power=1.0)},
     "fitfield60": {**FIT, "episodes": 60, "demo": dict(steering="free_space")},
+    # turn classes: one logit per demonstrator rate, cross-entropy, the most likely rate drives
+    "cls20": {**FIT, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}},
+    "cls_base": dict(sizes={**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}),
+    "cls60": {**FIT, "episodes": 60, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}},
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),

@@ -37,6 +37,14 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=60, help="known-family demonstrations to learn from")
     parser.add_argument("--trials", type=int, default=50, help="closed-loop worlds per cell")
     parser.add_argument("--seed-start", type=int, default=1_100_000, help="first trial seed (tuning block)")
+    parser.add_argument(
+        "--view",
+        choices=("disc", "camera"),
+        default="disc",
+        help="disc: how far the robot disc could drive along each ray (it also feels what stands beside the "
+        "robot, out of the camera's view); camera: how far each thin ray from the camera travels before it "
+        "meets a surface, what a depth image's column shows (nothing outside ±34°)",
+    )
     args = parser.parse_args(argv)
 
     from sklearn.ensemble import HistGradientBoostingRegressor
@@ -57,13 +65,14 @@ def main(argv=None) -> int:
     settings = RecordSettings(
         family="known", world=world_params("known", SHORT_WORLDS["known"]), demonstrator=demonstrator
     )
+    seen = camera_rays if args.view == "camera" else (lambda view, pose: view.free_distances(pose)[1])
     rays, labels, episode = [], [], []
     for seed in tqdm(range(args.episodes), desc="demonstrations", unit="episode"):
         world = generate_world("known", seed, settings.world)
         run = drive_demonstrator(world, settings, seed)
         view = Demonstrator(world, eye, settings.robot)
         for pose, label in zip(run.poses, run.labels_radps):
-            free = view.free_distances(pose)[1]
+            free = seen(view, pose)
             rays += [free, free[::-1]]  # and its mirror image, label negated
             labels += [label, -label]
             episode += [seed, seed]
@@ -84,11 +93,38 @@ def main(argv=None) -> int:
             robot = SimulatedRobot(world, settings.robot, time_limit_s(world, settings.robot))
             view = Demonstrator(world, eye, settings.robot)
             while robot.status == RUNNING:
-                robot.step(float(policy.predict(view.free_distances(robot.pose)[1][None])[0]))
+                robot.step(float(policy.predict(seen(view, robot.pose)[None])[0]))
             outcomes[classify_failure(world, robot.status, robot.path_array(), robot.time_s, 0) or "goal"] += 1
         failures = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()) if k != "goal") or "none"
         print(f"  drives {family} {length}: {outcomes['goal']}/{args.trials} goals (failures: {failures})", flush=True)
     return 0
+
+
+CAMERA_FORWARD_M = 0.1  # the simulated D415 sits this far ahead of the robot's centre
+RAY_STEP_M = 0.02
+SURFACE_M = 0.03  # a thin ray has met a surface where the nearest one is closer than this
+
+
+def camera_rays(view, pose) -> np.ndarray:
+    """(35,) m: how far a thin ray from the camera travels along each bearing in view before it meets a
+    wall, an obstacle or a walker's strip (capped at the view range): what the camera can see."""
+    import math
+
+    plan, p = view.plan, view.params
+    bearings = np.radians(np.linspace(-p.view_half_angle_deg, p.view_half_angle_deg, p.view_rays))
+    steps = np.arange(1, int(p.view_range_m / RAY_STEP_M) + 1) * RAY_STEP_M
+    x0 = pose.x_m + CAMERA_FORWARD_M * math.cos(pose.theta_rad)
+    y0 = pose.y_m + CAMERA_FORWARD_M * math.sin(pose.theta_rad)
+    angles = pose.theta_rad + bearings
+    ix = np.rint((x0 + np.cos(angles)[:, None] * steps - plan.origin[0]) / plan.resolution_m).astype(np.int64)
+    iy = np.rint((y0 + np.sin(angles)[:, None] * steps - plan.origin[1]) / plan.resolution_m).astype(np.int64)
+    inside = (ix >= 0) & (ix < plan.shape[1]) & (iy >= 0) & (iy < plan.shape[0])
+    clearance = np.where(
+        inside, plan.clearance[np.clip(iy, 0, plan.shape[0] - 1), np.clip(ix, 0, plan.shape[1] - 1)], -np.inf
+    )
+    blocked = clearance < SURFACE_M
+    first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(steps))
+    return np.minimum(steps[np.maximum(first - 1, 0)], p.view_range_m)
 
 
 if __name__ == "__main__":

@@ -56,6 +56,16 @@ def count(value, name: str, minimum: int = 1) -> int:
     return number(value, name, low=minimum, integer=True)
 
 
+def turn_classes(rates, name: str = "the turn classes") -> tuple[float, ...]:
+    """() for a net's regression output, else at least two finite, increasing rates in rad/s."""
+    if isinstance(rates, (str, bytes)) or not hasattr(rates, "__len__"):
+        raise UserError(f"{name} must be a list of rates in rad/s, got {rates!r}")
+    rates = tuple(number(rate, f"every rate of {name}") for rate in rates)
+    if len(rates) == 1 or any(b <= a for a, b in zip(rates, rates[1:])):
+        raise UserError(f"{name} must be empty or at least two increasing rates in rad/s, got {list(rates)}")
+    return rates
+
+
 def sizes(value, name: str, length: int | None = None) -> tuple[int, ...]:
     """A list of positive whole numbers (`length` of them when given), e.g. an image's (H, W)."""
     wanted = f"{length} " if length else ""

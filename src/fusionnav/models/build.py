@@ -25,6 +25,8 @@ def make_config(name: str, **overrides) -> ModelConfig:
         value, what = getattr(config, field_name), f"{name} setting {field_name}"
         if field_name == "dropout":
             checks.number(value, what, low=0, high=1, high_open=True)
+        elif field_name == "turn_classes_radps":
+            checks.turn_classes(value, what)
         elif isinstance(default.default, tuple) or field_name == "input_hw":
             checks.sizes(value, what, length=2 if field_name == "input_hw" else None)
         else:

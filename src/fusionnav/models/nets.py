@@ -23,8 +23,11 @@ class ModelConfig:
     input_hw: tuple[int, int] = (90, 160)
     trunk_channels: tuple[int, ...] = (32, 64, 128, 128)
     embed_dim: int = 1440  # per-modality embedding (NetEmb, NetGated)
-    head_dims: tuple[int, ...] = (712, 100)  # FC layers between fusion and the 1-unit output
+    head_dims: tuple[int, ...] = (712, 100)  # FC layers between fusion and the output layer
     dropout: float = 0.0  # on the FC layers
+    # () : the paper's 1-unit regression output. Rates (rad/s, increasing): one logit per rate, trained
+    # by cross-entropy on the nearest rate, and the command is the most likely rate (beyond the paper)
+    turn_classes_radps: tuple[float, ...] = ()
 
     name = "base"
 
@@ -94,7 +97,15 @@ def mlp(in_features: int, dims: tuple[int, ...], dropout: float, final_activatio
 
 
 class FusionNet(nn.Module):
-    """Two trunks, a fusion step (the subclass's), and a regression head to angular velocity."""
+    """Two trunks, a fusion step (the subclass's), and a head to angular velocity.
+
+    The head's output layer is the paper's one unit (regression), or, with
+    `config.turn_classes_radps`, one logit per turn rate: the command is then the most likely rate.
+    A teleoperator's few discrete rates are a choice between keys, and where the demonstrations hold
+    two ways past something (left or right of an obstacle; mirroring makes a centred one exactly
+    ambiguous) a regression learns their mean, straight ahead, while the most likely class is one of
+    the two ways.
+    """
 
     def __init__(self, config: ModelConfig):
         super().__init__()
@@ -102,16 +113,43 @@ class FusionNet(nn.Module):
         self.color_trunk = Trunk(3, config.trunk_channels)
         self.depth_trunk = Trunk(1, config.trunk_channels)
         self.trunk_features = Trunk.output_features(config)
+        classes = config.turn_classes_radps
+        self.output_units = len(classes) or 1
+        # from the config, not the weights file (runs saved before classes existed load unchanged)
+        self.register_buffer("turn_rates_radps", torch.tensor(classes, dtype=torch.float32), persistent=False)
 
     def fuse(self, color_features: torch.Tensor, depth_features: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
     def forward(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """color (B, 3, H, W), depth (B, 1, H, W) -> angular velocity (B,) in rad/s."""
-        return self.head[-1](self.last_hidden(color, depth)).squeeze(-1)
+        return self.command(self.outputs(color, depth))
+
+    def outputs(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """What the output layer gives: (B, 1) angular velocity, or (B, classes) turn-rate logits."""
+        return self.head[-1](self.last_hidden(color, depth))
+
+    def command(self, outputs: torch.Tensor) -> torch.Tensor:
+        """Output-layer values -> angular velocity (B,) rad/s: the regression, or the most likely rate."""
+        if self.output_units == 1:
+            return outputs[:, 0]
+        return self.turn_rates_radps[outputs.argmax(dim=1)]
+
+    def saliency_score(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """A differentiable score per sample (B,) whose input gradient saliency maps show: the
+        regression's command, or the logit of the chosen rate (a class's score, as for classifiers)."""
+        outputs = self.outputs(color, depth)
+        if self.output_units == 1:
+            return outputs[:, 0]
+        return outputs.gather(1, outputs.argmax(dim=1, keepdim=True))[:, 0]
+
+    def turn_class_of(self, angular_velocity_radps: torch.Tensor) -> torch.Tensor:
+        """Labels (B,) rad/s -> the index of the nearest turn rate (B,) (classes only)."""
+        rates = self.turn_rates_radps
+        return torch.bucketize(angular_velocity_radps, (rates[1:] + rates[:-1]) / 2)
 
     def last_hidden(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """The activations that the 1-unit output layer reads, (B, head_dims[-1]) (an auxiliary
+        """The activations that the output layer reads, (B, head_dims[-1]) (an auxiliary
         target can be trained on them; `fusionnav.train.loop`)."""
         fused = self.fuse(self.color_trunk(color), self.depth_trunk(depth))
         return self.head[:-1](fused)
@@ -124,7 +162,9 @@ class NetEmb(FusionNet):
         super().__init__(config)
         self.color_embed = mlp(self.trunk_features, (config.embed_dim,), config.dropout, final_activation=True)
         self.depth_embed = mlp(self.trunk_features, (config.embed_dim,), config.dropout, final_activation=True)
-        self.head = mlp(2 * config.embed_dim, (*config.head_dims, 1), config.dropout, final_activation=False)
+        self.head = mlp(
+            2 * config.embed_dim, (*config.head_dims, self.output_units), config.dropout, final_activation=False
+        )
 
     def fuse(self, color_features, depth_features):
         return torch.cat([self.color_embed(color_features), self.depth_embed(depth_features)], dim=1)  # (B, 2880)
@@ -136,7 +176,9 @@ class NetConEmb(FusionNet):
     def __init__(self, config: NetConEmbConfig):
         super().__init__(config)
         self.fusion = mlp(2 * self.trunk_features, config.fusion_dims, config.dropout, final_activation=True)
-        self.head = mlp(config.fusion_dims[-1], (*config.head_dims, 1), config.dropout, final_activation=False)
+        self.head = mlp(
+            config.fusion_dims[-1], (*config.head_dims, self.output_units), config.dropout, final_activation=False
+        )
 
     def fuse(self, color_features, depth_features):
         return self.fusion(torch.cat([color_features, depth_features], dim=1))  # (B, 12800) -> (B, 2048)
@@ -153,7 +195,9 @@ class NetGated(FusionNet):
         self.color_embed = mlp(self.trunk_features, (config.embed_dim,), config.dropout, final_activation=True)
         self.depth_embed = mlp(self.trunk_features, (config.embed_dim,), config.dropout, final_activation=True)
         self.gate = mlp(2 * config.embed_dim, (config.gate_hidden, 2), 0.0, final_activation=False)
-        self.head = mlp(config.embed_dim, (*config.head_dims, 1), config.dropout, final_activation=False)
+        self.head = mlp(
+            config.embed_dim, (*config.head_dims, self.output_units), config.dropout, final_activation=False
+        )
         self.last_gate_weights: torch.Tensor | None = None
 
     def fuse(self, color_features, depth_features):

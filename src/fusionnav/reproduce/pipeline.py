@@ -33,6 +33,7 @@ from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_tabl
 from fusionnav.modalities import MODALITIES
 from fusionnav.parallel import child_environment, run_side_by_side
 from fusionnav.reproduce.profiles import NETS, Profile
+from fusionnav.train.config import parse_turn_classes
 from fusionnav.train.lr_search import STATE_FILE, read_state
 from fusionnav.train.run_config import RunConfig
 from fusionnav.train.trainer import TrainConfig, train_model
@@ -53,6 +54,13 @@ class Study:
 
     def run_dir(self, net: str, variant: str = "") -> Path:
         return self.out_dir / "runs" / (f"{net}-{variant}" if variant else net)
+
+    @property
+    def turn_classes(self) -> tuple[float, ...] | str:
+        try:
+            return parse_turn_classes(self.profile.train.turn_classes)
+        except ValueError as err:
+            raise UserError(f"train.turn_classes: {err}") from None
 
     def train_config(self, net: str, out_dir: Path, **overrides) -> TrainConfig:
         p = self.profile
@@ -76,6 +84,7 @@ class Study:
             view_ray_weight=p.train.view_ray_weight,
             depth_encoding=p.train.depth_encoding,
             turn_weight_per_radps=p.train.turn_weight_per_radps,
+            turn_classes=self.turn_classes,
             num_workers=p.train.workers,
             threads=p.train.threads,
             progress=self.progress and p.train.parallel <= 1,

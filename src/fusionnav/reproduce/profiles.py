@@ -50,6 +50,9 @@ class TrainSettings:
         0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)
     )
     turn_weight_per_radps: float = 0.0  # > 0: samples weigh 1 + this x |label| (beyond the paper; train --turn-weight)
+    turn_classes: str = (
+        "none"  # the nets' output layer: "none" (regression, the paper's), "data" or rates (train --turn-classes)
+    )
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
     workers: int = 1  # loader processes

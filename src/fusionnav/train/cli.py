@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 from fusionnav import checks, paper
 from fusionnav.modalities import MODALITIES
 from fusionnav.models.registry import MODEL_NAMES
-from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, LOGGER_CHOICES, TrainConfig
+from fusionnav.train.config import (
+    IN_MEMORY_CHOICES,
+    KEEP_WEIGHTS_CHOICES,
+    LOGGER_CHOICES,
+    TrainConfig,
+    parse_turn_classes,
+)
 
 DEFAULTS = TrainConfig()
 
@@ -28,6 +35,13 @@ def model_sizes(text: str) -> dict:
     if not isinstance(value, dict):
         raise ValueError("expected a JSON object")
     return value
+
+
+def turn_classes_option(text: str) -> tuple[float, ...] | str:
+    try:
+        return parse_turn_classes(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def add_training_flags(parser, with_model: bool = True, with_modality: bool = True) -> None:
@@ -127,6 +141,18 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         help="weigh each training sample by 1 + K x |angular velocity label| in rad/s (beyond the "
         "paper: sharp turns are rare, and a plain MSE learns to under-steer); 0 = plain MSE",
     )
+    parser.add_argument(
+        "--turn-classes",
+        type=turn_classes_option,
+        default="none",
+        metavar="none|data|RATES",
+        help="the net's output layer (beyond the paper): 'none' = one unit, the regression on angular "
+        "velocity (the paper's); 'data' = one logit per distinct training label (a teleoperator's or "
+        "the simulated demonstrator's few discrete turn rates), trained by cross-entropy, and the most "
+        "likely rate drives; or the rates themselves, e.g. -0.5,-0.15,0,0.15,0.5 (labels go to the "
+        "nearest). A regression averages two ways past an obstacle into straight ahead; a choice of "
+        "rate picks one of them",
+    )
     parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay, help="Adam's L2 weight decay")
     parser.add_argument("--lr-grid", type=float, nargs="+", default=paper.LR_GRID, help="rates the grid search tries")
     parser.add_argument(
@@ -201,6 +227,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         keep_weights=args.keep_weights,
         view_ray_weight=args.view_ray_weight,
         turn_weight_per_radps=args.turn_weight,
+        turn_classes=args.turn_classes,
         weight_decay=args.weight_decay,
         seed=args.seed,
         split_seed=args.split_seed,

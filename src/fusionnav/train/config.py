@@ -14,7 +14,20 @@ from fusionnav.models.registry import check_model
 IN_MEMORY_CHOICES = ("auto", "on", "off")
 KEEP_WEIGHTS_CHOICES = ("best", "last")
 ACCELERATORS = ("auto", "cpu", "gpu", "cuda", "mps")
+TURN_CLASSES_FROM_DATA = "data"
+MAX_TURN_CLASSES = 32  # "data" refuses labels with more distinct values (continuous ones want the regression)
 LOGGER_CHOICES = ("none", "csv", "tensorboard")  # Lightning's CSVLogger and TensorBoardLogger
+
+
+def parse_turn_classes(text: str) -> tuple[float, ...] | str:
+    """`--turn-classes` (and the profile setting train.turn_classes): "none" -> (), "data", or
+    comma-separated rates in rad/s."""
+    if text in ("none", TURN_CLASSES_FROM_DATA):
+        return () if text == "none" else text
+    try:
+        return tuple(float(rate) for rate in text.split(","))
+    except ValueError:
+        raise ValueError(f"expected none, data or comma-separated rates in rad/s, got {text!r}") from None
 
 
 @dataclass
@@ -45,6 +58,9 @@ class TrainConfig:
         0.0  # > 0: also predict the view rays from the last hidden layer (beyond the paper; sim data)
     )
     turn_weight_per_radps: float = 0.0  # > 0: training samples weigh 1 + this x |label| (sharp turns count more)
+    # the net's output (beyond the paper): () one unit, regression (the paper's); rates in rad/s: one logit
+    # per rate, cross-entropy, the most likely rate drives; "data": the training labels' distinct rates
+    turn_classes: tuple[float, ...] | str = ()
     keep_weights: str = "best"  # "best": the epoch with the lowest validation loss (the paper); "last": the final epoch
     weight_decay: float = 0.0
     seed: int = 0
@@ -81,6 +97,8 @@ class TrainConfig:
         checks.count(self.early_stopping_patience, "--early-stopping-patience", minimum=0)
         checks.number(self.view_ray_weight, "--view-ray-weight", low=0)
         checks.number(self.turn_weight_per_radps, "--turn-weight", low=0)
+        if self.turn_classes != TURN_CLASSES_FROM_DATA:
+            checks.turn_classes(self.turn_classes, "--turn-classes")
         checks.choice(self.keep_weights, "--keep", KEEP_WEIGHTS_CHOICES)
         checks.number(self.weight_decay, "--weight-decay", low=0)
         checks.number(self.seed, "--seed", low=0, high=2**32 - 1, integer=True)

@@ -27,8 +27,10 @@ def read_loss_curve_csv(path: Path) -> list[dict]:
         return [{k: (int(v) if k == "epoch" else float(v)) for k, v in row.items()} for row in csv.DictReader(handle)]
 
 
-def plot_loss_curve(history: list[dict], path: Path, title: str, best_epoch: int | None = None) -> None:
-    """Training and validation MSE per epoch (log scale), learning-rate drops marked."""
+def plot_loss_curve(
+    history: list[dict], path: Path, title: str, best_epoch: int | None = None, loss_name: str = "MSE loss (rad/s)$^2$"
+) -> None:
+    """Training and validation loss per epoch (log scale), learning-rate drops marked."""
     epochs = [r["epoch"] for r in history]
     fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
     ax.plot(epochs, [r["train_loss"] for r in history], "o-", label="training loss", ms=3)
@@ -41,7 +43,7 @@ def plot_loss_curve(history: list[dict], path: Path, title: str, best_epoch: int
         ax.axvline(best_epoch, color="green", ls="--", lw=1, label=f"best epoch ({best_epoch})")
     ax.set_yscale("log")
     ax.set_xlabel("epoch")
-    ax.set_ylabel("MSE loss (rad/s)$^2$")
+    ax.set_ylabel(loss_name)
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend()

@@ -18,6 +18,7 @@ import warnings
 from pathlib import Path
 
 import lightning as L
+import numpy as np
 import torch
 import torch.nn.functional as F
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, TQDMProgressBar
@@ -31,18 +32,19 @@ from fusionnav.data.in_memory import EpochBatches, PreprocessedFrames, fits_in_m
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models.nets import NetGated
-from fusionnav.train.config import IN_MEMORY_CHOICES, TrainConfig
+from fusionnav.train.config import IN_MEMORY_CHOICES, MAX_TURN_CLASSES, TURN_CLASSES_FROM_DATA, TrainConfig
 
 
 class ImitationModule(L.LightningModule):
     """The net plus its loss and optimizer; nothing else.
 
-    The loss is the MSE on angular velocity. With `view_ray_weight` > 0 a linear layer on the net's
+    The loss is the MSE on angular velocity, or, for a net with turn classes
+    (`ModelConfig.turn_classes_radps`), the cross-entropy of the label's nearest class. With `view_ray_weight` > 0 a linear layer on the net's
     last hidden activations also predicts the frame's view rays (the free distance along each of
     `view_ray_count` rays in view, as a fraction of its range), and `view_ray_weight` times that MSE
     is added: the features the command is read from must then hold the geometry in view. The layer
     is used only in training; the saved weights are the net's. `train_loss` and `val_loss` stay the
-    command's MSE (what the grid search, the LR schedule and early stopping compare); the rays' MSE
+    command's loss (what the grid search, the LR schedule and early stopping compare); the rays' MSE
     is logged as `train_ray_loss` and `val_ray_loss`.
 
     With `turn_weight_per_radps` = k > 0 the training loss weighs each sample by 1 + k |label|
@@ -74,25 +76,31 @@ class ImitationModule(L.LightningModule):
         self.view_ray_head = torch.nn.Linear(net.head[-1].in_features, view_ray_count) if view_ray_weight > 0 else None
 
     def _forward(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(predicted angular velocity (B,), view-ray MSE or None) of one batch."""
+        """(the output layer's values (B, 1 or classes), view-ray MSE or None) of one batch."""
         color, depth = batch[:2]
-        if self.view_ray_head is None:
-            return self.net(color, depth), None
         hidden = self.net.last_hidden(color, depth)
-        return self.net.head[-1](hidden).squeeze(-1), F.mse_loss(self.view_ray_head(hidden), batch[3])
+        ray_loss = None if self.view_ray_head is None else F.mse_loss(self.view_ray_head(hidden), batch[3])
+        return self.net.head[-1](hidden), ray_loss
+
+    def _sample_losses(self, outputs: torch.Tensor, angular_velocity: torch.Tensor) -> torch.Tensor:
+        """Per-sample loss (B,): the squared error of the regression, or the cross-entropy of the
+        nearest turn class."""
+        if self.net.output_units == 1:
+            return (outputs[:, 0] - angular_velocity) ** 2
+        return F.cross_entropy(outputs, self.net.turn_class_of(angular_velocity), reduction="none")
 
     def _losses(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(command MSE, view-ray MSE or None) of one batch."""
-        predicted, ray_loss = self._forward(batch)
-        return F.mse_loss(predicted, batch[2]), ray_loss
+        """(command loss, view-ray MSE or None) of one batch."""
+        outputs, ray_loss = self._forward(batch)
+        return self._sample_losses(outputs, batch[2]).mean(), ray_loss
 
     def training_step(self, batch, batch_idx):
-        predicted, ray_loss = self._forward(batch)
+        outputs, ray_loss = self._forward(batch)
         angular_velocity = batch[2]
-        squared_error = (predicted - angular_velocity) ** 2
+        sample_losses = self._sample_losses(outputs, angular_velocity)
         self.log(
             "train_loss",
-            squared_error.mean(),
+            sample_losses.mean(),
             on_step=False,
             on_epoch=True,
             prog_bar=True,
@@ -102,9 +110,9 @@ class ImitationModule(L.LightningModule):
         self._log_gates("train", len(angular_velocity))
         if self.turn_weight_per_radps > 0:
             weights = 1.0 + self.turn_weight_per_radps * angular_velocity.abs()
-            loss = (weights * squared_error).sum() / weights.sum()
+            loss = (weights * sample_losses).sum() / weights.sum()
         else:
-            loss = squared_error.mean()
+            loss = sample_losses.mean()
         if ray_loss is None:
             return loss
         self.log(
@@ -148,6 +156,35 @@ def training_set(config: TrainConfig, split: dict, input_config: InputConfig) ->
         config.mirror_augment,
         view_rays=config.view_ray_weight > 0,
     )
+
+
+def net_overrides(config: TrainConfig, train_set) -> dict:
+    """The net's size overrides with the output layer's turn classes, if any (`--turn-classes`):
+    given rates, or with "data" the distinct labels of the training split (and their negatives
+    when mirroring negates labels)."""
+    overrides = dict(config.model_overrides)
+    rates = config.turn_classes
+    if rates == TURN_CLASSES_FROM_DATA:
+        labels = np.round(train_set.angular_velocity_radps.astype(np.float64), 4)
+        if config.mirror_augment > 0:
+            labels = np.concatenate([labels, -labels])
+        rates = tuple(float(r) for r in np.unique(labels))
+        if len(rates) > MAX_TURN_CLASSES:
+            raise UserError(
+                f"--turn-classes data: the training labels hold {len(rates)} distinct angular velocities (more "
+                f"than {MAX_TURN_CLASSES}), so they are not a few discrete commands; give the rates "
+                "(--turn-classes -0.5,0,0.5) or train the regression (--turn-classes none)"
+            )
+        if len(rates) < 2:
+            raise UserError(
+                "--turn-classes data: the training labels hold a single angular velocity; nothing to choose"
+            )
+    if not rates:
+        return overrides
+    if overrides.get("turn_classes_radps"):
+        raise UserError("the turn classes were given twice (--turn-classes and --model-config); give them once")
+    overrides["turn_classes_radps"] = list(rates)
+    return overrides
 
 
 def validation_set(config: TrainConfig, split: dict, input_config: InputConfig) -> FrameDataset:

@@ -28,6 +28,7 @@ from fusionnav.train.loop import (
     imitation_module,
     make_loader,
     make_trainer,
+    net_overrides,
     torch_threads,
     training_set,
 )
@@ -109,7 +110,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
     train_set = training_set(config, split, input_config)
     L.seed_everything(config.seed, verbose=False)
-    net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides))
+    net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **net_overrides(config, train_set)))
     module = imitation_module(net, config, lr, train_set, plateau_patience=-1)
     trainer = make_trainer(config, config.lr_search_epochs, [], out_dir, log_name=f"lr_{lr:g}")
     with torch_threads(config.threads):

@@ -35,6 +35,7 @@ from fusionnav.train.loop import (
     imitation_module,
     make_loader,
     make_trainer,
+    net_overrides,
     torch_threads,
     training_set,
     validation_set,
@@ -159,7 +160,6 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
     first discard whatever run the directory holds."""
     _validate(config)
     run_dir = Path(config.out_dir)
-    model_config = make_config(config.model, input_hw=tuple(config.input_hw), **config.model_overrides)
     input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
     if overwrite:
         clear_run(run_dir)
@@ -177,9 +177,10 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
     if lr == "auto":
         lr = run_lr_search(config, run_dir / "lr_search", split=split).best_lr
         log.info(f"grid search picked initial learning rate {lr:g}")
+    train_set, val_set = training_set(config, split, input_config), validation_set(config, split, input_config)
+    model_config = make_config(config.model, input_hw=tuple(config.input_hw), **net_overrides(config, train_set))
     L.seed_everything(config.seed, verbose=False)
     net = build_model(model_config)
-    train_set, val_set = training_set(config, split, input_config), validation_set(config, split, input_config)
     in_memory = holds_in_memory(config.in_memory, [train_set, val_set])
     run_config = RunConfig.from_json(
         {
@@ -252,6 +253,7 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
         run_dir / "loss_curve.png",
         title=f"{config.model} ({config.modality})",
         best_epoch=recorder.best_epoch,
+        loss_name="cross-entropy of the turn class" if net.output_units > 1 else "MSE loss (rad/s)$^2$",
     )
     run_config.write(run_dir)
     os.environ.pop("PL_GLOBAL_SEED", None)
