@@ -15,10 +15,10 @@ FUSIONNAV=${FUSIONNAV:-$(dirname "$0")/../.venv/bin/fusionnav}
 FUSIONNAV=$(realpath "$FUSIONNAV")
 mkdir -p "$OUT" && cd "$OUT"
 
-WORLDS=(--world-param length_m=5,7 --world-param turns=0,1 --width 160 --height 90)  # the quick profile's
+WORLDS=(--world-param length_m=5,7 --world-param turns=0,1 --camera-hw 90 160)  # the quick profile's
 TRAIN=(--model netemb --input-hw 45 80 --model-config '{"trunk_channels":[8,16,32,32],"embed_dim":128,"head_dims":[64,32]}'
        --lr 3e-4 --batch-size 64 --epochs 8 --plateau-patience 2 --early-stopping-patience 3 --mirror 0.5
-       --workers 1 --threads 1 --no-progress)
+       --loader-workers 1 --threads 1 --no-progress)
 TRIAL=(--family known --trials "$TRIALS" --seed-start 1000000 --workers 2 --threads 1 --no-progress "${WORLDS[@]}")
 
 record() {  # record DATA FIRST_SEED COUNT

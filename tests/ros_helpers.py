@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shlex
 import signal
 import socket
 import subprocess
@@ -361,7 +362,7 @@ def _publish_main(argv: list[str]) -> None:
     parser.add_argument("--color-encoding", default="rgb8")
     parser.add_argument("--depth-encoding", default="16UC1")
     parser.add_argument("--command-gap", default="", help="A:B:P - no command for frames with A <= i % P < B")
-    parser.add_argument("--command-topic", default="/cmd_vel")
+    parser.add_argument("--cmd-vel-topic", default="/cmd_vel")
     parser.add_argument("--recorder", default="/fusionnav_recorder")
     args = parser.parse_args(argv)
 
@@ -375,7 +376,7 @@ def _publish_main(argv: list[str]) -> None:
         "/camera/aligned_depth_to_color/image_raw", sensor_msgs.Image, queue_size=10, tcp_nodelay=True
     )
     info_pub = rospy.Publisher("/camera/color/camera_info", sensor_msgs.CameraInfo, queue_size=10)
-    cmd_pub = rospy.Publisher(args.command_topic, geometry_msgs.Twist, queue_size=10, tcp_nodelay=True)
+    cmd_pub = rospy.Publisher(args.cmd_vel_topic, geometry_msgs.Twist, queue_size=10, tcp_nodelay=True)
     control_pub = rospy.Publisher(f"{args.recorder}/recording", std_msgs.Bool, queue_size=1, latch=True)
     gap = [int(x) for x in args.command_gap.split(":")] if args.command_gap else None
     stop = threading.Event()
@@ -455,6 +456,16 @@ def cli_main(*args: str) -> int:
         return int(exit_.code or 0)
     finally:
         cli.COMMAND_MODULES = modules
+
+
+def roslaunch_env(ros: dict, tmp_path: Path) -> dict:
+    """`ros` with ros1/ on ROS_PACKAGE_PATH and, first on PATH, a `fusionnav` running this checkout (the package's
+    scripts run `fusionnav` from the PATH), so `roslaunch ros1/launch/FILE.launch` starts our nodes."""
+    shim = tmp_path / "bin" / "fusionnav"
+    shim.parent.mkdir(exist_ok=True)
+    shim.write_text(f'#!/bin/sh\nexec {shlex.join(CLI)} "$@"\n')
+    shim.chmod(0o755)
+    return {**ros, "PATH": f"{shim.parent}:{ros['PATH']}", "ROS_PACKAGE_PATH": str(REPO / "ros1")}
 
 
 class CliProcess:

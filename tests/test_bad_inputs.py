@@ -57,8 +57,9 @@ def files_under(path: Path) -> set[Path]:
     return {p for p in path.rglob("*") if p.is_file()} if path.is_dir() else set()
 
 
-def assert_refused(capsys, argv: list[str], out: Path | None = None, says: str = "") -> str:
-    """Run the command; assert exit 2, one `fusionnav: error:` line on stderr, and no new complete output."""
+def assert_refused(capsys, argv: list[str], out: Path | None = None, says: str = "", quiet: bool = False) -> str:
+    """Run the command; assert exit 2, one `fusionnav: error:` line on stderr (with `quiet`, nothing on stdout
+    either), and no new complete output."""
     out = Path(out) if out else None
     before = files_under(out) if out else set()
     capsys.readouterr()
@@ -67,9 +68,10 @@ def assert_refused(capsys, argv: list[str], out: Path | None = None, says: str =
             code = main([str(a) for a in argv])
         except SystemExit as exit_:  # argparse
             code = exit_.code
-    err = capsys.readouterr().err
+    printed, err = capsys.readouterr()
     lines = err.strip("\n").splitlines()
     assert code == 2, f"exit {code}, stderr: {err}"
+    assert not (quiet and printed), f"stdout before the error: {printed}"
     assert len(lines) == 1 and lines[0].startswith("fusionnav: error: "), err
     assert says.lower() in lines[0].lower(), lines[0]
     if out is not None:
@@ -154,14 +156,14 @@ def first_episode(dataset: Path) -> Path:
     return sorted((dataset / "episodes").iterdir())[0]
 
 
-TRAIN = ["train", "--model", "netemb", "--no-progress", "--workers", "0", "--epochs", "1"]
+TRAIN = ["train", "--model", "netemb", "--no-progress", "--loader-workers", "0", "--epochs", "1"]
 
 
 # ---- train: options -----------------------------------------------------------------------------------------------
 
 TRAIN_OPTIONS = {
-    "workers_negative": (["--workers", "-1"], "--workers"),
-    "workers_not_a_number": (["--workers", "abc"], "--workers"),
+    "loader_workers_negative": (["--loader-workers", "-1"], "--loader-workers"),
+    "loader_workers_not_a_number": (["--loader-workers", "abc"], "--loader-workers"),
     "plateau_factor_above_1": (["--plateau-factor", "1.5"], "--plateau-factor"),
     "plateau_factor_0": (["--plateau-factor", "0"], "--plateau-factor"),
     "max_depth_0": (["--max-depth-m", "0"], "--max-depth-m"),
@@ -236,6 +238,21 @@ def test_other_training_commands_refuse_bad_options(command, data, tmp_path, cap
     out = tmp_path / "out"
     argv = [command, *flags, "--data", data, "--out", out, "--lr-search-epochs", "0"]
     assert_refused(capsys, argv, out, "--lr-search-epochs")
+
+
+MODELS_OPTIONS = {
+    "input_hw_zero": (["--input-hw", "0", "80"], "--input-hw"),
+    "input_hw_negative": (["--input-hw", "-45", "80"], "--input-hw"),
+    "input_hw_one_number": (["--input-hw", "45"], "--input-hw"),
+    "input_hw_word": (["--input-hw", "45", "wide"], "--input-hw"),
+    "input_hw_too_small_for_the_trunk": (["--input-hw", "2", "2"], "too small"),
+}
+
+
+@pytest.mark.parametrize("case", MODELS_OPTIONS)
+def test_models_refuses_option_before_it_prints_anything(case, capsys):
+    flags, says = MODELS_OPTIONS[case]
+    assert_refused(capsys, ["models", *flags], says=says, quiet=True)
 
 
 # ---- train: paths and the dataset it reads ---------------------------------------------------------------------
@@ -424,13 +441,13 @@ def test_lr_search_refuses_a_damaged_state(case, data, tmp_path, capsys):
     out = tmp_path / "search"
     out.mkdir()
     damage(out / "lr_search.json")
-    argv = ["lr-search", "--model", "netemb", "--data", data, "--out", out, "--workers", "0", "--no-progress"]
+    argv = ["lr-search", "--model", "netemb", "--data", data, "--out", out, "--loader-workers", "0", "--no-progress"]
     assert_refused(capsys, argv, out, says)
 
 
 # ---- sim record, sim show, sim dagger --------------------------------------------------------------------------
 
-RECORD = ["sim", "record", "--no-progress", "--width", "64", "--height", "36"]
+RECORD = ["sim", "record", "--no-progress", "--camera-hw", "36", "64"]
 
 RECORD_OPTIONS = {
     "episodes_0": (["--episodes", "0"], "--episodes"),
@@ -441,8 +458,9 @@ RECORD_OPTIONS = {
     "workers_0": (["--episodes", "1", "--workers", "0"], "--workers"),
     "noise_above_1": (["--episodes", "1", "--noise-probability", "2"], "--noise-probability"),
     "noise_nan": (["--episodes", "1", "--noise-probability", "nan"], "--noise-probability"),
-    "width_0": (["--episodes", "1", "--width", "0"], "resolution"),
-    "height_huge": (["--episodes", "1", "--height", "100000"], "resolution"),
+    "camera_width_0": (["--episodes", "1", "--camera-hw", "36", "0"], "--camera-hw"),
+    "camera_height_huge": (["--episodes", "1", "--camera-hw", "100000", "64"], "resolution"),
+    "camera_hw_one_number": (["--episodes", "1", "--camera-hw", "36"], "--camera-hw"),
     "family_bogus": (["--episodes", "1", "--family", "moon"], "family"),
     "steering_bogus": (["--episodes", "1", "--steering", "wild"], "--steering"),
 }
@@ -570,7 +588,7 @@ NAVIGATE_OPTIONS = {
     "time_limit_nan": (["--time-limit-factor", "nan"], "--time-limit-factor"),
     "time_limit_negative": (["--time-limit-factor", "-1"], "--time-limit-factor"),
     "plot_trials_negative": (["--plot-trials", "-1"], "--plot-trials"),
-    "width_0": (["--width", "0"], "resolution"),
+    "camera_width_0": (["--camera-hw", "36", "0"], "--camera-hw"),
     "family_bogus": (["--family", "moon"], "family"),
 }
 
@@ -638,7 +656,8 @@ DRIVE_OPTIONS = {
     "duration_negative": (["--duration", "-1"], "--duration"),
     "ack_timeout_0": (["--ack-timeout", "0"], "--ack-timeout"),
     "fps_0": (["--fps", "0"], "--fps"),
-    "camera_size_word": (["--camera-size", "big"], "--camera-size"),
+    "camera_hw_word": (["--camera-hw", "big", "640"], "--camera-hw"),
+    "camera_hw_0": (["--camera-hw", "0", "640"], "--camera-hw"),
     "modality_bogus": (["--modality", "sonar"], "--modality"),
 }
 

@@ -134,7 +134,7 @@ def test_a_bag_whose_frames_all_lack_a_fresh_command_says_so(tmp_path):
         (
             dict(commands=False),
             CameraTopics(),
-            r"has no messages on the command topic /cmd_vel; it holds .*pass --command-topic",
+            r"has no messages on the command topic /cmd_vel; it holds .*pass --cmd-vel-topic",
         ),
         (
             dict(),

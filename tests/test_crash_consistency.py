@@ -82,7 +82,7 @@ def test_training_on_a_full_disk_is_one_line_and_leaves_no_finished_run(small_di
     fill(small_disk)
     run = small_disk / "run"
     argv = ["train", "--model", "netemb", "--data", toy_data, "--out", run, "--epochs", "1", "--no-progress"]
-    argv += ["--workers", "0", "--input-hw", "45", "80", "--model-config", json.dumps(tiny_net), "--lr", "1e-3"]
+    argv += ["--loader-workers", "0", "--input-hw", "45", "80", "--model-config", json.dumps(tiny_net), "--lr", "1e-3"]
     line = one_error_line(capsys, argv)
     assert "no space left" in line and str(small_disk) in line
     assert not (run / "model.safetensors").exists() or json.loads((run / "config.json").read_text())["status"] != (

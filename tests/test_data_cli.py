@@ -62,7 +62,7 @@ def test_import_bag_errors_are_one_line_and_exit_2(tmp_path, capsys, case, messa
         args = [tmp_path / "x.bag"]
         args[0].write_text("hi")
     elif case == "wrong type":
-        args += ["--command-topic", "/camera/color/camera_info"]
+        args += ["--cmd-vel-topic", "/camera/color/camera_info"]
     else:
         (tmp_path / "out").mkdir()
         (tmp_path / "out" / "mine.txt").write_text("keep")

@@ -94,7 +94,7 @@ def test_ros2_node_drives_from_the_camera_and_sends_zero_within_a_period_and_the
     assert all(m[1:] == (0.0, 0.0) for m in twists if m[0] >= first_zero[0])
     assert twists[-1][1:] == (0.0, 0.0)  # and zero on shutdown
     rosout = [row for row in listener.lines("rosout") if row[1] == "brain"]  # [level, node, text]
-    assert any(row[2].endswith(" at 5 Hz") for row in rosout)  # -p rate:=5 (-r /cmd_vel:=... shows in the listener)
+    assert any(row[2].endswith(" -> /base/cmd_vel at 5 Hz") for row in rosout)  # -p rate:=5, the remapped topic
     assert any(row[0] == "30" and "watchdog: base stopped, the newest frames are" in row[2] for row in rosout)  # WARN
 
 
@@ -107,7 +107,7 @@ def test_ros2_recorder_follows_its_services_and_a_sigkill_loses_no_flushed_frame
     try:
         assert camera.request("ping") == "pong"
         missing = subprocess.run(
-            ros2_cli("ros2", "record", "--out", str(data), "--command-topic", "/teleop", "--topic-wait", "5"),
+            ros2_cli("ros2", "record", "--out", str(data), "--cmd-vel-topic", "/teleop", "--topic-wait", "5"),
             env=env,
             capture_output=True,
             text=True,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 import signal
+import subprocess
 
 import pytest
 
@@ -13,6 +14,7 @@ from fusionnav.data.episodes import Episode, close_unfinished, list_episodes
 
 from ros_helpers import (
     RECORDER_NEEDS,
+    REPO,
     CliProcess,
     Publisher,
     command_for,
@@ -21,8 +23,10 @@ from ros_helpers import (
     index_from_color,
     index_from_depth,
     ros_env,
+    roslaunch_env,
     running_roscore,
     skip_unless_ros_imports,
+    stop_process,
     wait_for,
 )
 
@@ -170,17 +174,50 @@ def test_a_topic_with_the_wrong_message_type_is_one_clear_error(ros, tmp_path):
             "record",
             "--out",
             str(tmp_path / "data"),
-            "--command-topic",
+            "--cmd-vel-topic",
             "/camera/color/image_raw",
         )
         assert recorder.proc.wait(30) == 2
         assert recorder.output().strip().splitlines()[-1] == (
             "fusionnav: error: topic /camera/color/image_raw carries sensor_msgs/Image, but the command topic "
-            "takes geometry_msgs/Twist or geometry_msgs/TwistStamped; pass --command-topic to pick another topic"
+            "takes geometry_msgs/Twist or geometry_msgs/TwistStamped; pass --cmd-vel-topic to pick another topic"
         )
         recorder.stop()
     finally:
         publisher.close()
+
+
+@pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs Debian's python3-roslaunch")
+def test_roslaunch_starts_the_recorder_with_the_launch_files_settings_and_ctrl_c_ends_it(ros, tmp_path):
+    data = tmp_path / "data"
+    publisher = Publisher(ros, tmp_path / "publisher.log", "--rate", str(RATE_HZ), "--cmd-vel-topic", "/teleop/cmd_vel")
+    log = open(tmp_path / "roslaunch.log", "wb")
+    launch = subprocess.Popen(
+        [
+            "roslaunch",
+            str(REPO / "ros1" / "launch" / "record.launch"),
+            f"out:={data}",
+            "environment:=lab corridor",
+            "cmd_vel_topic:=/teleop/cmd_vel",
+            "max_command_age:=0.3",
+        ],
+        env=roslaunch_env(ros, tmp_path),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+    )
+    try:
+        wait_for(lambda: episode_dirs(data) and frames_on_disk(episode_dirs(data)[0]) >= 5, 60, "5 frames on disk")
+        assert stop_process(launch, signal.SIGINT, timeout_s=30) == 0
+    finally:
+        stop_process(launch)
+        publisher.close()
+        log.close()
+    assert "recorded 1 episodes" in (tmp_path / "roslaunch.log").read_text()
+    [episode] = list_episodes(data)
+    assert episode.meta.environment == "lab corridor"  # quoted through the launch file's args
+    assert len(episode) >= 5
+    assert_labels_follow_the_rule(episode, 0.3)  # labelled from the launch file's command topic
 
 
 def test_no_reachable_master_is_one_clear_error(tmp_path):

@@ -7,7 +7,6 @@ velocity message and every /rosout_agg line, one line each) or a camera with a b
 
 from __future__ import annotations
 
-import shlex
 import shutil
 import signal
 import subprocess
@@ -26,6 +25,7 @@ from ros_helpers import (
     Publisher,
     free_port,
     ros_env,
+    roslaunch_env,
     running_roscore,
     skip_unless_ros_imports,
     stop_process,
@@ -103,7 +103,7 @@ def test_node_publishes_the_policys_commands_at_its_rate_and_zero_when_the_camer
     try:
         wait_for(lambda: listener.messages(), 60, "the node's first Twist")
         camera = Publisher(
-            ros, tmp_path / "camera.log", "--rate", str(FRAMES_PUBLISHED_AT_HZ), "--command-topic", "/teleop_unused"
+            ros, tmp_path / "camera.log", "--rate", str(FRAMES_PUBLISHED_AT_HZ), "--cmd-vel-topic", "/teleop_unused"
         )
         wait_for(lambda: sum(m[2] != 0 for m in listener.messages()) >= 12, 60, "12 driving Twists")
         camera.close()
@@ -198,17 +198,14 @@ def test_node_takes_the_name_parameters_and_remappings_that_roslaunch_appends(ro
     finally:
         assert stop_process(node) == 0
     assert "/base_brain:" in (tmp_path / "node.log").read_text()
+    assert "-> /base/cmd_vel at 4 Hz" in (tmp_path / "node.log").read_text()  # the start line names the remapped topic
 
 
 @pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs Debian's python3-roslaunch")
 def test_roslaunch_starts_the_node_with_the_launch_files_parameters_and_the_watchdog_warns_on_rosout(
     ros, node_run, tmp_path
 ):
-    shim = tmp_path / "bin" / "fusionnav"  # the package's scripts run `fusionnav` from the PATH
-    shim.parent.mkdir()
-    shim.write_text(f'#!/bin/sh\nexec {shlex.join(CLI)} "$@"\n')
-    shim.chmod(0o755)
-    env = {**ros, "PATH": f"{shim.parent}:{ros['PATH']}", "ROS_PACKAGE_PATH": str(REPO / "ros1")}
+    env = roslaunch_env(ros, tmp_path)
     listener = Listener(ros, tmp_path / "heard.txt")
     log = open(tmp_path / "roslaunch.log", "wb")
     launch = subprocess.Popen(
@@ -227,7 +224,7 @@ def test_roslaunch_starts_the_node_with_the_launch_files_parameters_and_the_watc
     camera = None
     try:
         wait_for(lambda: listener.messages(), 90, "the node's first Twist")
-        camera = Publisher(ros, tmp_path / "camera.log", "--command-topic", "/teleop_unused")
+        camera = Publisher(ros, tmp_path / "camera.log", "--cmd-vel-topic", "/teleop_unused")
         wait_for(lambda: sum(m[2] != 0 for m in listener.messages()) >= 8, 60, "8 driving Twists")
         camera.close()
         camera = None

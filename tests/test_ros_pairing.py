@@ -93,6 +93,6 @@ def test_topic_type_check_names_the_topic_the_types_and_the_option():
     with pytest.raises(
         UserError,
         match=r"topic /cmd_vel carries sensor_msgs/Image, but the command topic takes "
-        r"geometry_msgs/Twist or geometry_msgs/TwistStamped; pass --command-topic",
+        r"geometry_msgs/Twist or geometry_msgs/TwistStamped; pass --cmd-vel-topic",
     ):
         check_topic_type("command", "/cmd_vel", "sensor_msgs/msg/Image")

@@ -2,11 +2,12 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from fusionnav.cli import main
 
-SMALL = ["--width", "48", "--height", "27", "--world-param", "length_m=5"]
+SMALL = ["--camera-hw", "27", "48", "--world-param", "length_m=5"]
 
 
 def test_sim_show_writes_the_map_and_views(tmp_path, capsys):
@@ -96,3 +97,36 @@ def test_help_explains_families_seeds_and_gives_an_example(argv, capsys):
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
     assert "office corridors" in text and "1,000,000" in text
+
+
+@pytest.mark.parametrize("family, seed", [("known", 12), ("unknown", 1000003)])
+def test_sim_shows_map_names_every_obstacle_and_fits_its_limits_to_what_is_drawn(family, seed):
+    import matplotlib.pyplot as plt
+
+    from fusionnav.sim.plots import draw_world
+    from fusionnav.sim.worlds import generate_world
+
+    world = generate_world(family, seed)
+    fig, ax = plt.subplots()
+    draw_world(ax, world, label_obstacles=True)
+    labels = [text.get_text() for text in ax.texts if text.get_text()]  # the start arrow is an empty annotation
+    assert sorted(labels) == sorted(o.kind for o in world.obstacles)
+    boxes = [*world.walls, *world.backdrop]
+    reach = np.array([[abs(b.half_x * np.cos(b.yaw)) + abs(b.half_y * np.sin(b.yaw)) for b in boxes]]).T
+    reach = np.hstack([reach, [[abs(b.half_x * np.sin(b.yaw)) + abs(b.half_y * np.cos(b.yaw))] for b in boxes]])
+    centres = np.array([(b.cx, b.cy) for b in boxes])
+    low, high = (centres - reach).min(axis=0), (centres + reach).max(axis=0)
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    margins = np.array([low[0] - x0, low[1] - y0, x1 - high[0], y1 - high[1]])
+    assert np.all((margins > 0) & (margins < 0.3)), margins  # everything in view, no wide empty band
+    assert ax.get_aspect() == 1.0
+    plt.close(fig)
+
+
+def test_sim_show_and_data_show_draw_depth_in_one_colormap():
+    from fusionnav.data import inspect
+    from fusionnav.figures import DEPTH_COLORMAP, depth_colormap
+    from fusionnav.sim import failure_videos, plots
+
+    assert depth_colormap().name.startswith(DEPTH_COLORMAP)
+    assert inspect.depth_colormap is plots.depth_colormap is failure_videos.depth_colormap is depth_colormap

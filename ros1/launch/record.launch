@@ -1,5 +1,5 @@
 <!-- The teleoperation recorder: episodes of color, aligned depth and the commanded velocity in DATA.
-     roslaunch fusionnav record.launch out:=/data/lab environment:="lab corridor" command_topic:=/teleop/cmd_vel
+     roslaunch fusionnav record.launch out:=/data/lab environment:="lab corridor" cmd_vel_topic:=/teleop/cmd_vel
      Start and stop episodes with 'rosservice call /fusionnav_recorder/start' (or stop).
      Every setting left empty here takes fusionnav's default ('fusionnav ros record -h' lists them). -->
 <launch>
@@ -9,7 +9,8 @@
   <arg name="node_name" default="fusionnav_recorder"/>
   <arg name="color_topic" default="" doc="sensor_msgs/Image or CompressedImage"/>
   <arg name="depth_topic" default="" doc="sensor_msgs/Image aligned to color"/>
-  <arg name="command_topic" default="" doc="geometry_msgs/Twist or TwistStamped: the labels"/>
+  <arg name="cmd_vel_topic" default="" doc="geometry_msgs/Twist or TwistStamped: the labels"/>
+  <arg name="command_topic" default="" doc="deprecated: use cmd_vel_topic"/>
   <arg name="max_command_age" default="" doc="a frame takes the latest command only if it is at most this old, s"/>
 
   <node pkg="fusionnav" type="fusionnav_recorder" name="$(arg node_name)" output="screen" required="true"
@@ -17,6 +18,7 @@
               $(eval '--idle' if idle == 'true' else '')
               $(eval ('--color-topic ' + color_topic) if color_topic else '')
               $(eval ('--depth-topic ' + depth_topic) if depth_topic else '')
+              $(eval ('--cmd-vel-topic ' + cmd_vel_topic) if cmd_vel_topic else '')
               $(eval ('--command-topic ' + command_topic) if command_topic else '')
               $(eval ('--max-command-age ' + max_command_age) if max_command_age else '')"/>
 </launch>

@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 from fusionnav.data.episodes import DatasetError, Episode, list_episodes
 from fusionnav.errors import UserError
+from fusionnav.figures import depth_colormap
 
 HISTOGRAM_BINS = 11
 HISTOGRAM_WIDTH = 40
@@ -168,12 +169,6 @@ def _depth_limit_m(episode: Episode, indices: np.ndarray) -> float:
     return float(np.percentile(valid, 99) * episode.meta.depth_scale_m) if valid.size else 1.0
 
 
-def _depth_colormap():
-    import matplotlib
-
-    return matplotlib.colormaps["turbo"].with_extremes(bad="black")  # invalid depth (0) is masked
-
-
 def _title(episode: Episode) -> str:
     meta = episode.meta
     return (
@@ -216,7 +211,7 @@ def write_contact_sheet(episode: Episode, out_path: str | Path, frames: int = 12
     grid = fig.add_gridspec(2 * rows + 1, columns, height_ratios=[tile_h] * (2 * rows) + [trace_h])
     vmax = _depth_limit_m(episode, indices)
     scale = float(np.abs(episode.angular_velocity_radps).max())
-    cmap = _depth_colormap()
+    cmap = depth_colormap()
     depth_image = None
     for n, index in enumerate(indices):
         row, col = divmod(n, columns)
@@ -281,7 +276,7 @@ def write_video(episode: Episode, out_path: str | Path, fps: float | None = None
     all_frames = np.arange(len(episode))
     color_image = ax_color.imshow(np.asarray(episode.color[0]))
     depth_image = ax_depth.imshow(
-        _depth_m(episode, 0), cmap=_depth_colormap(), vmin=0, vmax=_depth_limit_m(episode, _frame_indices(episode, 50))
+        _depth_m(episode, 0), cmap=depth_colormap(), vmin=0, vmax=_depth_limit_m(episode, _frame_indices(episode, 50))
     )
     for ax in (ax_color, ax_depth):
         ax.set_xticks([])

@@ -10,6 +10,7 @@ import sys
 import threading
 
 from fusionnav import checks
+from fusionnav.cli_options import add_camera_hw, deprecated_alias
 from fusionnav.modalities import MODALITIES
 from fusionnav.robot.spec import PAPER_ROBOT
 
@@ -31,13 +32,12 @@ def register(subparsers, formatter_class) -> None:
     source.add_argument("--replay", metavar="DATA", help="replay the episodes of a dataset instead of the camera")
     source.add_argument("--episode", help="with --replay: only this episode")
     source.add_argument("--speed", type=float, default=1.0, help="with --replay: playback speed factor")
-    source.add_argument(
-        "--camera-size",
-        type=_size,
-        default="360x640",
-        metavar="HxW",
-        help="RealSense color and depth resolution (a whole multiple of the net's input is fastest)",
+    add_camera_hw(
+        source,
+        default=(360, 640),
+        help_text="RealSense color and depth resolution (a whole multiple of the net's input is fastest)",
     )
+    deprecated_alias(source, "--camera-size", "--camera-hw H W", dest="camera_hw", type=_size, metavar="HxW")
     source.add_argument("--fps", type=int, default=30, help="RealSense frame rate")
     source.add_argument(
         "--camera-serial", metavar="SERIAL", help="serial number of the RealSense to use; none: the first one found"
@@ -65,17 +65,26 @@ LOOP_DEFAULTS = {
 }
 
 
-def add_loop_arguments(parser, ros_params: bool = False) -> None:
-    """The control-loop options `drive` and `ros node` share; with `ros_params`, an option not given
-    falls back to the node's private ROS parameter of the same name (`--max-angular-velocity` -> `~max_angular_velocity`)."""
+# how each ROS generation's help names the node parameter an option falls back to
+ROS_PARAMETER_OF = {
+    1: "the ROS param ~{name}",  # private: rosparam set /fusionnav_node/{name} VALUE
+    2: "the ROS 2 parameter -p {name}:=VALUE",  # given after --ros-args
+}
+
+
+def add_loop_arguments(parser, ros_generation: int | None = None) -> None:
+    """The control-loop options `drive`, `ros node` and `ros2 node` share; for a node (`ros_generation` 1 or 2)
+    an option not given falls back to the node's ROS parameter of the same name (`--max-angular-velocity` ->
+    `~max_angular_velocity` in ROS 1, `max_angular_velocity` in ROS 2)."""
     group = parser.add_argument_group("control loop")
 
     def option(flag, help_text, **kwargs):
         name = flag[2:].replace("-", "_")
         if name in LOOP_DEFAULTS:
-            if ros_params:
+            if ros_generation:
                 kwargs["default"] = argparse.SUPPRESS
-                help_text += f" (default {LOOP_DEFAULTS[name]:g}, or the ROS param ~{name})"
+                parameter = ROS_PARAMETER_OF[ros_generation].format(name=name)
+                help_text += f" (default {LOOP_DEFAULTS[name]:g}, or {parameter})"
             else:
                 kwargs["default"] = LOOP_DEFAULTS[name]
         group.add_argument(flag, help=help_text, **kwargs)
@@ -179,6 +188,7 @@ def run_drive(args) -> int:
     checks.number(args.speed, "--speed", low=0, low_open=True)
     checks.number(args.ack_timeout, "--ack-timeout", low=0, low_open=True)
     checks.count(args.fps, "--fps")
+    checks.sizes(args.camera_hw, "--camera-hw H W", length=2)
     config, drive = loop_parts_from(args)
     policy = load_policy(args.run, args.modality, parse_onnx_providers(args.onnx_providers))
     with contextlib.ExitStack() as stack:
@@ -214,5 +224,5 @@ def _open_source(args):
         return ReplayFrameSource(args.replay, episode=args.episode, speed=args.speed)
     from fusionnav.robot.realsense import RealSenseSource
 
-    height, width = args.camera_size
+    height, width = args.camera_hw
     return RealSenseSource(width=width, height=height, fps=args.fps, serial_number=args.camera_serial)

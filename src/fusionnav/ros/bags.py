@@ -327,7 +327,7 @@ def _plan(
             f"{path}: none of the {counts.pairs} color+depth pairs has a command on {topics.command} "
             f"in the {options.max_command_age_s:g} s before it "
             f"({counts.describe(options.max_command_age_s)}); "
-            "raise --max-command-age or check --command-topic"
+            "raise --max-command-age or check --cmd-vel-topic"
         )
     return BagScan(
         path=path,

@@ -15,7 +15,14 @@ import argparse
 from pathlib import Path
 
 from fusionnav import checks
-from fusionnav.robot.cli import add_loop_arguments, check_loop_arguments, log_to_stderr, stop_on_sigterm
+from fusionnav.cli_options import deprecated_alias
+from fusionnav.robot.cli import (
+    ROS_PARAMETER_OF,
+    add_loop_arguments,
+    check_loop_arguments,
+    log_to_stderr,
+    stop_on_sigterm,
+)
 from fusionnav.ros.pairing import DEFAULT_MAX_COMMAND_AGE_S, DEFAULT_SLOP_S
 from fusionnav.ros.ros2_env import DEFAULT_TOPIC_WAIT_S
 from fusionnav.ros.topics import (
@@ -162,11 +169,12 @@ def add_pairing_arguments(
         help="sensor_msgs/Image aligned to color: 16UC1 millimetres or 32FC1 metres",
     )
     group.add_argument(
-        "--command-topic",
+        "--cmd-vel-topic",
         default=DEFAULT_COMMAND_TOPIC,
         metavar="TOPIC",
         help="geometry_msgs/Twist or TwistStamped; angular.z and linear.x are the labels",
     )
+    deprecated_alias(group, "--command-topic", "--cmd-vel-topic", dest="cmd_vel_topic", metavar="TOPIC")
     group.add_argument(
         "--camera-info-topic",
         default=None,
@@ -191,7 +199,7 @@ def add_pairing_arguments(
 
 def topics_from_args(args: argparse.Namespace) -> CameraTopics:
     return CameraTopics(
-        color=args.color_topic, depth=args.depth_topic, command=args.command_topic, camera_info=args.camera_info_topic
+        color=args.color_topic, depth=args.depth_topic, command=args.cmd_vel_topic, camera_info=args.camera_info_topic
     )
 
 
@@ -309,7 +317,7 @@ def _add_node(commands, formatter_class, generation: int) -> None:
         formatter_class=formatter_class,
     )
     node.add_argument("run", metavar="RUN", help="run directory (torch) or an exported .onnx file (ONNX Runtime)")
-    param = "the ROS param ~" if generation == 1 else "the ROS 2 parameter "
+    param = ROS_PARAMETER_OF[generation].format
     color, depth = (
         (DEFAULT_COLOR_TOPIC, DEFAULT_DEPTH_TOPIC) if generation == 1 else (ROS2_COLOR_TOPIC, ROS2_DEPTH_TOPIC)
     )
@@ -322,31 +330,34 @@ def _add_node(commands, formatter_class, generation: int) -> None:
     ):
         name = flag[2:].replace("-", "_")
         topics.add_argument(
-            flag, default=argparse.SUPPRESS, metavar="TOPIC", help=f"{what} (default {default!r}, or {param}{name})"
+            flag,
+            default=argparse.SUPPRESS,
+            metavar="TOPIC",
+            help=f"{what} (default {default!r}, or {param(name=name)})",
         )
     topics.add_argument(
         "--cmd-vel-stamped",
         action="store_const",
         const=True,
         default=argparse.SUPPRESS,
-        help=f"publish geometry_msgs/TwistStamped instead of Twist (default: Twist, or {param}cmd_vel_stamped)",
+        help=f"publish geometry_msgs/TwistStamped instead of Twist (default: Twist, or {param(name='cmd_vel_stamped')})",
     )
     topics.add_argument(
         "--slop",
         type=float,
         default=argparse.SUPPRESS,
-        help=f"largest color/depth stamp difference of a pair, s (default 0.02, or {param}slop)",
+        help=f"largest color/depth stamp difference of a pair, s (default 0.02, or {param(name='slop')})",
     )
     topics.add_argument(
         "--queue-size",
         type=int,
         default=argparse.SUPPRESS,
-        help=f"unpaired images held per topic (default 10, or {param}queue_size)",
+        help=f"unpaired images held per topic (default 10, or {param(name='queue_size')})",
     )
     topics.add_argument("--node-name", default="fusionnav_node", help="ROS node name")
     if generation == 2:
         _add_topic_wait(topics)
-    add_loop_arguments(node, ros_params=True)
+    add_loop_arguments(node, ros_generation=generation)
     node.set_defaults(func=_run_node, takes_ros_arguments=generation)
 
 

@@ -192,9 +192,11 @@ def run_control_loop(
     subscribe: Callable[[], Callable[[], None]],
     duration_s: float | None = None,
     stop: threading.Event | None = None,
+    resolve_topic: Callable[[str], str] = lambda topic: topic,
 ):
     """Subscribe (`subscribe()` returns the function that unsubscribes), load the policy and run the
-    control loop on the adapter's source and base; returns the loop's LoopStats.
+    control loop on the adapter's source and base; returns the loop's LoopStats. The start line names
+    each topic as `resolve_topic` (the middleware's, remappings applied) makes it.
 
     Whatever happens, the base gets a zero Twist last; a failure is logged through `logger` (so it
     reaches /rosout) before it propagates."""
@@ -211,9 +213,9 @@ def run_control_loop(
             node_name,
             run,
             policy.modality,
-            settings.color_topic,
-            settings.depth_topic,
-            settings.cmd_vel_topic,
+            resolve_topic(settings.color_topic),
+            resolve_topic(settings.depth_topic),
+            resolve_topic(settings.cmd_vel_topic),
             config.rate_hz,
         )
         return ControlLoop(source, policy, base, drive, config, logger=logger).run(duration_s=duration_s, stop=stop)

@@ -122,7 +122,18 @@ def run_node(
             return lambda: [subscriber.unregister() for subscriber in subscribers]
 
         base = TwistBase(twist_publisher(rospy, settings), wheels_publisher(rospy, settings))
-        return run_control_loop(run, settings, source, base, logger, rospy.get_name(), subscribe, duration_s, stop)
+        return run_control_loop(
+            run,
+            settings,
+            source,
+            base,
+            logger,
+            rospy.get_name(),
+            subscribe,
+            duration_s,
+            stop,
+            resolve_topic=rospy.resolve_name,  # remappings applied: /cmd_vel:=/base/cmd_vel shows /base/cmd_vel
+        )
     finally:
         watch.close()
         rospy.signal_shutdown("fusionnav node stopped")

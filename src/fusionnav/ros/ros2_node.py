@@ -106,4 +106,5 @@ def run_ros2_node(
             lambda: subscribe_pairs(ros, settings, source, topic_wait_s),
             duration_s,
             stop,
+            resolve_topic=ros.node.resolve_topic_name,  # -r /cmd_vel:=/base/cmd_vel shows /base/cmd_vel
         )

@@ -23,7 +23,7 @@ ACCEPTED_TYPES = {
 OPTION_FOR_ROLE = {
     "color": "--color-topic",
     "depth": "--depth-topic",
-    "command": "--command-topic",
+    "command": "--cmd-vel-topic",
     "camera_info": "--camera-info-topic",
 }
 

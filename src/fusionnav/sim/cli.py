@@ -7,6 +7,7 @@ import textwrap
 from pathlib import Path
 
 from fusionnav import checks
+from fusionnav.cli_options import add_camera_hw, deprecated_alias
 from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START
@@ -44,7 +45,7 @@ def _describe(text: str, *blocks: str) -> str:
     return "\n\n".join([textwrap.fill(text, 88), *blocks])
 
 
-def _add_world_flags(parser, default_width: int = 424, default_height: int = 240) -> None:
+def _add_world_flags(parser) -> None:
     parser.add_argument("--family", default="known", choices=FAMILIES, help="world family")
     parser.add_argument(
         "--world-param",
@@ -53,8 +54,9 @@ def _add_world_flags(parser, default_width: int = 424, default_height: int = 240
         metavar="KEY=VALUE",
         help="change a world parameter, e.g. length_m=6 or width_m=1.2,1.6 (repeatable)",
     )
-    parser.add_argument("--width", type=int, default=default_width, help="camera image width (pixels)")
-    parser.add_argument("--height", type=int, default=default_height, help="camera image height (pixels)")
+    add_camera_hw(parser, default=(240, 424), help_text="camera image height and width (pixels)")
+    deprecated_alias(parser, "--width", "--camera-hw H W", dest="camera_hw", type=int, update=_with_width)
+    deprecated_alias(parser, "--height", "--camera-hw H W", dest="camera_hw", type=int, update=_with_height)
     parser.add_argument(
         "--ideal-sensor",
         action="store_true",
@@ -62,12 +64,21 @@ def _add_world_flags(parser, default_width: int = 424, default_height: int = 240
     )
 
 
+def _with_width(camera_hw, width: int) -> tuple[int, int]:
+    return camera_hw[0], width
+
+
+def _with_height(camera_hw, height: int) -> tuple[int, int]:
+    return height, camera_hw[1]
+
+
 def _settings(args):
     from fusionnav.sim.camera import CameraParams, SensorParams
     from fusionnav.sim.world_params import parse_overrides, world_params
 
     params = world_params(args.family, parse_overrides(args.world_param))
-    camera = CameraParams(width=args.width, height=args.height)
+    height, width = checks.sizes(args.camera_hw, "--camera-hw H W", length=2)
+    camera = CameraParams(width=width, height=height)
     sensor = SensorParams.ideal() if args.ideal_sensor else SensorParams()
     return params, camera, sensor
 

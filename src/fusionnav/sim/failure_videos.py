@@ -28,6 +28,7 @@ from matplotlib.patches import Circle as CirclePatch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from fusionnav.errors import UserError  # noqa: E402
+from fusionnav.figures import depth_colormap  # noqa: E402
 from fusionnav.sim.camera import DEPTH_SCALE_M, CameraParams, SensorParams  # noqa: E402
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams  # noqa: E402
 from fusionnav.sim.failures import check_failure_class  # noqa: E402
@@ -154,7 +155,7 @@ class _FailureFrames:
         self.depth_image = ax_depth.imshow(
             np.ma.masked_all((camera.height, camera.width)),
             interpolation="nearest",
-            cmap=plt.get_cmap("viridis").with_extremes(bad="black"),
+            cmap=depth_colormap(),
             vmin=0,
             vmax=max_range_m,
         )

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from fusionnav import checks, paper
+from fusionnav.cli_options import deprecated_alias
 from fusionnav.modalities import MODALITIES
 from fusionnav.models.registry import MODEL_NAMES
 from fusionnav.train.config import IN_MEMORY_CHOICES, KEEP_WEIGHTS_CHOICES, LOGGER_CHOICES, TrainConfig
@@ -144,11 +145,13 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         help="share of episodes held out for the test split",
     )
     parser.add_argument(
-        "--workers",
+        "--loader-workers",
         type=int,
         default=DEFAULTS.num_workers,
+        metavar="N",
         help="data loader processes when streaming the data from disk",
     )
+    deprecated_alias(parser, "--workers", "--loader-workers", dest="loader_workers", type=int, metavar="N")
     parser.add_argument(
         "--data-in-memory",
         default=DEFAULTS.in_memory,
@@ -206,7 +209,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         split_seed=args.split_seed,
         val_fraction=args.val_fraction,
         test_fraction=args.test_fraction,
-        num_workers=args.workers,
+        num_workers=args.loader_workers,
         in_memory=args.data_in_memory,
         threads=args.threads,
         accelerator=args.accelerator,
@@ -241,7 +244,7 @@ def register(subparsers, formatter_class) -> None:
         "after --plateau-patience epochs without validation improvement; training stops after "
         "--early-stopping-patience. The best weights (or with --keep last, the final epoch's) go to RUN/model.safetensors with RUN/config.json, "
         "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out and settings to resume an interrupted "
-        "run after its last finished epoch (--epochs, --workers, --threads, --data-in-memory, --logger may change).",
+        "run after its last finished epoch (--epochs, --loader-workers, --threads, --data-in-memory, --logger may change).",
     )
     train.add_argument("--out", required=True, help="run directory")
     train.add_argument(
@@ -293,13 +296,15 @@ def _add_models_command(subparsers, formatter_class) -> None:
 def run_models_command(args) -> int:
     from fusionnav.models import MODELS, build_model, count_trainable_parameters, make_config
 
-    height, width = args.input_hw
+    height, width = checks.sizes(args.input_hw, "--input-hw H W", length=2)
+    parameters = {  # every net is built before the first line, so a bad size prints nothing but its error
+        name: count_trainable_parameters(build_model(make_config(name, input_hw=(height, width)))) for name in MODELS
+    }
     print(f"{'model':<10} {'color input':<12} {'depth input':<12} {'trainable parameters':>21}  fusion")
     for name, spec in MODELS.items():
-        model = build_model(make_config(name, input_hw=(height, width)))
         print(
             f"{name:<10} {f'3x{height}x{width}':<12} {f'1x{height}x{width}':<12} "
-            f"{count_trainable_parameters(model):>21,}  {spec.summary}"
+            f"{parameters[name]:>21,}  {spec.summary}"
         )
     return 0
 

@@ -92,7 +92,7 @@ class TrainConfig:
                 f"--val-fraction and --test-fraction must sum to less than 1, got {self.val_fraction:g} "
                 f"and {self.test_fraction:g}"
             )
-        checks.count(self.num_workers, "--workers", minimum=0)
+        checks.count(self.num_workers, "--loader-workers", minimum=0)
         checks.choice(self.in_memory, "--data-in-memory", IN_MEMORY_CHOICES)
         checks.count(self.threads, "--threads", minimum=0)
         checks.choice(self.accelerator, "--accelerator", ACCELERATORS)
