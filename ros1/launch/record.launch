@@ -1,7 +1,8 @@
 <!-- The teleoperation recorder: episodes of color, aligned depth and the commanded velocity in DATA.
      roslaunch fusionnav record.launch out:=/data/lab environment:="lab corridor" cmd_vel_topic:=/teleop/cmd_vel
      Start and stop episodes with 'rosservice call /fusionnav_recorder/start' (or stop).
-     Every setting left empty here takes fusionnav's default ('fusionnav ros record -h' lists them). -->
+     Every setting left empty here takes fusionnav's default ('fusionnav ros record -h' lists them).
+     The node's args are one $(eval): roslaunch takes no other text beside an $(eval) in an attribute. -->
 <launch>
   <arg name="out" doc="dataset directory (created if new; an existing dataset gains episodes)"/>
   <arg name="environment" default="" doc="free text stored with each episode"/>
@@ -14,11 +15,9 @@
   <arg name="max_command_age" default="" doc="a frame takes the latest command only if it is at most this old, s"/>
 
   <node pkg="fusionnav" type="fusionnav_recorder" name="$(arg node_name)" output="screen" required="true"
-        args="--out '$(arg out)' --environment '$(arg environment)'
-              $(eval '--idle' if idle == 'true' else '')
-              $(eval ('--color-topic ' + color_topic) if color_topic else '')
-              $(eval ('--depth-topic ' + depth_topic) if depth_topic else '')
-              $(eval ('--cmd-vel-topic ' + cmd_vel_topic) if cmd_vel_topic else '')
-              $(eval ('--command-topic ' + command_topic) if command_topic else '')
-              $(eval ('--max-command-age ' + max_command_age) if max_command_age else '')"/>
+        args="$(eval ' '.join(repr(str(word)) for word in ['--out', out, '--environment', environment]
+              + (['--idle'] if idle else [])
+              + sum([[flag, value] for flag, value in [('--color-topic', color_topic), ('--depth-topic', depth_topic),
+                    ('--cmd-vel-topic', cmd_vel_topic), ('--command-topic', command_topic),
+                    ('--max-command-age', max_command_age)] if value != ''], [])))"/>
 </launch>
