@@ -188,7 +188,7 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
     the demonstrator labels them, and the next net trains on everything so far."""
     import shutil
 
-    from fusionnav.policy import load_policy
+    from fusionnav.export.trial_policy import trial_policy_maker
     from fusionnav.sim.camera import CameraParams
     from fusionnav.sim.dagger import aggregate
 
@@ -200,7 +200,7 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
             shutil.copytree(data, round_data)
             n = spec["dagger_episodes"]
             aggregate(
-                load_policy(run),
+                trial_policy_maker(run, (90, 160))(),
                 round_data,
                 "known",
                 n,
@@ -212,7 +212,7 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
             )
             if spec["dagger_worlds"] == "mixed":  # as many again in the family's full-length worlds
                 aggregate(
-                    load_policy(run),
+                    trial_policy_maker(run, (90, 160))(),
                     round_data,
                     "known",
                     n,
@@ -285,10 +285,8 @@ class MirrorAveragedPolicy(GainedPolicy):
         return self.gain * 0.5 * (direct - mirrored)
 
 
-def gained_policy(run: str, gain: float, mirror_average: bool = False) -> GainedPolicy:
-    from fusionnav.policy import load_policy
-
-    return (MirrorAveragedPolicy if mirror_average else GainedPolicy)(load_policy(run), gain)
+def gained_policy(make_policy, gain: float, mirror_average: bool = False) -> GainedPolicy:
+    return (MirrorAveragedPolicy if mirror_average else GainedPolicy)(make_policy(), gain)
 
 
 def drive(
@@ -301,7 +299,7 @@ def drive(
     gain: float = 1.0,
     mirror_average: bool = False,
 ) -> dict[int, bool]:
-    from fusionnav.policy import load_policy
+    from fusionnav.export.trial_policy import trial_policy_maker
     from fusionnav.sim.camera import CameraParams
     from fusionnav.sim.trials import run_trials_in_processes, successes_by_seed
 
@@ -309,10 +307,9 @@ def drive(
     target = out / f"trials-{arm}" / cell
     if not (target / "trials.json").exists():
         world = SHORT_WORLDS[family] if worlds == "short" else None
-        plain = gain == 1.0 and not mirror_average
-        make_policy = (
-            partial(load_policy, str(run)) if plain else partial(gained_policy, str(run), gain, mirror_average)
-        )
+        make_policy = trial_policy_maker(run, (90, 160))  # ONNX Runtime when installed, as navigate
+        if gain != 1.0 or mirror_average:
+            make_policy = partial(gained_policy, make_policy, gain, mirror_average)
         run_trials_in_processes(
             make_policy,
             2,

@@ -572,6 +572,7 @@ NAVIGATE_OPTIONS = {
     "plot_trials_negative": (["--plot-trials", "-1"], "--plot-trials"),
     "width_0": (["--width", "0"], "resolution"),
     "family_bogus": (["--family", "moon"], "family"),
+    "backend_bogus": (["--backend", "bogus"], "backend must be one of auto, onnx, torch"),
 }
 
 
@@ -612,6 +613,12 @@ def test_navigate_refuses_an_unfinished_run(run_copy, tmp_path, capsys):
 def test_navigate_refuses_a_run_without_config(run_copy, tmp_path, capsys):
     (run_copy / "config.json").unlink()
     assert_refused(capsys, ["navigate", run_copy, "--out", tmp_path / "nav"], says="not a fusionnav run")
+
+
+def test_navigate_refuses_torch_for_an_onnx_file(tmp_path, capsys):
+    (tmp_path / "model.onnx").write_bytes(b"")
+    argv = ["navigate", tmp_path / "model.onnx", "--backend", "torch", "--out", tmp_path / "nav"]
+    assert_refused(capsys, argv, tmp_path / "nav", says="runs only on ONNX Runtime")
 
 
 def test_navigate_refuses_a_missing_run(tmp_path, capsys):

@@ -46,6 +46,7 @@ from fusionnav.export.quantize import (
 )
 from fusionnav.policy.onnx_policy import METADATA_KEY, RAW_FRAME_INPUTS, TENSOR_INPUTS, OnnxPolicy, inference_session
 from fusionnav.policy.torch_policy import TorchPolicy
+from fusionnav.train.run_config import weights_sha256
 
 SELECTION_SHARE_OF_TOLERANCE = 0.75  # the int8 convolutions chosen must keep the error within this share
 
@@ -132,17 +133,24 @@ def export_onnx(
     quantize: bool = True,
     tolerance_radps: float = 1e-3,
     preprocess_in_graph: bool = True,
+    camera_hw: tuple[int, int] | None = None,
 ) -> ExportReport:
     """Export RUN's net to ONNX (default RUN/model.onnx) and check it against torch on dataset frames.
 
     The file is written only if its outputs are within `tolerance_radps` of torch's on every frame.
-    `preprocess_in_graph=False` always gives a graph on preprocessed tensors.
+    `preprocess_in_graph=False` always gives a graph on preprocessed tensors, and so does a
+    `camera_hw` (the frames it will get, height x width) other than the parity frames' size.
     """
     reference = TorchPolicy.from_run(run_dir)
     checked = parity_frames(reference.run_config, data_dir, frames)
-    frame_hw = checked[0][0].shape[:2]
+    frame_hw = tuple(checked[0][0].shape[:2])
     h, w = reference.input_config.input_hw
-    raw_frames = preprocess_in_graph and frame_hw[0] % h == 0 and frame_hw[1] % w == 0
+    raw_frames = (
+        preprocess_in_graph
+        and tuple(camera_hw or frame_hw) == frame_hw
+        and frame_hw[0] % h == 0
+        and frame_hw[1] % w == 0
+    )
     out_path = Path(out_path) if out_path else Path(run_dir) / "model.onnx"
     graph = _export_graph(reference, frame_hw, raw_frames)
     metadata = {
@@ -151,6 +159,7 @@ def export_onnx(
         "input": reference.input_config.to_json(),
         "raw_frames": raw_frames,
         "frame_hw": list(frame_hw),
+        "weights_sha256": weights_sha256(run_dir),  # trials reuse the file while the run keeps these weights
     }
     expected = np.array([reference(c, d, s) for c, d, s in checked])
 

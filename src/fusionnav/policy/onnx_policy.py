@@ -102,7 +102,7 @@ class OnnxPolicy:
                 f"{path} was not exported by fusionnav (no '{METADATA_KEY}' metadata); "
                 "export it with 'fusionnav export RUN'"
             )
-        self.path = path
+        self.path, self.threads = path, threads
         try:
             self.metadata = json.loads(raw)
             self.name = str(self.metadata["model"])
@@ -118,6 +118,22 @@ class OnnxPolicy:
         h, w = self.input_config.input_hw
         self.factors = (self.frame_hw[0] // h, self.frame_hw[1] // w)
         self._blank: dict[tuple, np.ndarray] = {}
+
+    @property
+    def backend(self) -> dict:
+        """What runs the net, as trials.json records it: the file and how much of its graph is quantized."""
+        int8_convolutions = int(self.metadata.get("int8_convolutions", 0))
+        quantized = bool(self.metadata.get("quantized", False))
+        return {
+            "name": "onnx",
+            "file": str(self.path),
+            "graph": "quantized" if quantized or int8_convolutions else "float32",
+            "fully_connected_8bit": quantized,
+            "int8_convolutions": int8_convolutions,
+            "raw_frames": self.raw_frames,
+            "providers": list(self.providers),
+            "threads": self.threads,
+        }
 
     def _zeros_like(self, array: np.ndarray) -> np.ndarray:
         key = (array.shape, array.dtype.str)

@@ -43,6 +43,11 @@ class TorchPolicy:
     def name(self) -> str:
         return self.run_config.model_name if self.run_config else type(self.model).__name__
 
+    @property
+    def backend(self) -> dict:
+        """What runs the net, as trials.json records it."""
+        return {"name": "torch", "graph": "float32", "threads": torch.get_num_threads()}
+
     @torch.inference_mode()
     def predict_tensors(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """Preprocessed batches (B, 3, h, w), (B, 1, h, w) -> angular velocity (B,) rad/s."""

@@ -4,7 +4,7 @@ DIR/profile.json               the profile that made this directory (a rerun mus
 DIR/stages/<stage>.json        written when a stage finishes: rerunning skips it
 DIR/data/                      demonstrations (episodes)
 DIR/lr_search/<net>/           Table 1 rows
-DIR/runs/<net>[-color|-depth|-dropout]/   trained runs
+DIR/runs/<net>[-color|-depth|-dropout]/   trained runs (onnx/: the export trials drive on ONNX Runtime)
 DIR/tables/                    Table 1, 2, 3 as JSON and Markdown
 DIR/trials/<run>/<family>-<modality>/     closed-loop trials (results, path plots, failure classes)
 DIR/trials-full/<net>/<family>-fused/     the same in each family's full-length default worlds
@@ -223,15 +223,13 @@ def stage_train_dropout(study: Study) -> dict:
 
 def _trial_cell(task: tuple) -> dict:
     """One net x family x modality cell of closed-loop trials (run in a worker process)."""
-    import torch
-
-    from fusionnav.policy import load_policy
+    from fusionnav.policy import set_torch_threads
     from fusionnav.sim.trials import run_trials
 
-    run_dir, out_dir, family, modality, trials, seed_start, world, camera, label, progress = task
-    torch.set_num_threads(1)
+    make_policy, out_dir, family, modality, trials, seed_start, world, camera, label, progress = task
+    set_torch_threads(1)
     summary = run_trials(
-        load_policy(run_dir),
+        make_policy(),
         family=family,
         trials=trials,
         seed_start=seed_start,
@@ -257,7 +255,7 @@ def stage_navigate(study: Study) -> dict:
                 if not (out / "trials.json").exists():  # finished cells survive a crash
                     tasks.append(
                         (
-                            study.out_dir / "runs" / run_name,
+                            _trial_policy(study.out_dir / "runs" / run_name, camera),
                             out,
                             family,
                             modality,
@@ -287,7 +285,7 @@ def stage_navigate_full(study: Study) -> dict:
             if not (out / "trials.json").exists():
                 tasks.append(
                     (
-                        study.run_dir(net),
+                        _trial_policy(study.run_dir(net), camera),
                         out,
                         family,
                         "fused",
@@ -300,6 +298,14 @@ def stage_navigate_full(study: Study) -> dict:
                     )
                 )
     return {"cells": _run_trial_cells(study, tasks, cells, "full-length trials")}
+
+
+def _trial_policy(run_dir: Path, camera, modality: str | None = None):
+    """`make_policy()` of a run's trials, one inference thread (the cells share the cores): on ONNX
+    Runtime when it is installed, exported here, once, before the cells that drive it start."""
+    from fusionnav.export.trial_policy import trial_policy_maker
+
+    return trial_policy_maker(run_dir, (camera.height, camera.width), modality, threads=1)
 
 
 def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what: str) -> list[dict]:
@@ -338,10 +344,8 @@ def stage_dagger(study: Study) -> dict:
     """Beyond the paper: DAgger rounds for one net. Round k's data is round k-1's (demonstrations
     at first; hard links, not copies) plus episodes driven by round k-1's net and labelled by the
     demonstrator; each round's net is trained like the base net and every net drives the same
-    known-family worlds, compared with the base net world by world (McNemar's exact test)."""
-    import functools
-
-    from fusionnav.policy import load_policy
+    known-family worlds, compared with the base net world by world (McNemar's exact test). Nets
+    drive on the backend trials use (`_trial_policy`)."""
     from fusionnav.sim.dagger import aggregate, summarize
     from fusionnav.sim.trials import paired_comparison, run_trials_in_processes, successes_by_seed
 
@@ -357,7 +361,7 @@ def stage_dagger(study: Study) -> dict:
         if not round_data.exists():
             _link_dataset(data, round_data)
         episodes = aggregate(
-            load_policy(runs[-1][1]),
+            _trial_policy(runs[-1][1], _camera(study))(),
             round_data,
             "known",
             d.episodes_per_round,
@@ -388,7 +392,7 @@ def stage_dagger(study: Study) -> dict:
             out = study.out_dir / "trials" / d.net / "known-fused"  # the same net on the same worlds: trials done
         if not (out / "trials.json").exists():
             run_trials_in_processes(
-                functools.partial(load_policy, run, modality="fused"),
+                _trial_policy(run, _camera(study), "fused"),
                 p.trials.workers,
                 "known",
                 d.trials,

@@ -246,6 +246,13 @@ def register(subparsers, formatter_class) -> None:
         help="CPU threads for the net's inference; more than 1 slows batch-1 inference down many "
         "times over when rendering or other work shares a small machine's cores",
     )
+    navigate.add_argument(
+        "--backend",
+        default="auto",
+        help="what runs a RUN directory's net: onnx (ONNX Runtime, on the graph 'fusionnav export' deploys, "
+        "exported once into RUN/onnx/ when RUN/model.onnx is missing or stale), torch, or auto (default: "
+        "onnx when onnxruntime is installed); trials.json records which",
+    )
     _add_world_flags(navigate)
     navigate.add_argument("--no-progress", action="store_true", help="no progress bar")
     navigate.set_defaults(func=run_navigate)
@@ -351,6 +358,7 @@ def run_dagger(args) -> int:
 
 
 def run_navigate(args) -> int:
+    from fusionnav.export.trial_policy import check_backend, trial_policy_maker
     from fusionnav.sim.demonstrator import DemonstratorParams, DemonstratorPolicy
     from fusionnav.sim.failures import check_failure_class
     from fusionnav.sim.seeds import check_trial_seeds
@@ -363,6 +371,7 @@ def run_navigate(args) -> int:
         raise UserError("give either a RUN directory or --demonstrator (exactly one)")
     if args.threads < 1 or args.workers < 1:
         raise UserError(f"--threads and --workers must be >= 1, got {args.threads} and {args.workers}")
+    check_backend(args.backend)
     if args.video < 0:
         raise UserError(f"--video must be >= 0 (how many failed trials to film), got {args.video}")
     checks.number(args.time_limit_factor, "--time-limit-factor", low=0, low_open=True)
@@ -381,18 +390,17 @@ def run_navigate(args) -> int:
             Path(args.out),
         )
     else:
-        from fusionnav.policy import load_policy
-
         run = Path(args.run)
         if not run.exists():
             raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
-        make_policy = functools.partial(load_policy, run, modality=args.modality, onnx_threads=args.threads)
         out = (
             Path(args.out)
             if args.out
             else (run if run.is_dir() else run.parent) / "navigate" / f"{args.family}-{args.modality}"
         )
     checks.output_directory(out)
+    if not args.demonstrator:  # exports the run first when trials run on ONNX Runtime and no export is current
+        make_policy = trial_policy_maker(run, (camera.height, camera.width), args.modality, args.backend, args.threads)
     policy = make_policy()  # also in the parent with --workers: a bad run fails here, in one line
     common = dict(
         family=args.family,
@@ -416,6 +424,8 @@ def run_navigate(args) -> int:
         )
     else:
         summary = run_trials(policy, **common)
+    if summary.backend:
+        print(f"policy on {summary.backend['name']}: {summary.backend.get('file', run)} ({summary.backend['graph']})")
     print(summary.line())
     print(summary.failures_line())
     print(f"wrote {', '.join(summary.files.values())}")

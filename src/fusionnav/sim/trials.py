@@ -12,7 +12,8 @@ and the trial records every such stop (`stopped_ticks`, `faults`). A trial succe
 A policy is any callable `policy(color, depth, depth_scale_m=0.001) -> angular velocity (rad/s)`
 on raw frames: colour (H, W, 3) uint8 RGB, depth (H, W) uint16 (0 = no reading). `modality`
 "color" or "depth" zeroes the other input before the policy sees it, the paper's way of
-simulating a failed sensor. An oracle may also define `sim_reset(world, robot)` and
+simulating a failed sensor. A policy with a `backend` (`TorchPolicy`, `OnnxPolicy`) has it recorded in
+trials.json: what ran the net, on which file and graph. An oracle may also define `sim_reset(world, robot)` and
 `sim_observe(pose, time_s)` to receive the true state (see `DemonstratorPolicy`).
 
 Every failed trial carries a failure class (`fusionnav.sim.failures`: which wall, obstacle or
@@ -121,6 +122,7 @@ class TrialSummary:
     settings: dict
     seconds: float
     files: dict = field(default_factory=dict)  # what was written: json, csv, paths
+    backend: dict | None = None  # what ran the policy (its `backend`: torch, or ONNX Runtime on which file and graph)
 
     @property
     def trials(self) -> int:
@@ -171,6 +173,7 @@ class TrialSummary:
             "family": self.family,
             "modality": self.modality,
             "policy": self.policy,
+            "backend": self.backend,
             "trials": self.trials,
             "successes": self.successes,
             "success_rate": self.success_rate,
@@ -223,7 +226,10 @@ def run_trials(
             plotted.append(_plotted(w, result))
         bar.set_postfix(success=f"{sum(r.success for r in results)}/{len(results)}", refresh=False)
     bar.close()
-    summary = TrialSummary(family, modality, name, seed_start, results, settings, time.perf_counter() - started)
+    seconds = time.perf_counter() - started
+    summary = TrialSummary(
+        family, modality, name, seed_start, results, settings, seconds, backend=getattr(policy, "backend", None)
+    )
     if out_dir is not None:
         write_trials(summary, out_dir, plotted)
     return summary
@@ -356,8 +362,8 @@ def _start_trial_worker(make_policy, threads: int) -> None:
     set_torch_threads(threads)
 
 
-def _one_trial(task: tuple) -> tuple[str, TrialResult]:
-    """(the worker policy's name, the trial's result)."""
+def _one_trial(task: tuple) -> tuple[str, dict | None, TrialResult]:
+    """(the worker policy's name, its backend, the trial's result)."""
     family, seed, modality, params, camera, sensor, robot, time_limit_factor = task
     summary = run_trials(
         _WORKER_POLICY,
@@ -374,7 +380,7 @@ def _one_trial(task: tuple) -> tuple[str, TrialResult]:
         plot_trials=0,
         progress=False,
     )
-    return summary.policy, summary.results[0]
+    return summary.policy, summary.backend, summary.results[0]
 
 
 def run_trials_in_processes(
@@ -408,10 +414,10 @@ def run_trials_in_processes(
     seeds = range(seed_start, seed_start + trials)
     tasks = [(family, seed, modality, params, camera, sensor, robot, time_limit_factor) for seed in seeds]
     by_seed: dict[int, TrialResult] = {}
-    name = policy_name
+    name, backend = policy_name, None
     bar = tqdm(total=trials, unit="trial", desc=f"navigate {family} {modality}", disable=not progress)
     with child_environment(LP_NUM_THREADS="1"):  # one Mesa thread per renderer: the workers share the cores
-        for _, (worker_name, result) in run_side_by_side(
+        for _, (worker_name, backend, result) in run_side_by_side(
             _one_trial, tasks, workers, _start_trial_worker, (make_policy, threads)
         ):
             name, by_seed[result.seed] = name or worker_name, result
@@ -419,7 +425,9 @@ def run_trials_in_processes(
             bar.set_postfix(success=f"{sum(r.success for r in by_seed.values())}/{len(by_seed)}", refresh=False)
     bar.close()
     results = [by_seed[seed] for seed in seeds]
-    summary = TrialSummary(family, modality, name, seed_start, results, settings, time.perf_counter() - started)
+    summary = TrialSummary(
+        family, modality, name, seed_start, results, settings, time.perf_counter() - started, backend=backend
+    )
     if out_dir is not None:
         plotted = [_plotted(generate_world(family, r.seed, params, robot.radius_m), r) for r in results[:plot_trials]]
         write_trials(summary, out_dir, plotted)

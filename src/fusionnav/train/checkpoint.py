@@ -20,9 +20,8 @@ from fusionnav.atomic import atomic_path
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import FusionNet, build_model, config_from_json
-from fusionnav.train.run_config import CONFIG_FILE, RunConfig
+from fusionnav.train.run_config import CONFIG_FILE, WEIGHTS_FILE, RunConfig
 
-WEIGHTS_FILE = "model.safetensors"
 LAST_CHECKPOINT = Path("checkpoints") / "last.ckpt"
 RUN_FILES = (CONFIG_FILE, WEIGHTS_FILE, "loss_curve.csv", "loss_curve.png", "checkpoints", "lr_search")
 
@@ -68,13 +67,8 @@ def load_run(run_dir: str | Path, expect_model: str | None = None) -> tuple[Fusi
     name = config.model_name
     if expect_model is not None and name != expect_model:
         raise UserError(f"{run_dir} holds a {name} run, not {expect_model}")
-    if not config.complete:
-        raise UserError(
-            f"training of {run_dir} has not finished; rerun 'fusionnav train' with the same --out to resume it"
-        )
+    config.check_finished(run_dir)
     weights = run_dir / WEIGHTS_FILE
-    if not weights.is_file():
-        raise UserError(f"{run_dir} has no trained weights ({WEIGHTS_FILE}); its training has not finished an epoch")
     model = build_model(config_from_json(config.model_json()))
     try:
         state = load_file(str(weights))

@@ -7,6 +7,7 @@ The input size lives once, in `input` (an `InputConfig`); files written before t
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from fusionnav.data.inputs import InputConfig
 from fusionnav.errors import UserError
 
 CONFIG_FILE = "config.json"
+WEIGHTS_FILE = "model.safetensors"  # best weights (by validation loss)
 STATUSES = ("training", "complete")
 _INPUT_KEYS = ("input_hw", "max_depth_m", "depth_encoding")  # in `input` only; older files repeat them
 
@@ -131,9 +133,31 @@ class RunConfig:
             raise UserError(f"{path} is not a valid run config: {err}; train the run again") from None
         return config
 
+    def check_finished(self, run_dir: str | Path) -> RunConfig:
+        """This config of `run_dir`, if its training finished and left weights; one UserError line otherwise."""
+        run_dir = Path(run_dir)
+        if not self.complete:
+            raise UserError(
+                f"training of {run_dir} has not finished; rerun 'fusionnav train' with the same --out to resume it"
+            )
+        if not (run_dir / WEIGHTS_FILE).is_file():
+            raise UserError(
+                f"{run_dir} has no trained weights ({WEIGHTS_FILE}); its training has not finished an epoch"
+            )
+        return self
+
     def write(self, run_dir: str | Path) -> None:
         write_json_atomic(Path(run_dir) / CONFIG_FILE, self.to_json())
 
 
 _DATA_FIELDS = {f.name for f in fields(RunData)}
 _RESULT_FIELDS = {f.name for f in fields(RunConfig)} - {"model", "input", "data", "training"}
+
+
+def weights_sha256(run_dir: str | Path) -> str:
+    """The SHA-256 of a run's weights file: what an export of the run records, to tell whether it is still current."""
+    digest = hashlib.sha256()
+    with open(Path(run_dir) / WEIGHTS_FILE, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
