@@ -18,7 +18,9 @@ from fusionnav.sim.failures import (
     STUCK_WINDOW_S,
     check_failure_class,
     classify_failure,
+    contact_bearing_deg,
     corridor_progress,
+    is_side_on,
 )
 from fusionnav.sim.geometry import Box
 from fusionnav.sim.obstacles import Obstacle
@@ -90,6 +92,19 @@ def test_touching_a_walker_is_walker_where_the_walker_was_at_that_moment(straigh
     assert (wx, wy) == pytest.approx((5.5, 0.0))
     assert _ended_at(straight, wx - walker.radius_m - RADIUS + 0.01, wy, time_s=t) == "walker"
     assert straight.is_clear(wx - walker.radius_m - RADIUS + 0.01, wy, t + 2.0, RADIUS)  # gone a moment later
+
+
+def test_a_collision_knows_where_it_touched_head_on_or_side_on(straight):
+    x, y = 3.0 - 0.2 - RADIUS + 0.01, 0.0  # touching the box's -x face, which lies along +x
+    assert contact_bearing_deg(straight, x, y, 0.0, 10.0, "obstacle") == pytest.approx(0.0, abs=0.5)
+    driving_left = contact_bearing_deg(straight, x, y, math.pi / 2, 10.0, "obstacle")  # the box on its right
+    assert driving_left == pytest.approx(-90.0, abs=0.5)
+    assert not is_side_on(0.0, 34.0) and is_side_on(driving_left, 34.0) and not is_side_on(None, 34.0)
+    wall_y = straight.width_m / 2 - RADIUS + 0.01  # the left wall (+y), driving along +x: touched at +90°
+    assert contact_bearing_deg(straight, 1.5, wall_y, 0.0, 10.0, "wall_straight") == pytest.approx(90.0, abs=0.5)
+    wx, wy = straight.walkers[0].position(2.0)
+    assert contact_bearing_deg(straight, wx - 0.4, wy, 0.0, 2.0, "walker") == pytest.approx(0.0, abs=0.5)
+    assert contact_bearing_deg(straight, 1.0, 0.0, 0.0, 10.0, "timeout") is None
 
 
 def test_a_timeout_circling_near_the_start_is_stuck_and_one_still_getting_further_is_timeout(straight):
@@ -164,7 +179,13 @@ def test_trials_carry_their_failure_classes_and_videos_replay_the_failed_ones(tm
     assert all(0 <= r["progress"] < 0.3 for r in saved["results"])
     with open(tmp_path / "trials.csv", newline="") as handle:
         assert [row["failure"] for row in csv.DictReader(handle)] == ["wall_straight", "stuck"]
-    assert summary.failures_line() == "failures: 1 wall_straight, 1 stuck"
+    touched, stuck = saved["results"]
+    assert (
+        0 < touched["contact_bearing_deg"] < 90 and stuck["contact_bearing_deg"] is None
+    )  # it turned left into the left wall
+    assert touched["side_on"] == (touched["contact_bearing_deg"] > TINY_CAMERA.horizontal_fov_deg / 2)
+    side_on = " (1 side-on)" if touched["side_on"] else ""
+    assert summary.failures_line() == f"failures: 1 wall_straight{side_on}, 1 stuck"
 
     settings = dict(world=STRAIGHT_NARROW, camera=TINY_CAMERA, time_limit_factor=0.05, progress=False)
     first = write_failure_videos(SeedSteering(), summary, tmp_path / "videos", 1, **settings)

@@ -343,6 +343,7 @@ def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what:
                 "collisions": summary["collisions"],
                 "timeouts": summary["timeouts"],
                 "failures": summary.get("failures"),  # absent in trial files from before failures were classified
+                "side_on": summary.get("side_on"),  # absent in trial files from before contacts were located
                 "plot": str((out / "paths.png").relative_to(study.out_dir)),
             }
         )

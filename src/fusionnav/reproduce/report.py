@@ -168,7 +168,9 @@ def failures_markdown(cells: list[dict]) -> list[str]:
         "within one corridor width of a corner or bend), standing obstacle or walking person it touched; "
         f"for a timeout, `stuck` when the robot got less than {STUCK_PROGRESS_M:g} m further along the corridor "
         f"in its last {STUCK_WINDOW_S:g} s; "
-        "`nonfinite_command` when the net output NaN or inf. Replay and film failures with "
+        "`nonfinite_command` when the net output NaN or inf. In brackets, the collisions that were *side-on*: "
+        "they touched the robot further round than the camera's half field of view from its heading, so the "
+        "robot turned or drifted into something its frame no longer showed. Replay and film failures with "
         "`fusionnav navigate RUN --video K`.",
         "",
         "| Network | Input | Family | failed / trials | " + " | ".join(FAILURE_CLASSES) + " |",
@@ -182,10 +184,17 @@ def failures_markdown(cells: list[dict]) -> list[str]:
             c["modality"],
             family,
             f"{c['trials'] - c['successes']}/{c['trials']}",
-            *(str(counts[kind]) if counts else "–" for kind in FAILURE_CLASSES),
+            *(_failure_count(counts, c.get("side_on"), kind) for kind in FAILURE_CLASSES),
         ]
         lines.append("| " + " | ".join(row) + " |")
     return [*lines, ""]
+
+
+def _failure_count(counts: dict | None, side_on: dict | None, kind: str) -> str:
+    if not counts:
+        return "–"
+    side = (side_on or {}).get(kind, 0)
+    return f"{counts[kind]} ({side} side-on)" if side else str(counts[kind])
 
 
 def full_length_markdown(cells: list[dict], profile) -> list[str]:

@@ -18,6 +18,11 @@
   to and fro, or drove back); otherwise `timeout` (still getting further, too slowly).
 
 Progress along the corridor is the arc length of the nearest point on the corridor's centreline.
+
+`contact_bearing_deg` says where on the robot a collision touched: the bearing of the touched
+surface from the heading (left positive). A contact further round than the camera's half field of
+view (about 34° on the simulated D415) is *side-on*: the robot turned or drifted into something
+beside it, which its one frame could no longer show, rather than driving head-on into what it saw.
 """
 
 from __future__ import annotations
@@ -69,6 +74,33 @@ def classify_failure(
     window_steps = int(round(STUCK_WINDOW_S * (robot or RobotParams()).control_hz))
     before = furthest[max(0, len(furthest) - 1 - window_steps)]
     return "stuck" if furthest[-1] - before < STUCK_PROGRESS_M else "timeout"
+
+
+def contact_bearing_deg(world, x_m: float, y_m: float, heading_rad: float, time_s: float, failure: str | None):
+    """For a collision (`failure` a wall, obstacle or walker class): the bearing in degrees, in
+    (-180, 180], left positive, from the robot's heading to the nearest point of what it touched;
+    None for any other trial."""
+    if failure not in ("wall_straight", "wall_corner", "obstacle", "walker"):
+        return None
+    if failure == "walker":
+        px, py = min(
+            (pos for pos in world.walker_positions(time_s)), key=lambda pos: math.hypot(pos[0] - x_m, pos[1] - y_m)
+        )
+        direction = math.atan2(py - y_m, px - x_m)
+    else:
+        shapes = ShapeSet(
+            world.walls if failure.startswith("wall") else [s for o in world.obstacles for s in o.footprint]
+        )
+        step = 1e-3  # the signed distance falls toward the surface: its gradient points away from it
+        gx = shapes.distance_at(x_m + step, y_m) - shapes.distance_at(x_m - step, y_m)
+        gy = shapes.distance_at(x_m, y_m + step) - shapes.distance_at(x_m, y_m - step)
+        direction = math.atan2(-gy, -gx)
+    return round(math.degrees(math.remainder(direction - heading_rad, 2 * math.pi)), 1)
+
+
+def is_side_on(bearing_deg: float | None, camera_half_fov_deg: float) -> bool:
+    """A collision touched the robot outside the camera's horizontal field of view."""
+    return bearing_deg is not None and abs(bearing_deg) > camera_half_fov_deg
 
 
 def corridor_progress(world, path_xy: np.ndarray) -> float:

@@ -40,7 +40,13 @@ from fusionnav.atomic import atomic_path, write_json_atomic
 from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (MODALITIES re-exported by fusionnav.sim)
 from fusionnav.sim.camera import CameraParams, SensorModel, SensorParams
-from fusionnav.sim.failures import FAILURE_CLASSES, classify_failure, corridor_progress
+from fusionnav.sim.failures import (
+    FAILURE_CLASSES,
+    classify_failure,
+    contact_bearing_deg,
+    corridor_progress,
+    is_side_on,
+)
 from fusionnav.sim.parts import simulated_loop
 from fusionnav.sim.robot import COLLISION, GOAL, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds
@@ -98,6 +104,8 @@ class TrialResult:
     progress: float = 0.0  # the furthest it got, as a fraction of the corridor from the start to the goal line
     stopped_ticks: int = 0  # control periods the watchdog held the base still (robot/watchdog.py)
     faults: dict = field(default_factory=dict)  # those periods by the watchdog's reason: {"bad_output": 3, ...}
+    contact_bearing_deg: float | None = None  # a collision: where it touched, from the heading (fusionnav.sim.failures)
+    side_on: bool = False  # a collision that touched outside the camera's horizontal field of view
 
     @property
     def success(self) -> bool:
@@ -148,10 +156,19 @@ class TrialSummary:
         """How many trials failed for each reason, every class of FAILURE_CLASSES in order."""
         return {kind: sum(r.failure == kind for r in self.results) for kind in FAILURE_CLASSES}
 
+    @property
+    def side_on(self) -> dict[str, int]:
+        """Of each class's collisions, how many touched outside the camera's field of view."""
+        return {kind: sum(r.failure == kind and r.side_on for r in self.results) for kind in FAILURE_CLASSES}
+
     def failures_line(self) -> str:
-        """E.g. "failures: 3 obstacle, 1 wall_corner, 1 timeout", most frequent first."""
+        """E.g. "failures: 3 obstacle (2 side-on), 1 wall_corner, 1 timeout", most frequent first."""
+        side_on = self.side_on
         counted = sorted(((n, kind) for kind, n in self.failures.items() if n), key=lambda item: -item[0])
-        return "failures: " + (", ".join(f"{n} {kind}" for n, kind in counted) or "none")
+        return "failures: " + (
+            ", ".join(f"{n} {kind}" + (f" ({side_on[kind]} side-on)" if side_on[kind] else "") for n, kind in counted)
+            or "none"
+        )
 
     def line(self) -> str:
         low, high = self.ci95
@@ -181,6 +198,7 @@ class TrialSummary:
             "collisions": self.count(COLLISION),
             "timeouts": self.count(TIMEOUT),
             "failures": self.failures,
+            "side_on": self.side_on,
             "seed_start": self.seed_start,
             "seconds": round(self.seconds, 2),
             "settings": self.settings,
@@ -307,6 +325,8 @@ def drive_trial(
 
         loop.run(stop=loop.base.ended, on_tick=count)
     path = sim.path_array()
+    failure = classify_failure(w, sim.status, path, sim.time_s, nonfinite, robot)
+    bearing = contact_bearing_deg(w, sim.pose.x_m, sim.pose.y_m, sim.pose.theta_rad, sim.time_s, failure)
     return w, TrialResult(
         seed=seed,
         outcome=sim.status,
@@ -319,10 +339,12 @@ def drive_trial(
         clipped_commands=clipped,
         world=w.summary(),
         path=np.round(path, 4).tolist(),
-        failure=classify_failure(w, sim.status, path, sim.time_s, nonfinite, robot),
+        failure=failure,
         progress=round(corridor_progress(w, path), 3),
         stopped_ticks=sum(faults.values()),
         faults=dict(faults),
+        contact_bearing_deg=bearing,
+        side_on=is_side_on(bearing, camera.horizontal_fov_deg / 2),
     )
 
 
