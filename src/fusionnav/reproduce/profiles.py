@@ -183,20 +183,22 @@ PROFILES: dict[str, Profile] = {
     "quick": Profile(
         name="quick",
         description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
-        "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, left-right mirroring, 50 trials per cell "
-        "(30 per net and family in full-length worlds)",
+        "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, left-right mirroring, 15 epochs keeping the "
+        "last, turn classes, 50 trials per cell (30 per net and family in full-length worlds)",
         record=RecordSettings(episodes=20, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
-        # early-stopped training; the lever study's `fit` recipe (--set train.max_epochs=15
-        # --set train.plateau_patience=15 --set train.early_stopping_patience=15 --set train.keep_weights=last
-        # --set train.depth_encoding=nearness) won on the tuning worlds but not on the headline ones (README)
+        # the lever study's `fit` training with turn classes (README): 15 epochs with no early stop or LR
+        # drop within them, the last epoch's weights, nearness depth, one logit per demonstrator rate
         train=TrainSettings(
             batch_size=64,
-            max_epochs=8,
+            max_epochs=15,
             lr_search_epochs=2,
-            plateau_patience=2,
-            early_stopping_patience=3,
+            plateau_patience=15,
+            early_stopping_patience=15,
+            keep_weights="last",
+            depth_encoding="nearness",
+            turn_classes="data",
             mirror_augment=0.5,
         ),
         trials=TrialSettings(per_cell=50, full_length_trials=30),
