@@ -167,8 +167,9 @@ def save_world_view(
     under_the_x_label = ax_map.transAxes + ScaledTranslation(0, -0.5, fig.dpi_scale_trans)  # 0.5 in below the axes
     ax_map.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, 0), bbox_transform=under_the_x_label, ncols=4)
     ax_map.set_title(
-        f"{world.family} world, seed {world.seed}: {world.length_m:.1f} m long, "
-        f"{world.width_m:.2f} m wide, {len(world.obstacles)} obstacles"
+        f"{world.family} world, seed {world.seed}:"
+        + ("\n" if aspect < WIDE_WORLD_ASPECT else " ")  # a narrow map panel takes the title on two lines
+        + f"{world.length_m:.1f} m long, {world.width_m:.2f} m wide, {len(world.obstacles)} obstacles"
         + (f", {len(world.walkers)} walking" if world.walkers else "")
     )
     ax_color.imshow(color)
