@@ -117,6 +117,7 @@ ARMS = {
     "cls20": {**FIT, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}},
     "cls_base": dict(sizes={**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}),
     "cls60": {**FIT, "episodes": 60, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}},
+    "cls20_e10": {**FIT, "max_epochs": 10, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}},
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),

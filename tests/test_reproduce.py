@@ -115,7 +115,13 @@ def test_the_failure_table_counts_each_cells_failures_by_class_from_its_trial_fi
         trials = json.loads((cell / "trials.json").read_text())
         failures = [r["failure"] for r in trials["results"] if not r["success"]]
         assert row[3] == f"{len(failures)}/{trials['trials']}" and None not in failures
-        assert row[4:] == [str(failures.count(kind)) for kind in FAILURE_CLASSES]
+        side_on = [r["failure"] for r in trials["results"] if r.get("side_on")]
+        assert row[4:] == [
+            f"{failures.count(kind)} ({side_on.count(kind)} side-on)"
+            if side_on.count(kind)
+            else str(failures.count(kind))
+            for kind in FAILURE_CLASSES
+        ]
 
 
 def test_the_dagger_table_agrees_with_its_trial_files_and_compares_on_the_same_worlds(study):
