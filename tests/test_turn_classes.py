@@ -119,3 +119,15 @@ def test_parse_turn_classes_reads_none_data_and_rates():
     assert parse_turn_classes("none") == ()
     assert parse_turn_classes("data") == "data"
     assert parse_turn_classes("-0.5,0,0.5") == (-0.5, 0.0, 0.5)
+
+
+def test_saliency_of_a_classes_net_follows_the_chosen_rates_logit(classes_run):
+    from fusionnav.evaluate.saliency import attributions
+
+    policy = load_policy(classes_run)
+    rng = np.random.default_rng(1)
+    color = rng.integers(0, 255, (90, 160, 3), dtype=np.uint8)
+    depth = rng.integers(300, 4000, (90, 160), dtype=np.uint16)
+    color_map, depth_map, predicted, _ = attributions(policy, color, depth, 0.001)
+    assert round(predicted, 6) in RATES and predicted == pytest.approx(policy(color, depth))
+    assert color_map.sum() > 0 and depth_map.sum() > 0  # an argmax alone would give no gradient

@@ -40,8 +40,9 @@ def attributions(policy: TorchPolicy, color: np.ndarray, depth: np.ndarray, dept
         for t in preprocess(color, depth, depth_scale_m, policy.input_config, policy.modality)
     )
     with torch.enable_grad():
-        policy.model.saliency_score(color_t, depth_t).sum().backward()
-        predicted = policy.model(color_t, depth_t)
+        outputs = policy.model.outputs(color_t, depth_t)
+        policy.model.saliency_score(outputs).sum().backward()
+        predicted = policy.model.command(outputs.detach())
     color_map = (color_t.grad * color_t).abs().sum(dim=1)[0].detach().numpy()
     depth_map = (depth_t.grad * depth_t).abs()[0, 0].detach().numpy()
     gates = getattr(policy.model, "last_gate_weights", None)

@@ -135,10 +135,10 @@ class FusionNet(nn.Module):
             return outputs[:, 0]
         return self.turn_rates_radps[outputs.argmax(dim=1)]
 
-    def saliency_score(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """A differentiable score per sample (B,) whose input gradient saliency maps show: the
-        regression's command, or the logit of the chosen rate (a class's score, as for classifiers)."""
-        outputs = self.outputs(color, depth)
+    def saliency_score(self, outputs: torch.Tensor) -> torch.Tensor:
+        """A differentiable score per sample (B,) of the output layer's values, whose input gradient
+        saliency maps show: the regression's command, or the logit of the chosen rate (a class's
+        score, as for classifiers)."""
         if self.output_units == 1:
             return outputs[:, 0]
         return outputs.gather(1, outputs.argmax(dim=1, keepdim=True))[:, 0]

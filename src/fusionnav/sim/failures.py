@@ -88,9 +88,7 @@ def contact_bearing_deg(world, x_m: float, y_m: float, heading_rad: float, time_
         )
         direction = math.atan2(py - y_m, px - x_m)
     else:
-        shapes = ShapeSet(
-            world.walls if failure.startswith("wall") else [s for o in world.obstacles for s in o.footprint]
-        )
+        shapes = _surfaces(world, "wall" if failure.startswith("wall") else "obstacle")
         step = 1e-3  # the signed distance falls toward the surface: its gradient points away from it
         gx = shapes.distance_at(x_m + step, y_m) - shapes.distance_at(x_m - step, y_m)
         gy = shapes.distance_at(x_m, y_m + step) - shapes.distance_at(x_m, y_m - step)
@@ -124,11 +122,16 @@ def distance_along_corridor(world, points: np.ndarray) -> np.ndarray:
     return start_of[segment] + t[np.arange(len(points)), segment] * length[segment]
 
 
+def _surfaces(world, kind: str) -> ShapeSet:
+    """The world's walls, or its standing obstacles' footprints, as one shape set."""
+    return ShapeSet(world.walls if kind == "wall" else [s for o in world.obstacles for s in o.footprint])
+
+
 def _nearest_thing(world, x: float, y: float, time_s: float) -> str:
     """ "walker", "obstacle" or "wall": whichever surface is nearest (or deepest in) at this point and moment."""
     distances = {
-        "wall": ShapeSet(world.walls).distance_at(x, y),
-        "obstacle": ShapeSet([s for o in world.obstacles for s in o.footprint]).distance_at(x, y),
+        "wall": _surfaces(world, "wall").distance_at(x, y),
+        "obstacle": _surfaces(world, "obstacle").distance_at(x, y),
         "walker": min(
             (
                 math.hypot(x - px, y - py) - w.radius_m
