@@ -68,6 +68,7 @@ SHORT_WORLDS = {
 # the `fit` training: 15 epochs with no early stop or LR drop within them, the last epoch's weights, nearness depth
 FIT = dict(max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness")
 TURN_CLASSES = [-0.5, -0.3, -0.15, -0.05, 0.0, 0.05, 0.15, 0.3, 0.5]  # the demonstrator's rates
+CLASSES = {**FIT, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}}  # the quick profile's recipe
 CONTINUOUS = tuple(round(x * 0.05, 2) for x in range(-10, 11))  # 21 rates, 0.05 rad/s apart
 
 ARMS = {
@@ -114,10 +115,14 @@ ARMS = {
     "fitprog60": {**FIT, "episodes": 60, "demo": dict(steering="progress", view_power=1.0)},
     "fitfield60": {**FIT, "episodes": 60, "demo": dict(steering="free_space")},
     # turn classes: one logit per demonstrator rate, cross-entropy, the most likely rate drives
-    "cls20": {**FIT, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}},
-    "cls_base": dict(sizes={**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}),
-    "cls60": {**FIT, "episodes": 60, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}},
-    "cls20_e10": {**FIT, "max_epochs": 10, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}},
+    "cls20": CLASSES,
+    "cls_base": dict(sizes=CLASSES["sizes"]),
+    "cls60": {**CLASSES, "episodes": 60},
+    "cls20_e10": {**CLASSES, "max_epochs": 10},
+    # the samples seen (epochs x demonstrations) at the cost of cls20 (cls60_e5), a third more (cls40_e10), 1.6x (cls60_e8)
+    "cls60_e5": {**CLASSES, "episodes": 60, "max_epochs": 5},
+    "cls40_e10": {**CLASSES, "episodes": 40, "max_epochs": 10},
+    "cls60_e8": {**CLASSES, "episodes": 60, "max_epochs": 8},
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
@@ -387,6 +392,8 @@ def main(argv=None) -> int:
             by_seed = drive(args.out, name, run, cell, n, args.seed_start, spec["command_gain"], spec["mirror_average"])
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)
+        # read again: a study running beside this one may have added arms
+        results = json.loads(results_file.read_text()) if results_file.exists() else {}
         results[name] = entry
         results_file.write_text(json.dumps(results, indent=1))
         line = ", ".join(f"{c} {sum(v.values())}/{len(v)}" for c, v in entry["cells"].items())

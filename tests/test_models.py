@@ -54,3 +54,29 @@ def test_registry_holds_exactly_the_names_the_cli_offers():
     from fusionnav.models.registry import DISPLAY_NAMES
 
     assert tuple(MODELS) == MODEL_NAMES == tuple(DISPLAY_NAMES)
+
+
+@pytest.mark.parametrize("name", ["netemb", "netconemb", "netgated"])
+def test_an_input_repeated_with_batch_stride_0_trains_as_the_same_images_stacked(name):
+    """A single-modality net's zeroed input goes through its trunk once (Trunk.forward): same outputs and
+    gradients as the full batch, in training mode, where batch norm uses the batch's statistics."""
+    torch.manual_seed(0)
+    config = make_config(name, input_hw=(45, 80), trunk_channels=(4, 8, 8, 8), embed_dim=16, head_dims=(8, 4))
+    stacked, repeated = build_model(config).train(), build_model(config).train()
+    repeated.load_state_dict(stacked.state_dict())
+    color, one_depth = torch.rand(6, 3, 45, 80), torch.rand(1, 1, 45, 80)
+    batch_sizes = []
+    repeated.depth_trunk.layers[0].register_forward_hook(lambda _, inputs, __: batch_sizes.append(len(inputs[0])))
+    out_stacked = stacked(color, one_depth.repeat(6, 1, 1, 1))
+    out_repeated = repeated(color, one_depth.expand(6, 1, 45, 80))
+    assert batch_sizes == [1]  # the depth trunk ran on the one image
+    (out_stacked**2).sum().backward()
+    (out_repeated**2).sum().backward()
+    assert torch.allclose(out_stacked, out_repeated, atol=1e-5)
+    for (what, a), b in zip(stacked.named_parameters(), repeated.parameters()):
+        if what.endswith("bias") and "trunk" in what and what.split(".")[-2] in ("0", "4", "8", "12"):
+            continue  # a convolution's bias before batch norm: its gradient is 0, so only rounding is left
+        assert torch.allclose(a.grad, b.grad, atol=1e-6, rtol=1e-3), what
+    for a, b in zip(stacked.buffers(), repeated.buffers()):
+        # batch norm's running statistics: the variance's n/(n-1) correction counts one image's pixels
+        assert torch.allclose(a.float(), b.float(), rtol=1e-2, atol=1e-6)

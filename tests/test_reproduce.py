@@ -8,7 +8,7 @@ import pytest
 
 from fusionnav.cli import main
 from fusionnav.errors import UserError
-from fusionnav.reproduce.pipeline import profile_differences
+from fusionnav.reproduce.pipeline import Study, profile_differences
 from fusionnav.reproduce.profiles import resolve_profile
 
 
@@ -187,6 +187,14 @@ def test_profile_differences_name_each_setting_but_the_speed_ones():
     asked = {"name": "quick", "record": {"episodes": 40, "workers": 1}, "train": {"parallel": 1, "lr": 1e-3}}
     assert profile_differences(stored, asked) == ["record.episodes: 20 -> 40"]
     assert profile_differences([], asked) == ["profile.json: not a settings object"]
+
+
+@pytest.mark.parametrize(
+    "parallel,runs,processes", [(2, 3, 3), (2, 5, 3), (2, 6, 2), (2, 2, 2), (2, 1, 2), (1, 3, 1), (3, 4, 4)]
+)
+def test_runs_that_do_not_share_out_evenly_get_one_more_process(parallel, runs, processes, tmp_path):
+    study = Study(resolve_profile("quick", [f"train.parallel={parallel}"]), tmp_path)
+    assert study.processes(runs) == processes
 
 
 def test_profile_overrides_are_typed_and_checked():

@@ -70,8 +70,22 @@ class Trunk(nn.Module):
         self.layers = nn.Sequential(*layers).to(memory_format=torch.channels_last)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, C*h*w), e.g. (B, 6400) at 90x160.
+
+        A batch that is one image repeated, held with batch stride 0 (`expand`, as training passes
+        a single-modality net's zeroed input), goes through the layers once: batch-norm statistics
+        over identical images are those of one image, so the outputs and gradients are the same up
+        to rounding. Only the running variance's n/(n-1) correction then counts one image's pixels,
+        not the batch's: 0.03-2 % larger per stage at 45x80 (the last stage normalizes 5x10 pixels)."""
+        if image.shape[0] > 1 and image.stride(0) == 0 and self._one_image_normalizes(image):
+            return self.forward(image[:1]).expand(image.shape[0], -1)
         features = self.layers(image.contiguous(memory_format=torch.channels_last))
-        return features.flatten(1)  # (B, C*h*w), e.g. (B, 6400) at 90x160
+        return features.flatten(1)
+
+    def _one_image_normalizes(self, image: torch.Tensor) -> bool:
+        """Does one image give batch norm more than one value per channel at every stage?"""
+        stages = sum(isinstance(layer, nn.MaxPool2d) for layer in self.layers)
+        return (image.shape[-2] >> (stages - 1)) * (image.shape[-1] >> (stages - 1)) > 1
 
     @staticmethod
     def output_features(config: ModelConfig) -> int:

@@ -93,9 +93,16 @@ class Study:
         values.update(overrides)
         return TrainConfig(**values)
 
-    def train_runs(self, configs: list[TrainConfig], what: str) -> None:
-        """Train independent runs, `train.parallel` at a time; finished runs are skipped."""
+    def processes(self, runs: int) -> int:
+        """Training processes for `runs` independent runs: `train.parallel`, and one more when the runs
+        do not share out evenly. Three one-thread runs on two cores keep 96-98 % of two runs'
+        throughput (measured on the 2-core host), where a lone last run would leave a core idle."""
         parallel = self.profile.train.parallel
+        return parallel + 1 if parallel > 1 and runs > parallel and runs % parallel else parallel
+
+    def train_runs(self, configs: list[TrainConfig], what: str) -> None:
+        """Train independent runs, `processes(len(configs))` at a time; finished runs are skipped."""
+        parallel = self.processes(len(configs))
         bar = tqdm(total=len(configs), unit="run", desc=what, disable=not self.progress or parallel <= 1)
         for config, run in run_side_by_side(train_model, configs, parallel):
             summary = RunConfig.read(run)
@@ -163,7 +170,8 @@ def stage_lr_search(study: Study) -> dict:
     rows = {}
     for net in NETS:
         out = study.out_dir / "lr_search" / net
-        result = run_lr_search(study.train_config(net, out), out, processes=study.profile.train.parallel)
+        config = study.train_config(net, out)
+        result = run_lr_search(config, out, processes=study.processes(len(config.lr_grid)))
         state = read_state(out / STATE_FILE)
         write_json_atomic(out / STATE_FILE, {**state, "best_lr": result.best_lr})
         rows[net] = {
@@ -264,7 +272,7 @@ def stage_navigate(study: Study) -> dict:
                 if not (out / "trials.json").exists():  # finished cells survive a crash
                     tasks.append(
                         (
-                            _trial_policy(study.out_dir / "runs" / run_name, camera),
+                            _trial_policy(study, study.out_dir / "runs" / run_name, camera),
                             out,
                             family,
                             modality,
@@ -294,7 +302,7 @@ def stage_navigate_full(study: Study) -> dict:
             if not (out / "trials.json").exists():
                 tasks.append(
                     (
-                        _trial_policy(study.run_dir(net), camera),
+                        _trial_policy(study, study.run_dir(net), camera),
                         out,
                         family,
                         "fused",
@@ -309,12 +317,13 @@ def stage_navigate_full(study: Study) -> dict:
     return {"cells": _run_trial_cells(study, tasks, cells, "full-length trials")}
 
 
-def _trial_policy(run_dir: Path, camera, modality: str | None = None):
-    """`make_policy()` of a run's trials, one inference thread (the cells share the cores): on ONNX
-    Runtime when it is installed, exported here, once, before the cells that drive it start."""
+def _trial_policy(study: Study, run_dir: Path, camera, modality: str | None = None):
+    """`make_policy()` of a run's trials on `trials.backend`, one inference thread (the cells share
+    the cores); on ONNX Runtime the run is exported here, once, before the cells that drive it start."""
     from fusionnav.export.trial_policy import trial_policy_maker
 
-    return trial_policy_maker(run_dir, (camera.height, camera.width), modality, threads=1)
+    backend = study.profile.trials.backend
+    return trial_policy_maker(run_dir, (camera.height, camera.width), modality, backend, threads=1)
 
 
 def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what: str) -> list[dict]:
@@ -371,7 +380,7 @@ def stage_dagger(study: Study) -> dict:
         if not round_data.exists():
             _link_dataset(data, round_data)
         episodes = aggregate(
-            _trial_policy(runs[-1][1], _camera(study))(),
+            _trial_policy(study, runs[-1][1], _camera(study))(),
             round_data,
             "known",
             d.episodes_per_round,
@@ -402,7 +411,7 @@ def stage_dagger(study: Study) -> dict:
             out = study.out_dir / "trials" / d.net / "known-fused"  # the same net on the same worlds: trials done
         if not (out / "trials.json").exists():
             run_trials_in_processes(
-                _trial_policy(run, _camera(study), "fused"),
+                _trial_policy(study, run, _camera(study), "fused"),
                 p.trials.workers,
                 "known",
                 d.trials,

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from fusionnav import checks
 from fusionnav.data.inputs import DEPTH_ENCODINGS
 from fusionnav.errors import UserError
+from fusionnav.export.trial_policy import BACKENDS
 from fusionnav.modalities import MODALITIES, check_modality
 from fusionnav.models.registry import MODEL_NAMES as NETS
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
@@ -68,10 +69,13 @@ class TrialSettings:
     modalities: tuple[str, ...] = MODALITIES
     dropout_modalities: tuple[str, ...] = ("depth",)  # inputs the modality-dropout nets are driven with
     full_length_trials: int = 30  # per net and family, fused, in the family's default (full-length) worlds; 0 skips
+    backend: str = "auto"  # "auto": ONNX Runtime when installed (the graph `export` writes), or "onnx" or "torch"
     workers: int = 2
 
     def validate(self) -> None:
         checks.count(self.workers, "trials.workers")
+        if self.backend not in BACKENDS:
+            raise UserError(f"trials.backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if self.per_cell < 1 or self.full_length_trials < 0:
             raise UserError(
                 f"trials.per_cell must be >= 1 and trials.full_length_trials >= 0, "
@@ -193,7 +197,8 @@ PROFILES: dict[str, Profile] = {
         train=TrainSettings(
             batch_size=64,
             max_epochs=15,
-            lr_search_epochs=2,
+            lr_grid=(3e-5, 1e-4, 3e-4),  # the paper's three highest rates: the lower two never won at this scale
+            lr_search_epochs=1,
             plateau_patience=15,
             early_stopping_patience=15,
             keep_weights="last",
@@ -226,7 +231,8 @@ PROFILES: dict[str, Profile] = {
             early_stopping_patience=2,
             workers=0,
         ),
-        trials=TrialSettings(per_cell=1, full_length_trials=1, workers=2),
+        # torch: the tiny nets run fast eagerly, and an ONNX export per net would take longer than its trials
+        trials=TrialSettings(per_cell=1, full_length_trials=1, backend="torch", workers=2),
         dagger=DaggerSettings(rounds=1, episodes_per_round=2, trials=2),
         latency_frames=5,
     ),

@@ -66,9 +66,11 @@ class ImitationModule(L.LightningModule):
         view_ray_weight: float = 0.0,
         view_ray_count: int = 0,
         turn_weight_per_radps: float = 0.0,
+        modality: str = "fused",
     ):
         super().__init__()
         self.net = net
+        self.modality = modality  # a single-modality net's other input is zero in every sample
         self.lr, self.weight_decay = lr, weight_decay
         self.plateau_factor, self.plateau_patience = plateau_factor, plateau_patience
         self.view_ray_weight = view_ray_weight
@@ -78,6 +80,10 @@ class ImitationModule(L.LightningModule):
     def _forward(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(the output layer's values (B, 1 or classes), view-ray MSE or None) of one batch."""
         color, depth = batch[:2]
+        if self.modality == "color":  # the zeroed input as one image repeated: its trunk runs once (Trunk.forward)
+            depth = torch.zeros_like(depth[:1]).expand_as(depth)
+        elif self.modality == "depth":
+            color = torch.zeros_like(color[:1]).expand_as(color)
         hidden = self.net.last_hidden(color, depth)
         ray_loss = None if self.view_ray_head is None else F.mse_loss(self.view_ray_head(hidden), batch[3])
         return self.net.head[-1](hidden), ray_loss
@@ -208,6 +214,7 @@ def imitation_module(
         config.view_ray_weight,
         rays.shape[1] if rays is not None else 0,
         config.turn_weight_per_radps,
+        config.modality,
     )
 
 
