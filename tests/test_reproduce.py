@@ -3,6 +3,7 @@ with the metrics files, resumption, and refusal of a directory made with other s
 
 import json
 import re
+import shutil
 
 import pytest
 
@@ -227,6 +228,25 @@ def test_full_length_trials_drive_every_net_in_each_familys_default_worlds(study
         assert row[3] == f"{trials['successes']}/{trials['trials']}"
         assert trials["settings"]["world_params"]["length_m"][0] >= 7.0  # the family's defaults, not the profile's
     assert "the **headline** block" in (study / "report.md").read_text()
+
+
+def test_trials_on_onnx_runtime_export_each_net_once_side_by_side_before_the_cells_start(study, tmp_path):
+    pytest.importorskip("onnxruntime")
+    from fusionnav.export.trial_policy import trial_policy_maker
+    from fusionnav.reproduce.pipeline import _camera, _prepare_trial_policies
+
+    runs = []
+    for net in ("netemb", "netgated"):  # copies: the study's own runs stay as its trials drove them
+        runs.append(tmp_path / net)
+        shutil.copytree(study / "runs" / net, runs[-1])
+    tiny = Study(resolve_profile("tiny", ["trials.backend=auto"]), study)
+    _prepare_trial_policies(tiny, runs, _camera(tiny))
+    camera_hw = tiny.profile.record.camera_hw
+    exports = [run / "onnx" / f"trials-{camera_hw[0]}x{camera_hw[1]}.onnx" for run in runs]
+    written = [path.stat().st_mtime_ns for path in exports]
+    for run in runs:  # what each trial cell then drives: the export, not a new one
+        assert trial_policy_maker(run, camera_hw)().backend["name"] == "onnx"
+    assert [path.stat().st_mtime_ns for path in exports] == written
 
 
 def test_bad_study_settings_are_refused_before_anything_runs(tmp_path, capsys):

@@ -263,6 +263,14 @@ def _trial_cell(task: tuple) -> dict:
 def stage_navigate(study: Study) -> dict:
     p = study.profile.trials
     camera = _camera(study)
+    pending = {
+        run_name
+        for _, run_name, modalities in study.trial_runs()
+        for family in p.families
+        for modality in modalities
+        if not (study.out_dir / "trials" / run_name / f"{family}-{modality}" / "trials.json").exists()
+    }
+    _prepare_trial_policies(study, [study.out_dir / "runs" / name for name in sorted(pending)], camera)
     tasks, cells = [], []
     for label, run_name, modalities in study.trial_runs():
         for family in p.families:
@@ -315,6 +323,21 @@ def stage_navigate_full(study: Study) -> dict:
                     )
                 )
     return {"cells": _run_trial_cells(study, tasks, cells, "full-length trials")}
+
+
+def _prepare_trial_policy(task: tuple) -> None:
+    """Export one run for its trials (run in a worker process; `_trial_policy` then finds the export)."""
+    study, run_dir, camera = task
+    _trial_policy(study, run_dir, camera)
+
+
+def _prepare_trial_policies(study: Study, run_dirs: list[Path], camera) -> None:
+    """The runs' trial exports, `trials.workers` at a time: one export takes about 10 s of one core."""
+    if study.profile.trials.backend != "torch" and len(run_dirs) > 1:
+        for _ in run_side_by_side(
+            _prepare_trial_policy, [(study, run, camera) for run in run_dirs], study.profile.trials.workers
+        ):
+            pass
 
 
 def _trial_policy(study: Study, run_dir: Path, camera, modality: str | None = None):
