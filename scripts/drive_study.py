@@ -123,6 +123,8 @@ ARMS = {
     "cls60_e5": {**CLASSES, "episodes": 60, "max_epochs": 5},
     "cls40_e10": {**CLASSES, "episodes": 40, "max_epochs": 10},
     "cls60_e8": {**CLASSES, "episodes": 60, "max_epochs": 8},
+    # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
+    "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),

@@ -86,7 +86,7 @@ def run_lr_search(
     if processes > 1 and len(pending) > 1:
         log.info(
             f"[{config.model}] grid search: {len(pending)} rates, {processes} at a time, "
-            f"{config.lr_search_epochs} epochs each"
+            f"{config.lr_search_epochs} epoch{'s' if config.lr_search_epochs != 1 else ''} each"
         )
     for (_, lr, _, _), loss in run_side_by_side(grid_loss, [(config, lr, split, out_dir) for lr in pending], processes):
         done[repr(lr)] = loss
