@@ -184,8 +184,19 @@ def stage_lr_search(study: Study) -> dict:
 
 
 def stage_train(study: Study) -> dict:
-    study.train_runs([study.train_config(net, study.run_dir(net), lr=study.best_lr(net)) for net in NETS], "training")
+    """The three nets and, in the same pool, their modality-dropout twins: six runs share out over two
+    processes, where three would leave a core idle or oversubscribed."""
+    configs = [study.train_config(net, study.run_dir(net), lr=study.best_lr(net)) for net in NETS]
+    study.train_runs(configs + _dropout_configs(study), "training")
     return {net: _run_summary(study.run_dir(net)) for net in NETS}
+
+
+def _dropout_configs(study: Study) -> list[TrainConfig]:
+    dropout = study.profile.train.modality_dropout
+    return [
+        study.train_config(net, study.run_dir(net, "dropout"), lr=study.best_lr(net), modality_dropout=dropout)
+        for net in NETS
+    ]
 
 
 def stage_evaluate(study: Study) -> dict:
@@ -213,18 +224,9 @@ def stage_ablate(study: Study) -> dict:
 
 
 def stage_train_dropout(study: Study) -> dict:
-    study.train_runs(
-        [
-            study.train_config(
-                net,
-                study.run_dir(net, "dropout"),
-                lr=study.best_lr(net),
-                modality_dropout=study.profile.train.modality_dropout,
-            )
-            for net in NETS
-        ],
-        "modality-dropout training",
-    )
+    """The modality-dropout nets' offline metrics per input (the train stage trains them; a study
+    directory from before that trains them here)."""
+    study.train_runs(_dropout_configs(study), "modality-dropout training")
     results = {}
     for net in NETS:
         run = study.run_dir(net, "dropout")
@@ -271,6 +273,7 @@ def stage_navigate(study: Study) -> dict:
         if not (study.out_dir / "trials" / run_name / f"{family}-{modality}" / "trials.json").exists()
     }
     _prepare_trial_policies(study, [study.out_dir / "runs" / name for name in sorted(pending)], camera)
+    policies = {name: _trial_policy(study, study.out_dir / "runs" / name, camera) for name in sorted(pending)}
     tasks, cells = [], []
     for label, run_name, modalities in study.trial_runs():
         for family in p.families:
@@ -280,7 +283,7 @@ def stage_navigate(study: Study) -> dict:
                 if not (out / "trials.json").exists():  # finished cells survive a crash
                     tasks.append(
                         (
-                            _trial_policy(study, study.out_dir / "runs" / run_name, camera),
+                            policies[run_name],
                             out,
                             family,
                             modality,
@@ -302,15 +305,17 @@ def stage_navigate_full(study: Study) -> dict:
     if p.full_length_trials < 1:
         return {"cells": []}
     camera = _camera(study)
-    tasks, cells = [], []
+    tasks, cells, policies = [], [], {}
     for net in NETS:
         for family in p.families:
             out = study.out_dir / "trials-full" / net / f"{family}-fused"
             cells.append((net, net, family, "fused", out))
             if not (out / "trials.json").exists():
+                if net not in policies:  # one check of the run's export, not one per cell
+                    policies[net] = _trial_policy(study, study.run_dir(net), camera)
                 tasks.append(
                     (
-                        _trial_policy(study, study.run_dir(net), camera),
+                        policies[net],
                         out,
                         family,
                         "fused",
@@ -547,10 +552,10 @@ class Stage:
 STAGES = (
     Stage("record", "record demonstrations in the known family", 0.08, stage_record),
     Stage("lr_search", "learning-rate grid search per net (Table 1)", 0.12, stage_lr_search),
-    Stage("train", "train NetEmb, NetConEmb, NetGated (Fig. 7)", 0.12, stage_train),
+    Stage("train", "train NetEmb, NetConEmb, NetGated (Fig. 7) and their modality-dropout twins", 0.24, stage_train),
     Stage("evaluate", "test-split metrics (Table 2)", 0.01, stage_evaluate),
     Stage("ablate", "single-modality ablation (Table 3)", 0.2, stage_ablate),
-    Stage("train_dropout", "train the nets with modality dropout (beyond the paper)", 0.12, stage_train_dropout),
+    Stage("train_dropout", "the modality-dropout nets' offline metrics (beyond the paper)", 0.01, stage_train_dropout),
     Stage("navigate", "closed-loop trials: nets x modality x family", 0.33, stage_navigate),
     Stage("navigate_full", "closed-loop trials in full-length worlds: nets x family, fused", 0.15, stage_navigate_full),
     Stage("dagger", "DAgger rounds vs the demonstrations-only net (beyond the paper)", 0.2, stage_dagger),

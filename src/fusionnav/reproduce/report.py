@@ -471,7 +471,8 @@ def stage_times_markdown(out_dir: Path) -> list[str]:
         "## Stage times",
         "",
         "Wall time of each stage as it ran (a stage finished in an earlier invocation keeps its time; "
-        "this report's own stage is timed after it is written).",
+        "this report's own stage is timed after it is written). `train` trains the three nets and their "
+        "modality-dropout twins side by side; `train_dropout` then scores the dropout nets offline.",
         "",
         "| stage | seconds | minutes |",
         "|---|---:|---:|",
