@@ -370,7 +370,7 @@ def write_report(study) -> Path:
         ]
     lines += [
         "## Table 1 — initial learning-rate grid search (final training loss after "
-        f"{profile.train.lr_search_epochs} epochs; paper: 5)",
+        f"{profile.train.lr_search_epochs} epoch{'s' if profile.train.lr_search_epochs != 1 else ''}; paper: 5)",
         "",
         table1_markdown(table1),
         "## Fig. 7 — loss curves",
