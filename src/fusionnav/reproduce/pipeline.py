@@ -35,7 +35,7 @@ from fusionnav.parallel import child_environment, run_side_by_side
 from fusionnav.reproduce.profiles import NETS, Profile
 from fusionnav.train.config import parse_turn_classes
 from fusionnav.train.lr_search import STATE_FILE, read_state
-from fusionnav.train.run_config import RunConfig
+from fusionnav.train.run_config import CONFIG_FILE, RunConfig
 from fusionnav.train.trainer import TrainConfig, train_model
 
 log = logging.getLogger("fusionnav.reproduce")
@@ -101,10 +101,15 @@ class Study:
         return parallel + 1 if parallel > 1 and runs > parallel and runs % parallel else parallel
 
     def train_runs(self, configs: list[TrainConfig], what: str) -> None:
-        """Train independent runs, `processes(len(configs))` at a time; finished runs are skipped."""
-        parallel = self.processes(len(configs))
-        bar = tqdm(total=len(configs), unit="run", desc=what, disable=not self.progress or parallel <= 1)
-        for config, run in run_side_by_side(train_model, configs, parallel):
+        """Train independent runs, `processes(runs to train)` at a time. Finished runs are checked and
+        skipped by `train_model` here, so no process starts just to skip one."""
+        finished = [c for c in configs if _finished(Path(c.out_dir))]
+        for config in finished:
+            train_model(config)
+        todo = [c for c in configs if c not in finished]
+        parallel = self.processes(len(todo))
+        bar = tqdm(total=len(todo), unit="run", desc=what, disable=not self.progress or parallel <= 1 or not todo)
+        for config, run in run_side_by_side(train_model, todo, parallel):
             summary = RunConfig.read(run)
             bar.write(
                 f"{run.name}: best val loss {summary.best_val_loss:.6g} at epoch {summary.best_epoch} "
@@ -128,6 +133,10 @@ class Study:
         return [(net, net, t.modalities) for net in NETS] + [
             (f"{net}+dropout", f"{net}-dropout", t.dropout_modalities) for net in NETS
         ]
+
+
+def _finished(run_dir: Path) -> bool:
+    return (run_dir / CONFIG_FILE).exists() and RunConfig.read(run_dir).complete
 
 
 # ---- stages -------------------------------------------------------------------------------------
@@ -265,36 +274,31 @@ def _trial_cell(task: tuple) -> dict:
 def stage_navigate(study: Study) -> dict:
     p = study.profile.trials
     camera = _camera(study)
-    pending = {
-        run_name
-        for _, run_name, modalities in study.trial_runs()
+    cells = [
+        (label, run_name, family, modality, study.out_dir / "trials" / run_name / f"{family}-{modality}")
+        for label, run_name, modalities in study.trial_runs()
         for family in p.families
         for modality in modalities
-        if not (study.out_dir / "trials" / run_name / f"{family}-{modality}" / "trials.json").exists()
-    }
-    _prepare_trial_policies(study, [study.out_dir / "runs" / name for name in sorted(pending)], camera)
-    policies = {name: _trial_policy(study, study.out_dir / "runs" / name, camera) for name in sorted(pending)}
-    tasks, cells = [], []
-    for label, run_name, modalities in study.trial_runs():
-        for family in p.families:
-            for modality in modalities:
-                out = study.out_dir / "trials" / run_name / f"{family}-{modality}"
-                cells.append((label, run_name, family, modality, out))
-                if not (out / "trials.json").exists():  # finished cells survive a crash
-                    tasks.append(
-                        (
-                            policies[run_name],
-                            out,
-                            family,
-                            modality,
-                            p.per_cell,
-                            p.seed_start,
-                            study.profile.worlds.get(family),
-                            camera,
-                            label,
-                            False,
-                        )
-                    )
+    ]
+    todo = [cell for cell in cells if not (cell[4] / "trials.json").exists()]  # finished cells survive a crash
+    runs = sorted({run_name for _, run_name, *_ in todo})
+    _prepare_trial_policies(study, [study.out_dir / "runs" / name for name in runs], camera)
+    policies = {name: _trial_policy(study, study.out_dir / "runs" / name, camera) for name in runs}
+    tasks = [
+        (
+            policies[run_name],
+            out,
+            family,
+            modality,
+            p.per_cell,
+            p.seed_start,
+            study.profile.worlds.get(family),
+            camera,
+            label,
+            False,
+        )
+        for label, run_name, family, modality, out in todo
+    ]
     return {"cells": _run_trial_cells(study, tasks, cells, "closed-loop trials")}
 
 
