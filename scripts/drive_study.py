@@ -59,6 +59,7 @@ BASE = dict(
     command_gain=1.0,
     mirror_average=False,
     run_of=None,
+    lr_schedule="plateau",
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {
@@ -125,6 +126,9 @@ ARMS = {
     "cls60_e8": {**CLASSES, "episodes": 60, "max_epochs": 8},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
+    # the same training samples as cls20, the rate annealed to 0 along half a cosine (step by step)
+    "cls20_cos": {**CLASSES, "lr_schedule": "cosine"},
+    "cls20_cos1e3": {**CLASSES, "lr_schedule": "cosine", "lr": 1e-3},
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
@@ -256,6 +260,7 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         input_hw=tuple(spec["input_hw"]),
         mirror_augment=spec["mirror"],
         lr=spec["lr"],
+        lr_schedule=spec["lr_schedule"],
         modality_dropout=spec["modality_dropout"],
         depth_encoding=spec["depth_encoding"],
         keep_weights=spec["weights"],

@@ -72,6 +72,19 @@ def test_plateau_schedule_and_early_stopping_trigger_when_nothing_can_be_learned
     assert curve[-1]["lr"] < 3e-3
 
 
+def test_cosine_schedule_anneals_the_rate_to_zero_by_the_last_step_whatever_validation_does(tiny_config, tmp_path):
+    data = write_synthetic_dataset(tmp_path / "noise", episodes=5, frames_per_episode=30, random_labels=True)
+    run = train_model(
+        tiny_config(data, tmp_path / "run", lr=3e-3, max_epochs=4, lr_schedule="cosine", plateau_patience=0)
+    )
+    curve = read_loss_curve_csv(run / "loss_curve.csv")
+    # the rate each epoch ends with: half a cosine over the 4 epochs' steps, not the plateau's drops
+    expected = [3e-3 * 0.5 * (1 + np.cos(np.pi * epoch / 4)) for epoch in (1, 2, 3, 4)]
+    assert [r["lr"] for r in curve] == pytest.approx(expected, abs=1e-9)
+    with pytest.raises(UserError, match="--lr-schedule"):
+        tiny_config(data, tmp_path / "other", lr_schedule="linear").validate()
+
+
 def _train_args(data, run, tiny_net, *extra) -> list[str]:
     """`fusionnav train` arguments of the tiny net (the settings of the tiny_config fixture)."""
     return [

@@ -77,6 +77,7 @@ class Study:
             max_epochs=p.train.max_epochs,
             lr_grid=tuple(p.train.lr_grid),
             lr_search_epochs=p.train.lr_search_epochs,
+            lr_schedule=p.train.lr_schedule,
             plateau_patience=p.train.plateau_patience,
             mirror_augment=p.train.mirror_augment,
             early_stopping_patience=p.train.early_stopping_patience,

@@ -43,6 +43,7 @@ class TrainSettings:
     max_epochs: int = 50
     lr_grid: tuple[float, ...] = (1e-6, 3e-6, 3e-5, 1e-4, 3e-4)
     lr_search_epochs: int = 5
+    lr_schedule: str = "plateau"  # "plateau" (the paper's) or "cosine" (train --lr-schedule)
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)

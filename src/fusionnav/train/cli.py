@@ -14,6 +14,7 @@ from fusionnav.train.config import (
     IN_MEMORY_CHOICES,
     KEEP_WEIGHTS_CHOICES,
     LOGGER_CHOICES,
+    LR_SCHEDULES,
     TrainConfig,
     parse_turn_classes,
 )
@@ -98,6 +99,14 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
     )
     parser.add_argument("--batch-size", type=int, default=DEFAULTS.batch_size, help="frames per training step")
     parser.add_argument("--epochs", type=int, default=DEFAULTS.max_epochs, help="maximum epochs")
+    parser.add_argument(
+        "--lr-schedule",
+        choices=LR_SCHEDULES,
+        default=DEFAULTS.lr_schedule,
+        help="plateau (the paper's): drop the rate by --plateau-factor when validation stalls; cosine: from the "
+        "initial rate down to 0 by the last step of --epochs along half a cosine (the plateau options then do "
+        "nothing)",
+    )
     parser.add_argument(
         "--plateau-factor",
         type=float,
@@ -224,6 +233,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         lr_search_epochs=args.lr_search_epochs,
         batch_size=args.batch_size,
         max_epochs=args.epochs,
+        lr_schedule=args.lr_schedule,
         plateau_factor=args.plateau_factor,
         plateau_patience=args.plateau_patience,
         early_stopping_patience=args.early_stopping_patience,

@@ -17,6 +17,9 @@ ACCELERATORS = ("auto", "cpu", "gpu", "cuda", "mps")
 TURN_CLASSES_FROM_DATA = "data"
 MAX_TURN_CLASSES = 32  # "data" refuses labels with more distinct values (continuous ones want the regression)
 LOGGER_CHOICES = ("none", "csv", "tensorboard")  # Lightning's CSVLogger and TensorBoardLogger
+# "plateau": the paper's ReduceLROnPlateau on validation loss; "cosine": from the initial rate down to 0 by the
+# last step of max_epochs, half a cosine, step by step (beyond the paper)
+LR_SCHEDULES = ("plateau", "cosine")
 
 
 def parse_turn_classes(text: str) -> tuple[float, ...] | str:
@@ -51,6 +54,7 @@ class TrainConfig:
     lr_search_epochs: int = 5
     batch_size: int = 32
     max_epochs: int = 50
+    lr_schedule: str = "plateau"  # one of LR_SCHEDULES
     plateau_factor: float = 0.2
     plateau_patience: int = 3
     early_stopping_patience: int = 5
@@ -92,6 +96,7 @@ class TrainConfig:
         checks.count(self.lr_search_epochs, "--lr-search-epochs")
         checks.count(self.batch_size, "--batch-size")
         checks.count(self.max_epochs, "--epochs")
+        checks.choice(self.lr_schedule, "--lr-schedule", LR_SCHEDULES)
         checks.number(self.plateau_factor, "--plateau-factor", low=0, high=1, low_open=True, high_open=True)
         checks.count(self.plateau_patience, "--plateau-patience", minimum=0)
         checks.count(self.early_stopping_patience, "--early-stopping-patience", minimum=0)

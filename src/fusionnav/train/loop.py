@@ -67,12 +67,14 @@ class ImitationModule(L.LightningModule):
         view_ray_count: int = 0,
         turn_weight_per_radps: float = 0.0,
         modality: str = "fused",
+        lr_schedule: str = "plateau",
     ):
         super().__init__()
         self.net = net
         self.modality = modality  # a single-modality net's other input is zero in every sample
         self.lr, self.weight_decay = lr, weight_decay
         self.plateau_factor, self.plateau_patience = plateau_factor, plateau_patience
+        self.lr_schedule = lr_schedule
         self.view_ray_weight = view_ray_weight
         self.turn_weight_per_radps = turn_weight_per_radps
         self.view_ray_head = torch.nn.Linear(net.head[-1].in_features, view_ray_count) if view_ray_weight > 0 else None
@@ -143,8 +145,12 @@ class ImitationModule(L.LightningModule):
 
     def configure_optimizers(self):
         optimizer = torch.optim.Adam(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-        if self.plateau_patience < 0:
+        if self.plateau_patience < 0:  # the grid search: every rate held constant
             return optimizer
+        if self.lr_schedule == "cosine":  # to 0 at the last step of max_epochs; early stopping may end it sooner
+            steps = max(1, int(self.trainer.estimated_stepping_batches))
+            scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=steps)
+            return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, mode="min", factor=self.plateau_factor, patience=self.plateau_patience
         )
@@ -215,6 +221,7 @@ def imitation_module(
         rays.shape[1] if rays is not None else 0,
         config.turn_weight_per_radps,
         config.modality,
+        config.lr_schedule,
     )
 
 
