@@ -129,6 +129,9 @@ ARMS = {
     # the same training samples as cls20, the rate annealed to 0 along half a cosine (step by step)
     "cls20_cos": {**CLASSES, "lr_schedule": "cosine"},
     "cls20_cos1e3": {**CLASSES, "lr_schedule": "cosine", "lr": 1e-3},
+    # cls60's 60 demonstrations at cls20's cost (5 epochs): does an annealed rate converge in a third of the epochs?
+    "cls60_e5_cos": {**CLASSES, "episodes": 60, "max_epochs": 5, "lr_schedule": "cosine"},
+    "cls60_e5_cos1e3": {**CLASSES, "episodes": 60, "max_epochs": 5, "lr_schedule": "cosine", "lr": 1e-3},
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),

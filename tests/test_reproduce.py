@@ -9,8 +9,9 @@ import pytest
 
 from fusionnav.cli import main
 from fusionnav.errors import UserError
-from fusionnav.reproduce.pipeline import Study, profile_differences
+from fusionnav.reproduce.pipeline import STAGES, Study, profile_differences
 from fusionnav.reproduce.profiles import resolve_profile
+from fusionnav.train.run_config import RunConfig
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +35,7 @@ def test_every_stage_finished_and_the_report_links_existing_figures(study):
             "lr_search",
             "train",
             "evaluate",
+            "dagger_data",
             "ablate",
             "train_dropout",
             "navigate",
@@ -49,6 +51,23 @@ def test_every_stage_finished_and_the_report_links_existing_figures(study):
     assert {f"figures/saliency-{net}/saliency.png" for net in ("netemb", "netconemb", "netgated")} <= set(links)
     assert all((study / link).is_file() for link in links)
     assert "simulation" in report and "paper" in report
+
+
+def test_dagger_round_1s_net_is_trained_in_the_ablation_stages_pool_on_the_episodes_aggregated_before_it(study):
+    def finished_at(path):
+        return path.stat().st_mtime_ns
+
+    stages = study / "stages"
+    run = study / "dagger" / "netemb-round-1"
+    assert (
+        finished_at(stages / "dagger_data.json")
+        < finished_at(run / "config.json")
+        < finished_at(stages / "ablate.json")
+    )
+    assert RunConfig.read(run).data.root == str(study / "dagger" / "data-round-1")
+    summary = json.loads((stages / "dagger_data.json").read_text())["result"]["summary"]
+    assert json.loads((stages / "dagger.json").read_text())["result"]["rounds"] == [summary]
+    assert summary.startswith("2 new episodes")
 
 
 def test_the_report_gives_each_stages_wall_time_from_its_marker_and_their_total(study):
@@ -168,7 +187,7 @@ def test_rerun_skips_finished_stages(study, capsys):
     # without --logger: how a study runs is no profile setting, so it may change on a rerun
     before = (study / "report.md").stat().st_mtime_ns
     assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress"]) == 0
-    assert capsys.readouterr().out.count("done earlier, skipping") == 11
+    assert capsys.readouterr().out.count("done earlier, skipping") == len(STAGES)
     assert (study / "report.md").stat().st_mtime_ns == before
 
 
@@ -180,7 +199,7 @@ def test_a_directory_made_with_other_settings_is_refused_naming_the_setting(stud
 def test_a_rerun_may_change_how_fast_the_study_runs(study, capsys):
     faster = ["--set", "trials.workers=1", "--set", "train.parallel=1", "--set", "record.workers=1"]
     assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress", *faster]) == 0
-    assert capsys.readouterr().out.count("done earlier, skipping") == 11
+    assert capsys.readouterr().out.count("done earlier, skipping") == len(STAGES)
 
 
 def test_profile_differences_name_each_setting_but_the_speed_ones():

@@ -216,6 +216,9 @@ def stage_evaluate(study: Study) -> dict:
 
 
 def stage_ablate(study: Study) -> dict:
+    """The single-modality nets of Table 3, trained in one pool with DAgger round 1's net when its
+    episodes are ready (`stage_dagger_data`): seven runs keep both cores busy, where the DAgger
+    stage's lone training run would leave one idle."""
     from fusionnav.evaluate.ablation import ABLATION_MODALITIES, ablate
 
     configs = [
@@ -223,10 +226,13 @@ def stage_ablate(study: Study) -> dict:
         for net in NETS
         for modality in ABLATION_MODALITIES
     ]
+    beside = [_dagger_config(study, 1)] if _dagger_data_ready(study) else []
     rows = ablate(
         configs,
         study.out_dir / "tables",
-        lambda todo: study.train_runs(todo, "single-modality training"),
+        lambda todo: study.train_runs(
+            todo + beside, "single-modality training" + (" and DAgger round 1" * bool(beside))
+        ),
         with_paper=True,
         progress=study.progress,
     )
@@ -392,13 +398,69 @@ def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what:
     return rows
 
 
+def _dagger_round_data(study: Study, k: int) -> Path:
+    return study.out_dir / "dagger" / f"data-round-{k}"
+
+
+def _dagger_config(study: Study, k: int) -> TrainConfig:
+    """DAgger round k's net: trained like the base net, on round k's aggregated data."""
+    net = study.profile.dagger.net
+    run = study.out_dir / "dagger" / f"{net}-round-{k}"
+    return study.train_config(net, run, lr=study.best_lr(net), data_dir=str(_dagger_round_data(study, k)))
+
+
+def _dagger_data_marker(study: Study) -> Path:
+    return study.out_dir / "stages" / "dagger_data.json"
+
+
+def _dagger_data_ready(study: Study) -> bool:
+    """Round 1's episodes were aggregated by their own stage (study directories from before it have none)."""
+    marker = _dagger_data_marker(study)
+    return marker.exists() and "summary" in checks.read_json(marker, "stage marker")["result"]
+
+
+def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
+    """Round k's data: round k-1's (hard links) plus episodes driven by the previous round's net
+    (`previous`: label, run) and labelled by the demonstrator; returns their summary line."""
+    from fusionnav.sim.dagger import aggregate, summarize
+
+    d = study.profile.dagger
+    source = study.data_dir if k == 1 else _dagger_round_data(study, k - 1)
+    round_data = _dagger_round_data(study, k)
+    if not round_data.exists():
+        _link_dataset(source, round_data)
+    episodes = aggregate(
+        _trial_policy(study, previous[1], _camera(study))(),
+        round_data,
+        "known",
+        d.episodes_per_round,
+        d.seed_start + (k - 1) * d.episodes_per_round,
+        d.beta,
+        study.profile.worlds.get("known"),
+        _camera(study),
+        policy_name=f"{d.net} ({previous[0]})",
+        progress=study.progress,
+    )
+    return summarize(episodes)
+
+
+def stage_dagger_data(study: Study) -> dict:
+    """Beyond the paper: DAgger round 1's episodes, driven by the base net and labelled by the
+    demonstrator, ahead of the ablation stage, which trains round 1's net beside its own."""
+    d = study.profile.dagger
+    if d.rounds < 1:
+        return {}
+    if d.net not in NETS:
+        raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {d.net!r}")
+    return {"summary": _aggregate_round(study, 1, ("demonstrations only", study.run_dir(d.net)))}
+
+
 def stage_dagger(study: Study) -> dict:
     """Beyond the paper: DAgger rounds for one net. Round k's data is round k-1's (demonstrations
     at first; hard links, not copies) plus episodes driven by round k-1's net and labelled by the
     demonstrator; each round's net is trained like the base net and every net drives the same
     known-family worlds, compared with the base net world by world (McNemar's exact test). Nets
     drive on the backend trials use (`_trial_policy`)."""
-    from fusionnav.sim.dagger import aggregate, summarize
     from fusionnav.sim.trials import paired_comparison, run_trials_in_processes, successes_by_seed
 
     d, p = study.profile.dagger, study.profile
@@ -406,35 +468,18 @@ def stage_dagger(study: Study) -> dict:
         return {"net": d.net, "rows": []}
     if d.net not in NETS:
         raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {d.net!r}")
-    root = study.out_dir / "dagger"
-    runs, data, rounds = [("demonstrations only", study.run_dir(d.net))], study.data_dir, []
+    runs, rounds = [("demonstrations only", study.run_dir(d.net))], []
     for k in range(1, d.rounds + 1):
-        round_data = root / f"data-round-{k}"
-        if not round_data.exists():
-            _link_dataset(data, round_data)
-        episodes = aggregate(
-            _trial_policy(study, runs[-1][1], _camera(study))(),
-            round_data,
-            "known",
-            d.episodes_per_round,
-            d.seed_start + (k - 1) * d.episodes_per_round,
-            d.beta,
-            p.worlds.get("known"),
-            _camera(study),
-            policy_name=f"{d.net} ({runs[-1][0]})",
-            progress=study.progress,
-        )
-        rounds.append(summarize(episodes))
-        run = root / f"{d.net}-round-{k}"
-        study.train_runs(
-            [study.train_config(d.net, run, lr=study.best_lr(d.net), data_dir=str(round_data))],
-            f"DAgger round {k} training",
-        )
-        runs.append((f"DAgger round {k}", run))
-        data = round_data
+        if k == 1 and _dagger_data_ready(study):  # aggregated before the ablation stage
+            rounds.append(checks.read_json(_dagger_data_marker(study), "stage marker")["result"]["summary"])
+        else:
+            rounds.append(_aggregate_round(study, k, runs[-1]))
+        config = _dagger_config(study, k)
+        study.train_runs([config], f"DAgger round {k} training")  # round 1's was trained beside the ablation
+        runs.append((f"DAgger round {k}", Path(config.out_dir)))
     rows, by_seed = [], []
     for label, run in runs:
-        out = root / "trials" / run.name
+        out = study.out_dir / "dagger" / "trials" / run.name
         if (
             run == study.run_dir(d.net)
             and d.trials == p.trials.per_cell
@@ -559,11 +604,14 @@ STAGES = (
     Stage("lr_search", "learning-rate grid search per net (Table 1)", 0.12, stage_lr_search),
     Stage("train", "train NetEmb, NetConEmb, NetGated (Fig. 7) and their modality-dropout twins", 0.24, stage_train),
     Stage("evaluate", "test-split metrics (Table 2)", 0.01, stage_evaluate),
-    Stage("ablate", "single-modality ablation (Table 3)", 0.2, stage_ablate),
+    Stage(
+        "dagger_data", "DAgger round 1's episodes, driven by the base net (beyond the paper)", 0.03, stage_dagger_data
+    ),
+    Stage("ablate", "single-modality ablation (Table 3), DAgger round 1's net beside it", 0.2, stage_ablate),
     Stage("train_dropout", "the modality-dropout nets' offline metrics (beyond the paper)", 0.01, stage_train_dropout),
     Stage("navigate", "closed-loop trials: nets x modality x family", 0.33, stage_navigate),
     Stage("navigate_full", "closed-loop trials in full-length worlds: nets x family, fused", 0.15, stage_navigate_full),
-    Stage("dagger", "DAgger rounds vs the demonstrations-only net (beyond the paper)", 0.2, stage_dagger),
+    Stage("dagger", "DAgger rounds vs the demonstrations-only net (beyond the paper)", 0.12, stage_dagger),
     Stage("latency", "control latency per net", 0.01, stage_latency),
     Stage("report", "write the report", 0.01, stage_report),
 )
