@@ -230,8 +230,9 @@ def stage_ablate(study: Study) -> dict:
     rows = ablate(
         configs,
         study.out_dir / "tables",
+        # the fused DAgger run first: the longest run started last would finish alone
         lambda todo: study.train_runs(
-            todo + beside, "single-modality training" + (" and DAgger round 1" * bool(beside))
+            beside + todo, "single-modality training" + (" and DAgger round 1" * bool(beside))
         ),
         with_paper=True,
         progress=study.progress,
