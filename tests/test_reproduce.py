@@ -269,7 +269,13 @@ def test_trials_on_onnx_runtime_export_each_net_once_side_by_side_before_the_cel
 
 
 def test_bad_study_settings_are_refused_before_anything_runs(tmp_path, capsys):
-    for setting in ("trials.per_cell=0", "dagger.net=bogus", "trials.seed_start=5", "trials.modalities=sonar"):
+    for setting in (
+        "trials.per_cell=0",
+        "dagger.net=bogus",
+        "trials.seed_start=5",
+        "trials.modalities=sonar",
+        "train.lr_schedule=linear",
+    ):
         assert main(["reproduce", "--profile", "tiny", "--out", str(tmp_path / "x"), "--set", setting]) == 2
         assert capsys.readouterr().err.startswith("fusionnav: error:")
         assert not (tmp_path / "x").exists()
