@@ -7,6 +7,29 @@ import pytest
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.train.config import TrainConfig
 
+# Test files that hold a real-time deadline (a node's rate, a watchdog's stop within a period, a
+# recorder's frame ages): `realtime` marks their tests, and scripts/test.sh runs them alone after the
+# others, which run one worker per core and would make them miss deadlines that a robot's CPU keeps.
+REALTIME_FILES = {
+    "test_bag_rosbag_record.py",
+    "test_no_orphans.py",
+    "test_robot_drive.py",
+    "test_robot_loop.py",
+    "test_robot_serial.py",
+    "test_robot_watchdog.py",
+    "test_ros2.py",
+    "test_ros_live_recorder.py",
+    "test_ros_node.py",
+    "test_sim_loop.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in REALTIME_FILES:
+            item.add_marker(pytest.mark.realtime)
+
+
 TINY_NET = {"trunk_channels": [8, 16, 16, 16], "embed_dim": 32, "head_dims": [32, 16]}
 
 
