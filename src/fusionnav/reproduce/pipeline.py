@@ -226,7 +226,7 @@ def stage_ablate(study: Study) -> dict:
         for net in NETS
         for modality in ABLATION_MODALITIES
     ]
-    beside = [_dagger_config(study, 1)] if _dagger_data_ready(study) else []
+    beside = [_dagger_config(study, 1)] if _round_1_summary(study) else []
     rows = ablate(
         configs,
         study.out_dir / "tables",
@@ -410,14 +410,11 @@ def _dagger_config(study: Study, k: int) -> TrainConfig:
     return study.train_config(net, run, lr=study.best_lr(net), data_dir=str(_dagger_round_data(study, k)))
 
 
-def _dagger_data_marker(study: Study) -> Path:
-    return study.out_dir / "stages" / "dagger_data.json"
-
-
-def _dagger_data_ready(study: Study) -> bool:
-    """Round 1's episodes were aggregated by their own stage (study directories from before it have none)."""
-    marker = _dagger_data_marker(study)
-    return marker.exists() and "summary" in checks.read_json(marker, "stage marker")["result"]
+def _round_1_summary(study: Study) -> str | None:
+    """The summary line of round 1's episodes when their own stage aggregated them (`stage_dagger_data`);
+    None before it, with no DAgger rounds, or in a study directory from before that stage."""
+    marker = study.out_dir / "stages" / "dagger_data.json"
+    return checks.read_json(marker, "stage marker")["result"].get("summary") if marker.exists() else None
 
 
 def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
@@ -448,11 +445,9 @@ def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
 def stage_dagger_data(study: Study) -> dict:
     """Beyond the paper: DAgger round 1's episodes, driven by the base net and labelled by the
     demonstrator, ahead of the ablation stage, which trains round 1's net beside its own."""
-    d = study.profile.dagger
+    d = study.profile.dagger  # its net was checked with the profile, before any stage
     if d.rounds < 1:
         return {}
-    if d.net not in NETS:
-        raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {d.net!r}")
     return {"summary": _aggregate_round(study, 1, ("demonstrations only", study.run_dir(d.net)))}
 
 
@@ -467,14 +462,10 @@ def stage_dagger(study: Study) -> dict:
     d, p = study.profile.dagger, study.profile
     if d.rounds < 1:
         return {"net": d.net, "rows": []}
-    if d.net not in NETS:
-        raise UserError(f"dagger.net must be one of {', '.join(NETS)}, got {d.net!r}")
     runs, rounds = [("demonstrations only", study.run_dir(d.net))], []
     for k in range(1, d.rounds + 1):
-        if k == 1 and _dagger_data_ready(study):  # aggregated before the ablation stage
-            rounds.append(checks.read_json(_dagger_data_marker(study), "stage marker")["result"]["summary"])
-        else:
-            rounds.append(_aggregate_round(study, k, runs[-1]))
+        aggregated = _round_1_summary(study) if k == 1 else None  # before the ablation stage
+        rounds.append(aggregated or _aggregate_round(study, k, runs[-1]))
         config = _dagger_config(study, k)
         study.train_runs([config], f"DAgger round {k} training")  # round 1's was trained beside the ablation
         runs.append((f"DAgger round {k}", Path(config.out_dir)))
