@@ -126,6 +126,8 @@ ARMS = {
     "cls60_e8": {**CLASSES, "episodes": 60, "max_epochs": 8},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
+    # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile
+    "cls60_hw36": {**CLASSES, "episodes": 60, "input_hw": (36, 64)},
     # the same training samples as cls20, the rate annealed to 0 along half a cosine (step by step)
     "cls20_cos": {**CLASSES, "lr_schedule": "cosine"},
     "cls20_cos1e3": {**CLASSES, "lr_schedule": "cosine", "lr": 1e-3},

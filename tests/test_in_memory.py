@@ -1,5 +1,7 @@
 """Training from memory serves the streaming path's samples, augmented with the same rates and semantics."""
 
+import os
+
 import pytest
 import torch
 
@@ -102,3 +104,44 @@ def test_auto_holds_the_data_in_memory_when_it_takes_at_most_a_quarter_of_free_m
     assert in_memory.fits_in_memory(4 * 2**30) and not in_memory.fits_in_memory(4 * 2**30 + 1)
     with pytest.raises(UserError, match="auto, on, off"):
         holds_in_memory("yes", [dataset])
+
+
+@pytest.mark.parametrize("modality", ["fused", "color", "depth"])
+def test_a_frame_cache_gives_the_preprocessed_frames_and_is_read_instead_of_preprocessing_again(
+    camera_sized_data, tmp_path, monkeypatch, modality
+):
+    names = _episode_names(camera_sized_data)
+    dataset = FrameDataset(camera_sized_data, names, InputConfig((45, 80)), modality)
+    preprocessed = PreprocessedFrames.from_dataset(dataset)
+    calls = []
+    counted = in_memory.preprocess
+    monkeypatch.setattr(in_memory, "preprocess", lambda *args, **kw: calls.append(1) or counted(*args, **kw))
+    for expected_calls in (3, 3):  # one per episode of 30 frames while filling the cache, none when reading it
+        cached = PreprocessedFrames.from_dataset(dataset, cache_dir=tmp_path)
+        assert len(calls) == expected_calls
+        assert torch.equal(cached.color, preprocessed.color) and torch.equal(cached.depth, preprocessed.depth)
+        assert torch.equal(cached.angular_velocity_radps, preprocessed.angular_velocity_radps)
+    assert len(list(tmp_path.glob("*.npy"))) == 3 and not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_frame_cache_preprocesses_anew_for_another_input_or_a_changed_episode(camera_sized_data, tmp_path):
+    names = _episode_names(camera_sized_data)
+    episode = FrameDataset(camera_sized_data, names, InputConfig((45, 80))).episodes()[0]
+    first = in_memory.cache_file(episode, InputConfig((45, 80)), tmp_path)
+    assert in_memory.cache_file(episode, InputConfig((45, 80)), tmp_path) == first
+    assert in_memory.cache_file(episode, InputConfig((36, 64)), tmp_path) != first
+    assert in_memory.cache_file(episode, InputConfig((45, 80), depth_encoding="nearness"), tmp_path) != first
+    labels = episode.path / "frames.csv"
+    stat = labels.stat()
+    os.utime(labels, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))  # re-recorded: another stamp
+    assert in_memory.cache_file(episode, InputConfig((45, 80)), tmp_path) != first
+
+
+def test_a_damaged_cached_file_is_preprocessed_again(camera_sized_data, tmp_path):
+    dataset = FrameDataset(camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)))
+    expected = PreprocessedFrames.from_dataset(dataset, cache_dir=tmp_path)
+    damaged = sorted(tmp_path.glob("*.npy"))[0]
+    damaged.write_bytes(damaged.read_bytes()[:1000])  # cut short, as a full disk would leave it
+    again = PreprocessedFrames.from_dataset(dataset, cache_dir=tmp_path)
+    assert torch.equal(again.color, expected.color) and torch.equal(again.depth, expected.depth)
+    assert damaged.stat().st_size > 1000

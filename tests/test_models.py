@@ -80,3 +80,34 @@ def test_an_input_repeated_with_batch_stride_0_trains_as_the_same_images_stacked
     for a, b in zip(stacked.buffers(), repeated.buffers()):
         # batch norm's running statistics: the variance's n/(n-1) correction counts one image's pixels
         assert torch.allclose(a.float(), b.float(), rtol=1e-2, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["netemb", "netconemb", "netgated"])
+def test_training_pools_before_the_relu_and_gets_exactly_the_layer_order_numbers(name):
+    """In training a trunk runs ReLU after the max-pool (faster): outputs, gradients and batch-norm statistics
+    are bit for bit those of its layers in their stored order, which evaluation and export run."""
+    torch.manual_seed(0)
+    config = make_config(name, input_hw=(45, 80), trunk_channels=(4, 8, 8, 8), embed_dim=16, head_dims=(8, 4))
+    swapped, ordered = build_model(config).train(), build_model(config).train()
+    ordered.load_state_dict(swapped.state_dict())
+    for trunk in (ordered.color_trunk, ordered.depth_trunk):
+        trunk.forward = lambda image, layers=trunk.layers: layers(image).flatten(1)
+    color, depth = (
+        torch.rand(6, 3, 45, 80) - 0.5,
+        torch.rand(6, 1, 45, 80) - 0.5,
+    )  # many windows without a positive value
+    relu_widths = []
+    swapped.color_trunk.layers[2].register_forward_hook(
+        lambda module, inputs, _: relu_widths.append(inputs[0].shape[-1])
+    )
+    out_swapped, out_ordered = swapped(color, depth), ordered(color, depth)
+    (out_swapped**2).sum().backward()
+    (out_ordered**2).sum().backward()
+    assert torch.equal(out_swapped, out_ordered)
+    for (what, a), b in zip(swapped.named_parameters(), ordered.parameters()):
+        assert torch.equal(a.grad, b.grad), what
+    for a, b in zip(swapped.buffers(), ordered.buffers()):
+        assert torch.equal(a, b)
+    swapped.eval()  # evaluation runs the stored order itself
+    swapped(color, depth)
+    assert relu_widths == [40, 80]  # the first ReLU saw pooled activations in training, full-width ones in evaluation

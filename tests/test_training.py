@@ -320,6 +320,17 @@ def test_training_from_memory_twice_with_one_seed_gives_identical_weights(tiny_c
     assert json.loads((runs[0] / "config.json").read_text())["data"]["in_memory"] is True
 
 
+def test_training_through_a_frame_cache_gives_the_weights_of_training_without_one(tiny_config, toy_data, tmp_path):
+    settings = dict(max_epochs=2, in_memory="on", mirror_augment=0.5, modality_dropout=0.3)
+    plain = train_model(tiny_config(toy_data, tmp_path / "plain", **settings))
+    cache = tmp_path / "cache"
+    filled = train_model(tiny_config(toy_data, tmp_path / "filled", frame_cache=str(cache), **settings))
+    assert len(list(cache.glob("*.npy"))) == len(list((toy_data / "episodes").iterdir())) - 1  # train + val
+    read = train_model(tiny_config(toy_data, tmp_path / "read", frame_cache=str(cache), **settings))
+    weights = [load_file(run / "model.safetensors") for run in (plain, filled, read)]
+    assert all(np.array_equal(weights[0][k], other[k]) for other in weights[1:] for k in weights[0])
+
+
 @pytest.mark.parametrize("choice", ["on", "off"])
 def test_train_cli_data_in_memory_flag_picks_the_path(tiny_net, toy_data, tmp_path, choice):
     run = tmp_path / choice

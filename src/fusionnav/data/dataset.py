@@ -101,21 +101,22 @@ class FrameDataset(Dataset):
     def __len__(self) -> int:
         return len(self._frame_index)
 
-    def _opened(self) -> list[Episode]:
+    def episodes(self) -> list[Episode]:
+        """The dataset's episodes in index order, opened once per process."""
         if self._episodes is None:
             self._episodes = self._open()
         return self._episodes
 
     def raw_frame(self, index: int) -> tuple[np.ndarray, np.ndarray, float]:
         """Frame `index` as the sensor delivered it: color (H,W,3) uint8, depth (H,W) uint16, depth scale."""
-        episode = self._opened()[self._episode_index[index]]
+        episode = self.episodes()[self._episode_index[index]]
         frame = self._frame_index[index]
         return episode.color[frame], episode.depth[frame], episode.meta.depth_scale_m
 
     def raw_frame_runs(self, max_frames: int) -> Iterator[tuple[np.ndarray, np.ndarray, float]]:
         """Every frame in index order, as runs of at most `max_frames` from one episode: color
         (B,H,W,3) uint8, depth (B,H,W) uint16, depth scale (metres per unit)."""
-        for episode, length in zip(self._opened(), self._lengths):
+        for episode, length in zip(self.episodes(), self._lengths):
             for start in range(0, length, max_frames):
                 stop = min(start + max_frames, length)
                 yield episode.color[start:stop], episode.depth[start:stop], episode.meta.depth_scale_m

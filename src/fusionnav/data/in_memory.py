@@ -11,12 +11,23 @@ with p 0.5 each; mirroring flips both images left-right and negates the angular 
 All the randomness of an epoch (order, dropout, mirroring) comes from one generator seeded by
 (seed, epoch), so a run is reproducible from its seed and a resumed run draws the epochs it has
 left as an uninterrupted run would.
+
+With a frame cache directory (`train --frame-cache DIR`; `reproduce` keeps one per study), each
+episode's preprocessed frames are also written there once, as one float32 array (N, 4, h, w) of
+color and depth, and every later run on that episode at that input size reads them instead of
+preprocessing again: a study trains some twenty runs on the same episodes. A cached file is named
+by the episode's resolved path, its files' sizes and modification times and the input settings,
+so a re-recorded episode or another input size is preprocessed anew. Cached frames are unmasked;
+a single-modality dataset zeroes its other input after reading them, as `preprocess` does.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -24,12 +35,15 @@ import torch
 from torch.utils.data import Dataset, Sampler
 from tqdm import tqdm
 
+from fusionnav.atomic import atomic_path
 from fusionnav.data.dataset import FrameDataset
-from fusionnav.data.transforms import preprocess
+from fusionnav.data.episodes import Episode
+from fusionnav.data.transforms import InputConfig, apply_modality, preprocess
 
 MEMORY_CAP_BYTES = 4 * 2**30  # never hold more than this in memory, whatever the machine has
 MEMORY_SHARE = 0.25  # nor more than this share of the memory available when training starts
 PREPROCESS_CHUNK_FRAMES = 256
+_CACHE_FORMAT = 1  # raise when what a cached file holds changes
 
 
 def available_memory_bytes() -> int | None:
@@ -128,9 +142,12 @@ class PreprocessedFrames(Dataset):
         self.view_rays = view_rays
 
     @classmethod
-    def from_dataset(cls, dataset: FrameDataset, progress: bool = False) -> PreprocessedFrames:
-        """Every frame of `dataset` through `preprocess` (with its modality mask), once; a progress
-        bar appears when this takes over a second and `progress` is set."""
+    def from_dataset(
+        cls, dataset: FrameDataset, progress: bool = False, cache_dir: str | Path | None = None
+    ) -> PreprocessedFrames:
+        """Every frame of `dataset` through `preprocess` (with its modality mask), once, or read from
+        `cache_dir` where an earlier run wrote them; a progress bar appears when this takes over a
+        second and `progress` is set."""
         height, width = dataset.input_config.input_hw
         color = torch.empty((len(dataset), 3, height, width))
         depth = torch.empty((len(dataset), 1, height, width))
@@ -143,13 +160,22 @@ class PreprocessedFrames(Dataset):
             leave=False,
             disable=not progress,
         ) as bar:
-            for raw_color, raw_depth, depth_scale_m in dataset.raw_frame_runs(PREPROCESS_CHUNK_FRAMES):
-                stop = start + len(raw_color)
-                color[start:stop], depth[start:stop] = preprocess(
-                    raw_color, raw_depth, depth_scale_m, dataset.input_config, dataset.modality
-                )
-                bar.update(stop - start)
-                start = stop
+            if cache_dir is None:
+                for raw_color, raw_depth, depth_scale_m in dataset.raw_frame_runs(PREPROCESS_CHUNK_FRAMES):
+                    stop = start + len(raw_color)
+                    color[start:stop], depth[start:stop] = preprocess(
+                        raw_color, raw_depth, depth_scale_m, dataset.input_config, dataset.modality
+                    )
+                    bar.update(stop - start)
+                    start = stop
+            else:
+                for episode in dataset.episodes():
+                    frames = torch.from_numpy(cached_frames(episode, dataset.input_config, Path(cache_dir)))
+                    stop = start + len(frames)
+                    color[start:stop], depth[start:stop] = frames[:, :3], frames[:, 3:]
+                    bar.update(stop - start)
+                    start = stop
+                color, depth = apply_modality(color, depth, dataset.modality)
         rays = torch.from_numpy(dataset.view_rays.copy()) if dataset.view_rays is not None else None
         return cls(color, depth, torch.from_numpy(dataset.angular_velocity_radps.copy()), rays)
 
@@ -176,3 +202,40 @@ class PreprocessedFrames(Dataset):
         rays = rays.index_select(0, plan.indices)
         rays.index_copy_(0, mirrored, rays.index_select(0, mirrored).flip(-1))
         return color, depth, angular_velocity, rays
+
+
+def cache_file(episode: Episode, input_config: InputConfig, cache_dir: Path) -> Path:
+    """Where `episode`'s frames preprocessed for `input_config` are cached: the name changes with the
+    episode's resolved path, its files' sizes and modification times, and the input settings."""
+    files = [episode.path / name for name in ("meta.json", "frames.csv", "color.u8", "depth.u16")]
+    stamp = [(f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in files if f.exists()]
+    key = json.dumps(
+        [_CACHE_FORMAT, str(episode.path.resolve()), stamp, input_config.to_json()], sort_keys=True, default=list
+    )
+    return cache_dir / f"{episode.name}-{hashlib.sha1(key.encode()).hexdigest()[:16]}.npy"
+
+
+def cached_frames(episode: Episode, input_config: InputConfig, cache_dir: Path) -> np.ndarray:
+    """`episode`'s frames preprocessed (unmasked) as float32 (N, 4, h, w), color then depth: read from
+    `cache_dir`, or preprocessed and written there first (atomically: runs side by side may race to
+    write the same file, and either copy is whole)."""
+    path = cache_file(episode, input_config, cache_dir)
+    shape = (len(episode), 4, *input_config.input_hw)
+    if path.exists():
+        try:
+            frames = np.load(path, mmap_mode="r")
+            if frames.shape == shape and frames.dtype == np.float32:
+                return np.ascontiguousarray(frames)
+        except (OSError, ValueError):
+            pass  # damaged: preprocess again and replace it
+    frames = np.empty(shape, np.float32)
+    for start in range(0, len(episode), PREPROCESS_CHUNK_FRAMES):
+        stop = min(start + PREPROCESS_CHUNK_FRAMES, len(episode))
+        color, depth = preprocess(
+            episode.color[start:stop], episode.depth[start:stop], episode.meta.depth_scale_m, input_config
+        )
+        frames[start:stop, :3], frames[start:stop, 3:] = color.numpy(), depth.numpy()
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path, f"{path.name}.{os.getpid()}.tmp") as tmp, open(tmp, "wb") as out:
+        np.save(out, frames)
+    return frames

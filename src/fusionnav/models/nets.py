@@ -79,7 +79,15 @@ class Trunk(nn.Module):
         not the batch's: 0.03-2 % larger per stage at 45x80 (the last stage normalizes 5x10 pixels)."""
         if image.shape[0] > 1 and image.stride(0) == 0 and self._one_image_normalizes(image):
             return self.forward(image[:1]).expand(image.shape[0], -1)
-        features = self.layers(image.contiguous(memory_format=torch.channels_last))
+        features = image.contiguous(memory_format=torch.channels_last)
+        if not self.training:  # the Conv -> BatchNorm -> ReLU -> MaxPool order that export/quantize.py recognises
+            return self.layers(features).flatten(1)
+        # in training the ReLU runs after the max-pool, on a quarter of the values: max and ReLU commute,
+        # so the outputs are the same numbers and so are the gradients (both orders route each window's
+        # gradient to its first maximum, and ReLU's zero gradient at x <= 0 covers a window with no
+        # positive value); a training step takes about 15 % less time at the quick scale
+        for conv, norm, relu, pool in zip(*[iter(self.layers)] * 4):
+            features = relu(pool(norm(conv(features))))
         return features.flatten(1)
 
     def _one_image_normalizes(self, image: torch.Tensor) -> bool:

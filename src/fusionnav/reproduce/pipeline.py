@@ -87,6 +87,7 @@ class Study:
             turn_weight_per_radps=p.train.turn_weight_per_radps,
             turn_classes=self.turn_classes,
             num_workers=p.train.workers,
+            frame_cache=str(self.out_dir / "frame_cache"),  # the study's runs preprocess each episode once
             threads=p.train.threads,
             progress=self.progress and p.train.parallel <= 1,
             logger=self.logger,

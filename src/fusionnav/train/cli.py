@@ -195,6 +195,14 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         "auto: when the preprocessed frames take at most 4 GiB and a quarter of the free memory",
     )
     parser.add_argument(
+        "--frame-cache",
+        default=DEFAULTS.frame_cache,
+        metavar="DIR",
+        help="when training from memory, keep each episode's preprocessed frames in DIR, so that later runs "
+        "on the same episodes and input size read them instead of preprocessing again (about 16 B a pixel); "
+        "a re-recorded episode is preprocessed anew",
+    )
+    parser.add_argument(
         "--threads",
         type=int,
         default=DEFAULTS.threads,
@@ -248,6 +256,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         test_fraction=args.test_fraction,
         num_workers=args.loader_workers,
         in_memory=args.data_in_memory,
+        frame_cache=args.frame_cache,
         threads=args.threads,
         accelerator=args.accelerator,
         progress=not args.no_progress,
@@ -281,7 +290,7 @@ def register(subparsers, formatter_class) -> None:
         "after --plateau-patience epochs without validation improvement; training stops after "
         "--early-stopping-patience. The best weights (or with --keep last, the final epoch's) go to RUN/model.safetensors with RUN/config.json, "
         "curves to RUN/loss_curve.{csv,png}. Rerun with the same --out and settings to resume an interrupted "
-        "run after its last finished epoch (--epochs, --loader-workers, --threads, --data-in-memory, --logger may change).",
+        "run after its last finished epoch (--epochs, --loader-workers, --threads, --data-in-memory, --frame-cache, --logger may change).",
     )
     train.add_argument("--out", required=True, help="run directory")
     train.add_argument(

@@ -73,6 +73,7 @@ class TrainConfig:
     test_fraction: float = 0.15
     num_workers: int = 2  # loader processes when streaming (none when the data is held in memory)
     in_memory: str = "auto"  # preprocess the frames once and train from RAM: "on", "off", or "auto" (when they fit)
+    frame_cache: str = ""  # in memory: keep each episode's preprocessed frames in this directory for later runs
     threads: int = 0  # torch threads for the training step; 0 = torch's default (all cores)
     accelerator: str = "auto"
     progress: bool = True

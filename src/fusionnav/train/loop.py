@@ -268,12 +268,14 @@ def make_loader(
     seed: int = 0,
     in_memory: bool = False,
     progress: bool = False,
+    frame_cache: str = "",
 ) -> DataLoader:
     """Batches of `dataset` with its augmentation, shuffled from `seed`: streamed through
-    `num_workers` loader processes, or preprocessed once and served from memory."""
+    `num_workers` loader processes, or preprocessed once (or read from `frame_cache`) and served
+    from memory."""
     if in_memory:
         return memory_loader(
-            PreprocessedFrames.from_dataset(dataset, progress),
+            PreprocessedFrames.from_dataset(dataset, progress, frame_cache or None),
             batch_size,
             shuffle,
             seed,

@@ -124,6 +124,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
                 config.seed,
                 holds_in_memory(config.in_memory, [train_set]),
                 config.progress,
+                config.frame_cache,
             ),
         )
     loss = float(trainer.callback_metrics["train_loss"])

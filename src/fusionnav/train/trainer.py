@@ -104,7 +104,17 @@ def _validate(config: TrainConfig) -> None:
 
 
 # settings that say how a run runs, not what it trains: a resumed run may change them
-HOW_TO_RUN = ("out_dir", "num_workers", "in_memory", "threads", "accelerator", "progress", "logger", "max_epochs")
+HOW_TO_RUN = (
+    "out_dir",
+    "num_workers",
+    "in_memory",
+    "frame_cache",
+    "threads",
+    "accelerator",
+    "progress",
+    "logger",
+    "max_epochs",
+)
 _DEFAULTS = asdict(TrainConfig())
 
 
@@ -224,9 +234,18 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
         trainer.fit(
             module,
             make_loader(
-                train_set, config.batch_size, True, config.num_workers, config.seed, in_memory, config.progress
+                train_set,
+                config.batch_size,
+                True,
+                config.num_workers,
+                config.seed,
+                in_memory,
+                config.progress,
+                config.frame_cache,
             ),
-            make_loader(val_set, config.batch_size, False, config.num_workers, 0, in_memory, config.progress),
+            make_loader(
+                val_set, config.batch_size, False, config.num_workers, 0, in_memory, config.progress, config.frame_cache
+            ),
             ckpt_path=str(resume) if resumed_epochs else None,
             weights_only=True,
         )
