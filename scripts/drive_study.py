@@ -278,6 +278,7 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         val_fraction=spec["val_fraction"],
         seed=spec["train_seed"],
         num_workers=0,
+        frame_cache=str(run_dir.parent / "frame_cache"),  # arms on one recording preprocess each episode once
         threads=1,
         progress=False,
     )

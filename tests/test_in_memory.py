@@ -124,13 +124,20 @@ def test_a_frame_cache_gives_the_preprocessed_frames_and_is_read_instead_of_prep
     assert len(list(tmp_path.glob("*.npy"))) == 3 and not list(tmp_path.glob("*.tmp"))
 
 
-def test_a_frame_cache_preprocesses_anew_for_another_input_or_a_changed_episode(camera_sized_data, tmp_path):
+def test_a_frame_cache_preprocesses_anew_for_another_input_or_a_changed_episode_and_shares_hard_links(
+    camera_sized_data, tmp_path
+):
     names = _episode_names(camera_sized_data)
     episode = FrameDataset(camera_sized_data, names, InputConfig((45, 80))).episodes()[0]
     first = in_memory.cache_file(episode, InputConfig((45, 80)), tmp_path)
     assert in_memory.cache_file(episode, InputConfig((45, 80)), tmp_path) == first
     assert in_memory.cache_file(episode, InputConfig((36, 64)), tmp_path) != first
     assert in_memory.cache_file(episode, InputConfig((45, 80), depth_encoding="nearness"), tmp_path) != first
+    linked = tmp_path / "linked" / episode.name  # hard links, as the DAgger stage's aggregated data set makes
+    linked.mkdir(parents=True)
+    for f in episode.path.iterdir():
+        os.link(f, linked / f.name)
+    assert in_memory.cache_file(in_memory.Episode(linked), InputConfig((45, 80)), tmp_path) == first
     labels = episode.path / "frames.csv"
     stat = labels.stat()
     os.utime(labels, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))  # re-recorded: another stamp

@@ -16,8 +16,8 @@ With a frame cache directory (`train --frame-cache DIR`; `reproduce` keeps one p
 episode's preprocessed frames are also written there once, as one float32 array (N, 4, h, w) of
 color and depth, and every later run on that episode at that input size reads them instead of
 preprocessing again: a study trains some twenty runs on the same episodes. A cached file is named
-by the episode's resolved path, its files' sizes and modification times and the input settings,
-so a re-recorded episode or another input size is preprocessed anew. Cached frames are unmasked;
+by the episode's files (device, inode, size, modification time) and the input settings, so a
+re-recorded episode or another input size is preprocessed anew, and hard links share one file. Cached frames are unmasked;
 a single-modality dataset zeroes its other input after reading them, as `preprocess` does.
 """
 
@@ -206,12 +206,12 @@ class PreprocessedFrames(Dataset):
 
 def cache_file(episode: Episode, input_config: InputConfig, cache_dir: Path) -> Path:
     """Where `episode`'s frames preprocessed for `input_config` are cached: the name changes with the
-    episode's resolved path, its files' sizes and modification times, and the input settings."""
+    episode's files (device, inode, size, modification time) and the input settings. Hard links to
+    the same files (the DAgger stage's aggregated data set) share one cached file."""
     files = [episode.path / name for name in ("meta.json", "frames.csv", "color.u8", "depth.u16")]
-    stamp = [(f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in files if f.exists()]
-    key = json.dumps(
-        [_CACHE_FORMAT, str(episode.path.resolve()), stamp, input_config.to_json()], sort_keys=True, default=list
-    )
+    stats = [(f.name, f.stat()) for f in files if f.exists()]
+    stamp = [(name, st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns) for name, st in stats]
+    key = json.dumps([_CACHE_FORMAT, stamp, input_config.to_json()], sort_keys=True, default=list)
     return cache_dir / f"{episode.name}-{hashlib.sha1(key.encode()).hexdigest()[:16]}.npy"
 
 
