@@ -120,10 +120,11 @@ ARMS = {
     "cls_base": dict(sizes=CLASSES["sizes"]),
     "cls60": {**CLASSES, "episodes": 60},
     "cls20_e10": {**CLASSES, "max_epochs": 10},
-    # the samples seen (epochs x demonstrations) at the cost of cls20 (cls60_e5), a third more (cls40_e10), 1.6x (cls60_e8)
+    # the samples seen (epochs x demonstrations) at the cost of cls20 (cls60_e5), a third more (cls40_e10), 1.6x (cls60_e8), 2x (cls60_e10)
     "cls60_e5": {**CLASSES, "episodes": 60, "max_epochs": 5},
     "cls40_e10": {**CLASSES, "episodes": 40, "max_epochs": 10},
     "cls60_e8": {**CLASSES, "episodes": 60, "max_epochs": 8},
+    "cls60_e10": {**CLASSES, "episodes": 60, "max_epochs": 10},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile

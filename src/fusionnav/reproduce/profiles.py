@@ -188,16 +188,16 @@ PROFILES: dict[str, Profile] = {
     "quick": Profile(
         name="quick",
         description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
-        "with 128-unit embeddings, 20 demonstrations in 5-7 m worlds, left-right mirroring, 15 epochs keeping the "
+        "with 128-unit embeddings, 60 demonstrations in 5-7 m worlds, left-right mirroring, 10 epochs keeping the "
         "last, turn classes, 50 trials per cell (30 per net and family in full-length worlds)",
-        record=RecordSettings(episodes=20, camera_hw=(90, 160)),
+        record=RecordSettings(episodes=60, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
-        # the lever study's `fit` training with turn classes (README): 15 epochs with no early stop or LR
-        # drop within them, the last epoch's weights, nearness depth, one logit per demonstrator rate
+        # the lever study's `cls60_e10` (README): 10 epochs with no early stop or LR drop within them, the
+        # last epoch's weights, nearness depth, one logit per demonstrator rate
         train=TrainSettings(
             batch_size=64,
-            max_epochs=15,
+            max_epochs=10,
             lr_grid=(3e-5, 1e-4, 3e-4),  # the paper's three highest rates: the lower two never won at this scale
             lr_search_epochs=1,
             plateau_patience=15,
