@@ -166,6 +166,7 @@ def _listen(topic: str, out: str, stamped: bool) -> None:
     import rclpy
     from geometry_msgs.msg import Twist, TwistStamped
     from rcl_interfaces.msg import Log
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     rclpy.init()
     node = rclpy.create_node("listener")
@@ -181,7 +182,12 @@ def _listen(topic: str, out: str, stamped: bool) -> None:
         write(f"twist {time.time():.6f} {twist.angular.z!r} {twist.linear.x!r}")
 
     node.create_subscription(TwistStamped if stamped else Twist, topic, on_twist, 50)
-    node.create_subscription(Log, "/rosout", lambda m: write(f"rosout {m.level} {m.name} {m.msg}"), 50)
+    # /rosout keeps its last lines for late joiners (transient local, as rcl publishes it): a node's
+    # start-up line may go out before this subscription is matched with its publisher
+    rosout_qos = QoSProfile(
+        depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
+    node.create_subscription(Log, "/rosout", lambda m: write(f"rosout {m.level} {m.name} {m.msg}"), rosout_qos)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     threading.Thread(target=rclpy.spin, args=(node,), daemon=True).start()
