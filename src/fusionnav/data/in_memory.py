@@ -17,8 +17,9 @@ episode's preprocessed frames are also written there once, as one float32 array 
 color and depth, and every later run on that episode at that input size reads them instead of
 preprocessing again: a study trains some twenty runs on the same episodes. A cached file is named
 by the episode's files (device, inode, size, modification time) and the input settings, so a
-re-recorded episode or another input size is preprocessed anew, and hard links share one file. Cached frames are unmasked;
-a single-modality dataset zeroes its other input after reading them, as `preprocess` does.
+re-recorded episode or another input size is preprocessed anew, and hard links share one file.
+Cached frames are unmasked; a single-modality dataset zeroes its other input after reading them,
+as `preprocess` does.
 """
 
 from __future__ import annotations

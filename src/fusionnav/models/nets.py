@@ -85,7 +85,7 @@ class Trunk(nn.Module):
         # in training the ReLU runs after the max-pool, on a quarter of the values: max and ReLU commute,
         # so the outputs are the same numbers and so are the gradients (both orders route each window's
         # gradient to its first maximum, and ReLU's zero gradient at x <= 0 covers a window with no
-        # positive value); a training step takes about 15 % less time at the quick scale
+        # positive value); a quick-scale training step takes about 10 % less time (README, "Training")
         for conv, norm, relu, pool in zip(*[iter(self.layers)] * 4):
             features = relu(pool(norm(conv(features))))
         return features.flatten(1)
