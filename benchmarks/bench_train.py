@@ -167,7 +167,7 @@ def lightning_memory_samples_per_s(model_config, batch_size: int, steps: int, th
     L.seed_everything(0, verbose=False)
     module = ImitationModule(build_model(model_config), 1e-4, plateau_patience=-1)
     timer = BatchTimer()
-    trainer = make_trainer(TrainConfig(progress=False, accelerator="cpu"), 1, [timer], run_dir)
+    trainer = make_trainer(TrainConfig(progress=False, accelerator="cpu"), 1, [timer], run_dir, log_name="bench")
     with torch_threads(threads):
         trainer.fit(module, memory_loader(data, batch_size, True, mirror_probability=0.5))
     return timer.samples_per_s()

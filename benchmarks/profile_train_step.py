@@ -131,7 +131,7 @@ def profile(scale: str, in_memory: bool, steps: int, data_root: Path, run_dir: P
         )
         timer = StepTimer()
         config = TrainConfig(progress=False, accelerator="cpu")
-        trainer = make_trainer(config, 1, [timer], run_dir)
+        trainer = make_trainer(config, 1, [timer], run_dir, log_name="bench")
         trainer.fit(module, make_loader(dataset, batch_size, True, 0 if in_memory else 1, 0, in_memory))
     per_step = {phase: statistics.median(row[phase] for row in timer.rows) for phase in PHASES}
     return {"batch_size": batch_size, "steps": len(timer.rows), "preprocessing": preprocessing, **per_step}
