@@ -7,7 +7,6 @@ each DataLoader worker opens its own maps.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -112,14 +111,6 @@ class FrameDataset(Dataset):
         episode = self.episodes()[self._episode_index[index]]
         frame = self._frame_index[index]
         return episode.color[frame], episode.depth[frame], episode.meta.depth_scale_m
-
-    def raw_frame_runs(self, max_frames: int) -> Iterator[tuple[np.ndarray, np.ndarray, float]]:
-        """Every frame in index order, as runs of at most `max_frames` from one episode: color
-        (B,H,W,3) uint8, depth (B,H,W) uint16, depth scale (metres per unit)."""
-        for episode, length in zip(self.episodes(), self._lengths):
-            for start in range(0, length, max_frames):
-                stop = min(start + max_frames, length)
-                yield episode.color[start:stop], episode.depth[start:stop], episode.meta.depth_scale_m
 
     def __getitem__(self, index: int):
         color, depth, depth_scale_m = self.raw_frame(index)

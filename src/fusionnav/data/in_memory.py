@@ -161,22 +161,17 @@ class PreprocessedFrames(Dataset):
             leave=False,
             disable=not progress,
         ) as bar:
-            if cache_dir is None:
-                for raw_color, raw_depth, depth_scale_m in dataset.raw_frame_runs(PREPROCESS_CHUNK_FRAMES):
-                    stop = start + len(raw_color)
-                    color[start:stop], depth[start:stop] = preprocess(
-                        raw_color, raw_depth, depth_scale_m, dataset.input_config, dataset.modality
-                    )
-                    bar.update(stop - start)
-                    start = stop
-            else:
-                for episode in dataset.episodes():
-                    frames = torch.from_numpy(cached_frames(episode, dataset.input_config, Path(cache_dir)))
-                    stop = start + len(frames)
-                    color[start:stop], depth[start:stop] = frames[:, :3], frames[:, 3:]
-                    bar.update(stop - start)
-                    start = stop
-                color, depth = apply_modality(color, depth, dataset.modality)
+            for episode in dataset.episodes():
+                frames = (
+                    preprocessed_episode(episode, dataset.input_config)
+                    if cache_dir is None
+                    else cached_frames(episode, dataset.input_config, Path(cache_dir))
+                )
+                stop = start + len(frames)
+                color[start:stop], depth[start:stop] = torch.from_numpy(frames[:, :3]), torch.from_numpy(frames[:, 3:])
+                bar.update(stop - start)
+                start = stop
+        color, depth = apply_modality(color, depth, dataset.modality)  # as `preprocess` masks: its last step
         rays = torch.from_numpy(dataset.view_rays.copy()) if dataset.view_rays is not None else None
         return cls(color, depth, torch.from_numpy(dataset.angular_velocity_radps.copy()), rays)
 
@@ -216,26 +211,30 @@ def cache_file(episode: Episode, input_config: InputConfig, cache_dir: Path) -> 
     return cache_dir / f"{episode.name}-{hashlib.sha1(key.encode()).hexdigest()[:16]}.npy"
 
 
-def cached_frames(episode: Episode, input_config: InputConfig, cache_dir: Path) -> np.ndarray:
-    """`episode`'s frames preprocessed (unmasked) as float32 (N, 4, h, w), color then depth: read from
-    `cache_dir`, or preprocessed and written there first (atomically: runs side by side may race to
-    write the same file, and either copy is whole)."""
-    path = cache_file(episode, input_config, cache_dir)
-    shape = (len(episode), 4, *input_config.input_hw)
-    if path.exists():
-        try:
-            frames = np.load(path, mmap_mode="r")
-            if frames.shape == shape and frames.dtype == np.float32:
-                return np.ascontiguousarray(frames)
-        except (OSError, ValueError):
-            pass  # damaged: preprocess again and replace it
-    frames = np.empty(shape, np.float32)
+def preprocessed_episode(episode: Episode, input_config: InputConfig) -> np.ndarray:
+    """Every frame of `episode` through `preprocess`, unmasked, as float32 (N, 4, h, w): color, then depth."""
+    frames = np.empty((len(episode), 4, *input_config.input_hw), np.float32)
     for start in range(0, len(episode), PREPROCESS_CHUNK_FRAMES):
         stop = min(start + PREPROCESS_CHUNK_FRAMES, len(episode))
         color, depth = preprocess(
             episode.color[start:stop], episode.depth[start:stop], episode.meta.depth_scale_m, input_config
         )
         frames[start:stop, :3], frames[start:stop, 3:] = color.numpy(), depth.numpy()
+    return frames
+
+
+def cached_frames(episode: Episode, input_config: InputConfig, cache_dir: Path) -> np.ndarray:
+    """`preprocessed_episode`, read from `cache_dir`, or computed and written there first (atomically:
+    runs side by side may race to write the same file, and either copy is whole)."""
+    path = cache_file(episode, input_config, cache_dir)
+    if path.exists():
+        try:
+            frames = np.load(path)
+            if frames.shape == (len(episode), 4, *input_config.input_hw) and frames.dtype == np.float32:
+                return frames
+        except (OSError, ValueError, EOFError):
+            pass  # damaged: preprocess again and replace it
+    frames = preprocessed_episode(episode, input_config)
     cache_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(path, f"{path.name}.{os.getpid()}.tmp") as tmp, open(tmp, "wb") as out:
         np.save(out, frames)
