@@ -125,6 +125,10 @@ ARMS = {
     "cls40_e10": {**CLASSES, "episodes": 40, "max_epochs": 10},
     "cls60_e8": {**CLASSES, "episodes": 60, "max_epochs": 8},
     "cls60_e10": {**CLASSES, "episodes": 60, "max_epochs": 10},
+    # the quick recipe on labels from a demonstrator whose route holds its line past an obstacle and swings
+    # back only once the obstacle is 0.5 / 1.0 m behind (obstacles are hit side-on after they leave the view)
+    "shadow05": {**CLASSES, "episodes": 60, "max_epochs": 10, "demo": {"obstacle_shadow_m": 0.5}},
+    "shadow10": {**CLASSES, "episodes": 60, "max_epochs": 10, "demo": {"obstacle_shadow_m": 1.0}},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile

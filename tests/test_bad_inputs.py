@@ -463,6 +463,8 @@ RECORD_OPTIONS = {
     "camera_hw_one_number": (["--episodes", "1", "--camera-hw", "36"], "--camera-hw"),
     "family_bogus": (["--episodes", "1", "--family", "moon"], "family"),
     "steering_bogus": (["--episodes", "1", "--steering", "wild"], "--steering"),
+    "shadow_negative": (["--episodes", "1", "--obstacle-shadow-m", "-1"], "--obstacle-shadow-m"),
+    "shadow_nan": (["--episodes", "1", "--obstacle-shadow-m", "nan"], "--obstacle-shadow-m"),
 }
 
 

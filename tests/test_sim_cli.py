@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fusionnav.cli import main
+from fusionnav.data.episodes import Episode
 
 SMALL = ["--camera-hw", "27", "48", "--world-param", "length_m=5"]
 
@@ -15,6 +16,15 @@ def test_sim_show_writes_the_map_and_views(tmp_path, capsys):
     assert main(["sim", "show", "--family", "unknown", "--seed", "1000002", "--out", str(out), *SMALL]) == 0
     assert out.stat().st_size > 20_000
     assert "unknown world 1000002" in capsys.readouterr().out
+
+
+def test_sim_record_keeps_the_demonstrators_obstacle_shadow_in_the_metadata(tmp_path):
+    data = tmp_path / "data"
+    argv = ["sim", "record", "--episodes", "1", "--obstacle-shadow-m", "0.6", "--out", str(data), "--no-progress"]
+    assert main([*argv, *SMALL]) == 0
+    episode = Episode(data / "episodes" / "known-s000000")
+    assert episode.meta.extra["settings"]["demonstrator"]["obstacle_shadow_m"] == 0.6
+    assert episode.meta.extra["outcome"] == "goal"
 
 
 def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):

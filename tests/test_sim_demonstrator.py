@@ -114,3 +114,54 @@ def test_an_unknown_steering_or_a_bad_view_setting_is_refused():
         DemonstratorParams(steering="teleport")
     with pytest.raises(UserError, match="view"):
         DemonstratorParams(steering="free_space", view_rays=1)
+
+
+def _box_world(side_m: float = 0.4):
+    """A straight 1.6 m corridor with one box on its left half, 1.5 m ahead of the start."""
+    params = world_params(
+        "known",
+        {
+            "turns": "0",
+            "obstacle_density_per_m": "0",
+            "start_heading_jitter_deg": "0",
+            "start_lateral_jitter_m": "0",
+            "width_m": "1.6",
+            "length_m": "7",
+        },
+    )
+    empty = generate_world("known", 0, params)
+    x, y, _ = empty.start
+    box = Box(x + 1.5, y + side_m, 0.25, 0.4)
+    return dataclasses.replace(empty, obstacles=[Obstacle("box", [box], [])], _plans={}), box
+
+
+def test_an_obstacle_shadow_holds_the_route_off_centre_past_the_obstacle_and_blocks_nothing():
+    world, box = _box_world()
+    plain, shadowed = world.plan(ROBOT.radius_m), world.plan(ROBOT.radius_m, obstacle_shadow_m=1.0)
+    np.testing.assert_array_equal(plain.clearance, shadowed.clearance)
+    assert plain.passable and shadowed.passable
+    y_centre = world.start.y_m
+
+    def offset_at(plan, x_m):  # how far right of the centreline the route runs at x
+        return y_centre - plan.route[np.argmin(np.abs(plan.route[:, 0] - x_m)), 1]
+
+    behind = box.cx + box.half_x + 0.6  # 0.6 m past the box's far edge
+    assert offset_at(plain, box.cx) > 0.2 and offset_at(shadowed, box.cx) > 0.2  # both pass on the right
+    assert offset_at(shadowed, behind) > offset_at(plain, behind) + 0.1  # only the shadowed one still holds its line
+    assert abs(offset_at(shadowed, world.length_m - 0.5)) < 0.1  # and it is back in the middle by the goal
+
+
+def test_a_shadowed_demonstrator_reaches_the_goal_and_records_its_shadow():
+    params = DemonstratorParams(obstacle_shadow_m=1.0)
+    assert params.to_json()["obstacle_shadow_m"] == 1.0 and "obstacle_shadow_m" not in DemonstratorParams().to_json()
+    for family in ("known", "unknown"):
+        for seed in range(6):
+            world = generate_world(family, 1_000_000 + seed)
+            robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
+            demonstrator = Demonstrator(world, params, ROBOT)
+            assert demonstrator.plan is world.plan(ROBOT.radius_m, 1.0)
+            while robot.status == RUNNING:
+                robot.step(demonstrator.step(robot.pose, robot.time_s)[1])
+            assert robot.status == GOAL, f"{family} seed {seed}"
+    with pytest.raises(UserError, match="obstacle_shadow_m"):
+        DemonstratorParams(obstacle_shadow_m=-0.5)

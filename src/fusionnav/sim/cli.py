@@ -120,6 +120,13 @@ def register(subparsers, formatter_class) -> None:
         "(labels stay clean); 0 switches noise injection off",
     )
     _add_steering_flag(record)
+    record.add_argument(
+        "--obstacle-shadow-m",
+        type=float,
+        default=0.0,
+        help="route steering: hold the line past a standing obstacle and swing back to the middle only once it "
+        "lies this far behind (m; 0, the default, swings back as soon as the obstacle's cost allows)",
+    )
     _add_world_flags(record)
     record.add_argument("--no-progress", action="store_true", help="no progress bar")
     record.set_defaults(func=run_record)
@@ -286,8 +293,11 @@ def run_record(args) -> int:
 
     params, camera, sensor = _settings(args)
     checks.number(args.noise_probability, "--noise-probability", low=0, high=1)
+    checks.number(args.obstacle_shadow_m, "--obstacle-shadow-m", low=0)
     checks.output_directory(args.out)
-    demonstrator = DemonstratorParams(noise_probability=args.noise_probability, steering=args.steering)
+    demonstrator = DemonstratorParams(
+        noise_probability=args.noise_probability, steering=args.steering, obstacle_shadow_m=args.obstacle_shadow_m
+    )
     summary = record_dataset(
         args.out,
         args.family,

@@ -56,6 +56,7 @@ class DemonstratorParams:
     view_margin_m: float = 0.04  # a ray is blocked where less than this would be free beside the disc
     view_power: float = 2.0  # each ray weighs (its free length, or its route progress) to this power
     steer_gain_radps_per_rad: float = 3.0  # turn rate per radian of bearing to the weighted mean ray
+    obstacle_shadow_m: float = 0.0  # route: swing back only once an obstacle is this far behind (sim.planning)
 
     def __post_init__(self):
         if not self.turn_rates_radps or 0.0 not in self.turn_rates_radps:
@@ -74,6 +75,8 @@ class DemonstratorParams:
                 "view steering needs 0 < view_half_angle_deg < 90, view_rays >= 3, view_range_m > 0, "
                 "view_margin_m >= 0, view_power > 0 and steer_gain_radps_per_rad > 0"
             )
+        if self.obstacle_shadow_m < 0:
+            raise UserError(f"obstacle_shadow_m must be >= 0, got {self.obstacle_shadow_m}")
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
             raise UserError("lookahead_m must be > 0 and reaction_delay_s >= 0")
         if not 0 <= self.noise_probability <= 1:
@@ -98,6 +101,8 @@ class DemonstratorParams:
             "noise_min_clearance_m": self.noise_min_clearance_m,
             "noise_recovery_s": self.noise_recovery_s,
         }
+        if self.obstacle_shadow_m:  # (left out at 0, so datasets from before it stay comparable)
+            raw["obstacle_shadow_m"] = self.obstacle_shadow_m
         if self.steering == "route":  # (the view settings do not matter; datasets from before them stay comparable)
             return raw
         return {
@@ -122,7 +127,7 @@ class Demonstrator:
         self.world = world
         self.params = params
         self.robot = robot
-        self.plan = world.plan(robot.radius_m)
+        self.plan = world.plan(robot.radius_m, params.obstacle_shadow_m)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self._rates = np.array(sorted(params.turn_rates_radps), dtype=np.float64)
         self._delay_steps = int(round(params.reaction_delay_s * robot.control_hz))

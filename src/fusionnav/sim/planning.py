@@ -11,7 +11,10 @@ radius r can stand on a cell whose clearance is at least r plus a small margin.
   route keeps to the middle of the free space (mid-corridor, midway between an obstacle and the
   wall), as a careful teleoperator drives and as the camera can see. It is defined on every
   cell the robot can occupy without touching anything, so a robot pushed off the route (noise
-  injection) always has a way back.
+  injection) always has a way back. With `obstacle_shadow_m` > 0 each standing obstacle also casts
+  a shadow that far downstream along the corridor, which raises the cost as the obstacle does but
+  blocks nothing: the route keeps its line past an obstacle and swings back to the middle only once
+  the obstacle lies that far behind (a teleoperator who remembers what is beside the robot).
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
+
+from fusionnav.sim.geometry import Box, Capsule, ShapeSet
 
 RESOLUTION_M = 0.04
 PASS_MARGIN_M = 0.03  # a passage must leave this much free on each side of the disc
@@ -99,16 +104,39 @@ def _is_diagonal(a: int, b: int, nx: int) -> bool:
     return abs(a - b) not in (1, nx)
 
 
-def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+def _distance_to_segments(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """(N, segments) distances from points to each segment of the polyline."""
     a, b = line[:-1], line[1:]
     ab = b - a
     t = np.clip(((points[:, None, :] - a) * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
     nearest = a + t[..., None] * ab
-    return np.linalg.norm(points[:, None, :] - nearest, axis=-1).min(axis=1)
+    return np.linalg.norm(points[:, None, :] - nearest, axis=-1)
 
 
-def plan_world(world, robot_radius_m: float, resolution_m: float = RESOLUTION_M) -> Plan:
-    """Rasterize `world`, check that it is passable and compute the cost-to-go field."""
+def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    return _distance_to_segments(points, line).min(axis=1)
+
+
+def _shadows(world, length_m: float) -> list[Capsule]:
+    """Each obstacle footprint's shadow: a capsule of its circumradius from its centre `length_m`
+    along the corridor's direction there."""
+    line = world.centerline
+    shadows = []
+    for shape in (s for o in world.obstacles for s in o.footprint):
+        centre = np.array([shape.cx, shape.cy])
+        segment = int(np.argmin(_distance_to_segments(centre[None], line)[0]))
+        direction = (line[segment + 1] - line[segment]) / np.linalg.norm(line[segment + 1] - line[segment])
+        end = centre + length_m * direction
+        radius = math.hypot(shape.half_x, shape.half_y) if isinstance(shape, Box) else shape.radius
+        shadows.append(Capsule(float(centre[0]), float(centre[1]), float(end[0]), float(end[1]), radius))
+    return shadows
+
+
+def plan_world(
+    world, robot_radius_m: float, resolution_m: float = RESOLUTION_M, obstacle_shadow_m: float = 0.0
+) -> Plan:
+    """Rasterize `world`, check that it is passable and compute the cost-to-go field (see the module's
+    docstring for `obstacle_shadow_m`)."""
     xmin, ymin, xmax, ymax = world.bounds(margin_m=0.0)
     nx = int(math.ceil((xmax - xmin) / resolution_m)) + 1
     ny = int(math.ceil((ymax - ymin) / resolution_m)) + 1
@@ -121,7 +149,13 @@ def plan_world(world, robot_radius_m: float, resolution_m: float = RESOLUTION_M)
     free = clearance - robot_radius_m  # space to spare beside the disc, m
     occupiable = free > 0.0
     roomy = free >= PASS_MARGIN_M
-    shortfall = np.clip((PREFERRED_CLEARANCE_M - free) / PREFERRED_CLEARANCE_M, 0, 1)
+    felt = free  # what the route's cost sees: the free space, less the obstacles' shadows
+    if obstacle_shadow_m > 0 and world.obstacles:
+        felt = free.copy()
+        felt[inside] = np.minimum(
+            free[inside], ShapeSet(_shadows(world, obstacle_shadow_m)).distance(points[inside]) - robot_radius_m
+        )
+    shortfall = np.clip((PREFERRED_CLEARANCE_M - felt) / PREFERRED_CLEARANCE_M, 0, 1)
     step_cost = 1.0 + CLEARANCE_WEIGHT * shortfall**2 + np.where(roomy, 0.0, TIGHT_PENALTY)
 
     goal_mid = (np.array(world.goal[0]) + np.array(world.goal[1])) / 2

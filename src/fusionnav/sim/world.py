@@ -150,11 +150,12 @@ class World:
             "attempts": self.attempts,
         }
 
-    def plan(self, robot_radius_m: float = ROBOT_RADIUS_M):
-        """The route planner's view of this world for a robot disc (computed once per radius)."""
+    def plan(self, robot_radius_m: float = ROBOT_RADIUS_M, obstacle_shadow_m: float = 0.0):
+        """The route planner's view of this world for a robot disc (computed once per radius and shadow;
+        `fusionnav.sim.planning` says what the shadow does)."""
         from fusionnav.sim.planning import plan_world
 
-        key = round(float(robot_radius_m), 6)
+        key = (round(float(robot_radius_m), 6), round(float(obstacle_shadow_m), 6))
         if key not in self._plans:
-            self._plans[key] = plan_world(self, robot_radius_m)
+            self._plans[key] = plan_world(self, robot_radius_m, obstacle_shadow_m=obstacle_shadow_m)
         return self._plans[key]
