@@ -557,6 +557,7 @@ DAGGER_OPTIONS = {
     "time_limit_0": (["--time-limit-factor", "0"], "--time-limit-factor"),
     "threads_0": (["--threads", "0"], "--threads"),
     "episodes_0": (["--episodes", "0"], "--episodes"),
+    "shadow_negative": (["--obstacle-shadow-m", "-0.1"], "--obstacle-shadow-m"),
 }
 
 
@@ -854,6 +855,7 @@ PROFILE_SETTINGS = {
     "lr_grid_negative": ("train.lr_grid=-1e-4", "--lr-grid"),
     "episodes_2": ("record.episodes=2", "record.episodes"),
     "noise_nan": ("record.noise_injection=nan", "noise_injection"),
+    "shadow_negative": ("record.obstacle_shadow_m=-1", "obstacle_shadow_m"),
     "record_workers_0": ("record.workers=0", "record.workers"),
     "trial_workers_0": ("trials.workers=0", "trials.workers"),
     "families_bogus": ("trials.families=moon", "family"),

@@ -60,6 +60,14 @@ def test_with_beta_1_the_demonstrator_drives_its_own_labels_to_the_goal(tmp_path
     assert episode.mean_disagreement_radps == pytest.approx(np.mean(np.abs(0.2 - labels)), abs=1e-6)
 
 
+def test_the_labelling_demonstrator_keeps_the_obstacle_shadow_it_is_given(tmp_path):
+    kwargs = dict(world=SHORT, camera=TINY_CAMERA, progress=False, beta=1.0)
+    aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, obstacle_shadow_m=0.7, **kwargs)
+    meta = json.loads((tmp_path / "d" / "episodes" / "dagger-known-s500010" / "meta.json").read_text())
+    assert meta["extra"]["settings"]["demonstrator"]["obstacle_shadow_m"] == 0.7
+    assert meta["extra"]["outcome"] == "goal"
+
+
 def test_rerunning_keeps_finished_episodes_and_a_new_policy_needs_new_seeds(tmp_path):
     kwargs = dict(world=SHORT, camera=TINY_CAMERA, progress=False)
     aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, beta=0.0, **kwargs)

@@ -157,7 +157,7 @@ def stage_record(study: Study) -> dict:
         workers=p.workers,
         world=study.profile.worlds.get("known"),
         camera=_camera(study),
-        demonstrator=DemonstratorParams(noise_probability=p.noise_injection),
+        demonstrator=DemonstratorParams(noise_probability=p.noise_injection, obstacle_shadow_m=p.obstacle_shadow_m),
         progress=study.progress,
     )
     return {
@@ -439,6 +439,7 @@ def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
         _camera(study),
         policy_name=f"{d.net} ({previous[0]})",
         progress=study.progress,
+        obstacle_shadow_m=study.profile.record.obstacle_shadow_m,
     )
     return summarize(episodes)
 

@@ -27,6 +27,7 @@ class RecordSettings:
     seed_start: int = 0  # world seeds seed_start .. seed_start + episodes - 1
     camera_hw: tuple[int, int] = (90, 160)  # rendered color + depth resolution (16:9 like a D415 mode)
     noise_injection: float = 0.04  # chance per step that the demonstrator starts a perturbation (recovery data)
+    obstacle_shadow_m: float = 0.0  # the demonstrator swings back only once an obstacle is this far behind
     workers: int = 2
 
 
@@ -125,6 +126,7 @@ class Profile:
         self.trials.validate()
         checks.sizes(self.record.camera_hw, "record.camera_hw", length=2)
         checks.number(self.record.noise_injection, "record.noise_injection", low=0, high=1)
+        checks.number(self.record.obstacle_shadow_m, "record.obstacle_shadow_m", low=0)
         checks.count(self.record.workers, "record.workers")
         checks.count(self.record.seed_start, "record.seed_start", minimum=0)
         checks.sizes(self.nets.input_hw, "nets.input_hw", length=2)

@@ -120,13 +120,7 @@ def register(subparsers, formatter_class) -> None:
         "(labels stay clean); 0 switches noise injection off",
     )
     _add_steering_flag(record)
-    record.add_argument(
-        "--obstacle-shadow-m",
-        type=float,
-        default=0.0,
-        help="route steering: hold the line past a standing obstacle and swing back to the middle only once it "
-        "lies this far behind (m; 0, the default, swings back as soon as the obstacle's cost allows)",
-    )
+    _add_shadow_flag(record, "the demonstrator")
     _add_world_flags(record)
     record.add_argument("--no-progress", action="store_true", help="no progress bar")
     record.set_defaults(func=run_record)
@@ -169,6 +163,7 @@ def register(subparsers, formatter_class) -> None:
         help="time limit = this x the demonstrator route's duration + 10 s",
     )
     dagger.add_argument("--threads", type=int, default=1, help="CPU threads for the net's inference")
+    _add_shadow_flag(dagger, "the labelling demonstrator (give what the data set was recorded with)")
     _add_world_flags(dagger)
     dagger.add_argument("--no-progress", action="store_true", help="no progress bar")
     dagger.set_defaults(func=run_dagger)
@@ -276,6 +271,16 @@ def register(subparsers, formatter_class) -> None:
     navigate.set_defaults(func=run_navigate)
 
 
+def _add_shadow_flag(parser, who: str) -> None:
+    parser.add_argument(
+        "--obstacle-shadow-m",
+        type=float,
+        default=0.0,
+        help=f"{who} (route steering) holds its line past a standing obstacle and swings back to the middle only "
+        "once the obstacle lies this far behind (m; 0, the default: as soon as the obstacle's cost allows)",
+    )
+
+
 def _add_steering_flag(parser) -> None:
     from fusionnav.sim.demonstrator import STEERING_MODES
 
@@ -357,6 +362,7 @@ def run_dagger(args) -> int:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     checks.number(args.beta, "--beta", low=0, high=1)
     checks.number(args.time_limit_factor, "--time-limit-factor", low=0, low_open=True)
+    checks.number(args.obstacle_shadow_m, "--obstacle-shadow-m", low=0)
     checks.output_directory(args.out, inputs=[run])
     policy = load_policy(run, onnx_threads=args.threads)
     set_torch_threads(args.threads)
@@ -373,6 +379,7 @@ def run_dagger(args) -> int:
         time_limit_factor=args.time_limit_factor,
         policy_name=str(run),
         progress=not args.no_progress,
+        obstacle_shadow_m=args.obstacle_shadow_m,
     )
     print(f"{summarize(episodes)}; into {args.out}")
     return 0

@@ -65,8 +65,10 @@ def aggregate(
     time_limit_factor: float = 1.5,
     policy_name: str = "",
     progress: bool = True,
+    obstacle_shadow_m: float = 0.0,
 ) -> list[DaggerEpisode]:
-    """Drive `policy` in worlds `seed_start`.. of `family` and write the demonstrator-labelled episodes into `out_dir`."""
+    """Drive `policy` in worlds `seed_start`.. of `family` and write the demonstrator-labelled episodes into `out_dir`
+    (label them with the `obstacle_shadow_m` the data set's demonstrations were recorded with)."""
     from fusionnav.sim.scene import SceneRenderer
 
     check_family(family)
@@ -76,7 +78,8 @@ def aggregate(
     params = world if isinstance(world, WorldParams) else world_params(family, world)
     camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
     params.validate(robot.radius_m)
-    expert_params = DemonstratorParams()  # noise-free: labels are the expert's decision in the state reached
+    # noise-free: labels are the expert's decision in the state reached
+    expert_params = DemonstratorParams(obstacle_shadow_m=obstacle_shadow_m)
     settings = {
         "family": family,
         "world_params": params.to_json(),
