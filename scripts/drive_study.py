@@ -129,6 +129,10 @@ ARMS = {
     # back only once the obstacle is 0.5 / 1.0 m behind (obstacles are hit side-on after they leave the view)
     "shadow05": {**CLASSES, "episodes": 60, "max_epochs": 10, "demo": {"obstacle_shadow_m": 0.5}},
     "shadow10": {**CLASSES, "episodes": 60, "max_epochs": 10, "demo": {"obstacle_shadow_m": 1.0}},
+    # the quick recipe with labels that are the decision at the frame itself (no reaction delay), and with
+    # twice the noise injection (more recovery states)
+    "cls_delay0": {**CLASSES, "episodes": 60, "max_epochs": 10, "reaction_delay_s": 0.0},
+    "cls_noise08": {**CLASSES, "episodes": 60, "max_epochs": 10, "noise": 0.08},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile

@@ -42,10 +42,20 @@ def main(argv=None) -> int:
         choices=("disc", "camera"),
         default="disc",
         help="disc: how far the robot disc could drive along each ray (it also feels what stands beside the "
-        "robot, out of the camera's view); camera: how far each thin ray from the camera travels before it "
-        "meets a surface, what a depth image's column shows (nothing outside ±34°)",
+        "robot, out of the camera's view, and a walker's whole strip); camera: how far each thin ray from the "
+        "camera travels before it meets a wall, an obstacle or a person where they are at that moment, what a "
+        "depth image's column shows (nothing outside ±34°, no walker's strip)",
+    )
+    parser.add_argument(
+        "--full-share",
+        type=float,
+        default=0.0,
+        help="share of the demonstrations recorded in the known family's full-length default worlds instead of "
+        "the short ones (the last ones, so held-out episodes are full-length too)",
     )
     args = parser.parse_args(argv)
+    if not 0 <= args.full_share <= 1:
+        parser.error(f"--full-share must be within 0-1, got {args.full_share}")
 
     from sklearn.ensemble import HistGradientBoostingRegressor
     from sklearn.metrics import explained_variance_score
@@ -65,14 +75,17 @@ def main(argv=None) -> int:
     settings = RecordSettings(
         family="known", world=world_params("known", SHORT_WORLDS["known"]), demonstrator=demonstrator
     )
-    seen = camera_rays if args.view == "camera" else (lambda view, pose: view.free_distances(pose)[1])
+    full_settings = RecordSettings(family="known", world=world_params("known"), demonstrator=demonstrator)
+    first_full = args.episodes - int(round(args.full_share * args.episodes))
+    seen = camera_rays if args.view == "camera" else (lambda view, pose, time_s: view.free_distances(pose)[1])
     rays, labels, episode = [], [], []
     for seed in tqdm(range(args.episodes), desc="demonstrations", unit="episode"):
-        world = generate_world("known", seed, settings.world)
-        run = drive_demonstrator(world, settings, seed)
+        recording = full_settings if seed >= first_full else settings
+        world = generate_world("known", seed, recording.world)
+        run = drive_demonstrator(world, recording, seed)
         view = Demonstrator(world, eye, settings.robot)
-        for pose, label in zip(run.poses, run.labels_radps):
-            free = seen(view, pose)
+        for pose, time_s, label in zip(run.poses, run.times_s, run.labels_radps):
+            free = seen(view, pose, time_s)
             rays += [free, free[::-1]]  # and its mirror image, label negated
             labels += [label, -label]
             episode += [seed, seed]
@@ -93,7 +106,7 @@ def main(argv=None) -> int:
             robot = SimulatedRobot(world, settings.robot, time_limit_s(world, settings.robot))
             view = Demonstrator(world, eye, settings.robot)
             while robot.status == RUNNING:
-                robot.step(float(policy.predict(seen(view, robot.pose)[None])[0]))
+                robot.step(float(policy.predict(seen(view, robot.pose, robot.time_s)[None])[0]))
             outcomes[classify_failure(world, robot.status, robot.path_array(), robot.time_s, 0) or "goal"] += 1
         failures = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()) if k != "goal") or "none"
         print(f"  drives {family} {length}: {outcomes['goal']}/{args.trials} goals (failures: {failures})", flush=True)
@@ -105,12 +118,31 @@ RAY_STEP_M = 0.02
 SURFACE_M = 0.03  # a thin ray has met a surface where the nearest one is closer than this
 
 
-def camera_rays(view, pose) -> np.ndarray:
+_STATIC_MAPS: dict = {}  # id(world) -> (world, clearance grid of its walls and obstacles only)
+
+
+def _static_clearance(world, plan) -> np.ndarray:
+    """The plan's clearance grid without the walkers' strips (walls and standing obstacles only)."""
+    if id(world) not in _STATIC_MAPS or _STATIC_MAPS[id(world)][0] is not world:
+        ny, nx = plan.shape
+        gx, gy = np.meshgrid(
+            plan.origin[0] + np.arange(nx) * plan.resolution_m, plan.origin[1] + np.arange(ny) * plan.resolution_m
+        )
+        inside = np.isfinite(plan.clearance)
+        grid = np.full(plan.shape, -np.inf, dtype=np.float32)
+        grid[inside] = world.static_shapes.distance(np.stack([gx[inside], gy[inside]], axis=1))
+        _STATIC_MAPS.clear()
+        _STATIC_MAPS[id(world)] = (world, grid)
+    return _STATIC_MAPS[id(world)][1]
+
+
+def camera_rays(view, pose, time_s: float) -> np.ndarray:
     """(35,) m: how far a thin ray from the camera travels along each bearing in view before it meets a
-    wall, an obstacle or a walker's strip (capped at the view range): what the camera can see."""
+    wall, an obstacle or a person where they are at `time_s` (capped at the view range): what the camera
+    can see in one frame."""
     import math
 
-    plan, p = view.plan, view.params
+    plan, p, world = view.plan, view.params, view.world
     bearings = np.radians(np.linspace(-p.view_half_angle_deg, p.view_half_angle_deg, p.view_rays))
     steps = np.arange(1, int(p.view_range_m / RAY_STEP_M) + 1) * RAY_STEP_M
     x0 = pose.x_m + CAMERA_FORWARD_M * math.cos(pose.theta_rad)
@@ -119,12 +151,18 @@ def camera_rays(view, pose) -> np.ndarray:
     ix = np.rint((x0 + np.cos(angles)[:, None] * steps - plan.origin[0]) / plan.resolution_m).astype(np.int64)
     iy = np.rint((y0 + np.sin(angles)[:, None] * steps - plan.origin[1]) / plan.resolution_m).astype(np.int64)
     inside = (ix >= 0) & (ix < plan.shape[1]) & (iy >= 0) & (iy < plan.shape[0])
-    clearance = np.where(
-        inside, plan.clearance[np.clip(iy, 0, plan.shape[0] - 1), np.clip(ix, 0, plan.shape[1] - 1)], -np.inf
-    )
+    static = _static_clearance(world, plan)
+    clearance = np.where(inside, static[np.clip(iy, 0, plan.shape[0] - 1), np.clip(ix, 0, plan.shape[1] - 1)], -np.inf)
     blocked = clearance < SURFACE_M
     first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(steps))
-    return np.minimum(steps[np.maximum(first - 1, 0)], p.view_range_m)
+    free = np.minimum(steps[np.maximum(first - 1, 0)], p.view_range_m)
+    for walker, (px, py) in zip(world.walkers, world.walker_positions(time_s)):  # a disc where the person is now
+        along = np.cos(angles) * (px - x0) + np.sin(angles) * (py - y0)
+        across2 = (px - x0) ** 2 + (py - y0) ** 2 - along**2
+        hit = (across2 < walker.radius_m**2) & (along > 0)
+        reach = along - np.sqrt(np.maximum(walker.radius_m**2 - across2, 0.0))
+        free = np.where(hit, np.minimum(free, np.maximum(reach, 0.0)), free)
+    return free
 
 
 if __name__ == "__main__":
