@@ -130,9 +130,15 @@ ARMS = {
     "shadow05": {**CLASSES, "episodes": 60, "max_epochs": 10, "demo": {"obstacle_shadow_m": 0.5}},
     "shadow10": {**CLASSES, "episodes": 60, "max_epochs": 10, "demo": {"obstacle_shadow_m": 1.0}},
     # the quick recipe with labels that are the decision at the frame itself (no reaction delay), and with
-    # twice the noise injection (more recovery states)
+    # twice, half or none of the noise injection (more or fewer recovery states)
     "cls_delay0": {**CLASSES, "episodes": 60, "max_epochs": 10, "reaction_delay_s": 0.0},
     "cls_noise08": {**CLASSES, "episodes": 60, "max_epochs": 10, "noise": 0.08},
+    "cls_noise02": {**CLASSES, "episodes": 60, "max_epochs": 10, "noise": 0.02},
+    "cls_noise0": {**CLASSES, "episodes": 60, "max_epochs": 10, "noise": 0.0},
+    # cls60_e10's cost in samples (630 against 600 episode-epochs) spread over 1.5x the demonstrations
+    "cls90_e7": {**CLASSES, "episodes": 90, "max_epochs": 7},
+    # the quick recipe with the frames' view rays as an auxiliary target (as rays60 did for the regression)
+    "cls_rays": {**CLASSES, "episodes": 60, "max_epochs": 10, "view_ray_weight": 1.0},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile
