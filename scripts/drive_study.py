@@ -139,6 +139,9 @@ ARMS = {
     "cls90_e7": {**CLASSES, "episodes": 90, "max_epochs": 7},
     # the quick recipe with the frames' view rays as an auxiliary target (as rays60 did for the regression)
     "cls_rays": {**CLASSES, "episodes": 60, "max_epochs": 10, "view_ray_weight": 1.0},
+    # the same samples in twice the steps (batch 32), or the same steps with twice the rate
+    "cls_b32": {**CLASSES, "episodes": 60, "max_epochs": 10, "batch_size": 32},
+    "cls_lr6e4": {**CLASSES, "episodes": 60, "max_epochs": 10, "lr": 6e-4},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile
