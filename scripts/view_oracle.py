@@ -118,12 +118,12 @@ RAY_STEP_M = 0.02
 SURFACE_M = 0.03  # a thin ray has met a surface where the nearest one is closer than this
 
 
-_STATIC_MAPS: dict = {}  # id(world) -> (world, clearance grid of its walls and obstacles only)
+_STATIC_MAP: list = [None, None]  # [world, its clearance grid of walls and obstacles only], the last world asked
 
 
 def _static_clearance(world, plan) -> np.ndarray:
     """The plan's clearance grid without the walkers' strips (walls and standing obstacles only)."""
-    if id(world) not in _STATIC_MAPS or _STATIC_MAPS[id(world)][0] is not world:
+    if _STATIC_MAP[0] is not world:
         ny, nx = plan.shape
         gx, gy = np.meshgrid(
             plan.origin[0] + np.arange(nx) * plan.resolution_m, plan.origin[1] + np.arange(ny) * plan.resolution_m
@@ -131,9 +131,8 @@ def _static_clearance(world, plan) -> np.ndarray:
         inside = np.isfinite(plan.clearance)
         grid = np.full(plan.shape, -np.inf, dtype=np.float32)
         grid[inside] = world.static_shapes.distance(np.stack([gx[inside], gy[inside]], axis=1))
-        _STATIC_MAPS.clear()
-        _STATIC_MAPS[id(world)] = (world, grid)
-    return _STATIC_MAPS[id(world)][1]
+        _STATIC_MAP[:] = [world, grid]
+    return _STATIC_MAP[1]
 
 
 def camera_rays(view, pose, time_s: float) -> np.ndarray:
