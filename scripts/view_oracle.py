@@ -19,10 +19,15 @@ problem.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections import Counter
 
 import numpy as np
+
+# one predict per control step: OpenMP's thread team costs more than it saves there (about 10x slower on a
+# loaded 2-core host), so the regressor runs on one thread unless told otherwise
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 SHORT_WORLDS = {
     "known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
