@@ -1,5 +1,6 @@
-"""The benchmark scripts still run against the package they measure (they are too slow for the suite
-in full): every script's --help, and bench_train's Lightning step on a toy net."""
+"""The benchmark and study scripts still run against the package they measure (they are too slow for
+the suite in full): every script's --help in benchmarks/ and scripts/, and bench_train's Lightning step
+on a toy net."""
 
 import importlib.util
 import subprocess
@@ -10,14 +11,16 @@ import pytest
 
 from fusionnav.models import make_config
 
-BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+ROOT = Path(__file__).resolve().parent.parent
+BENCHMARKS = ROOT / "benchmarks"
 
 
-@pytest.mark.parametrize("script", sorted(p.name for p in BENCHMARKS.glob("*.py")))
-def test_every_benchmark_script_starts_and_explains_itself(script):
-    done = subprocess.run(
-        [sys.executable, str(BENCHMARKS / script), "--help"], capture_output=True, text=True, timeout=120
-    )
+@pytest.mark.parametrize(
+    "script",
+    sorted(str(p.relative_to(ROOT)) for folder in ("benchmarks", "scripts") for p in (ROOT / folder).glob("*.py")),
+)
+def test_every_benchmark_and_study_script_starts_and_explains_itself(script):
+    done = subprocess.run([sys.executable, str(ROOT / script), "--help"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "usage:" in done.stdout
 

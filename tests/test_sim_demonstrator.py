@@ -62,23 +62,29 @@ def test_commands_come_from_a_few_discrete_rates_and_react_one_step_late():
     assert set(labels) <= RATES and len(set(labels)) >= 3
 
 
+def _straight_corridor(**overrides: str):
+    """An empty straight 1.6 m corridor, the robot starting on its centreline and heading along it."""
+    settings = {
+        "turns": "0",
+        "obstacle_density_per_m": "0",
+        "start_heading_jitter_deg": "0",
+        "start_lateral_jitter_m": "0",
+        "width_m": "1.6",
+    }
+    return generate_world("known", 0, world_params("known", {**settings, **overrides}))
+
+
+def _with_box_ahead(empty, side_m: float):
+    """The corridor with one box 1.5 m ahead of the start, centred `side_m` left of the centreline; and the box."""
+    x, y, _ = empty.start
+    box = Box(x + 1.5, y + side_m, 0.25, 0.4)
+    return dataclasses.replace(empty, obstacles=[Obstacle("box", [box], [])], _plans={}), box
+
+
 @pytest.mark.parametrize("steering", ["route", "free_space", "progress"])
 @pytest.mark.parametrize("side, expected_sign", [(+1, -1), (-1, +1)])
 def test_demonstrator_turns_toward_the_free_side_of_an_obstacle_ahead(side, expected_sign, steering):
-    params = world_params(
-        "known",
-        {
-            "turns": "0",
-            "obstacle_density_per_m": "0",
-            "start_heading_jitter_deg": "0",
-            "start_lateral_jitter_m": "0",
-            "width_m": "1.6",
-        },
-    )
-    empty = generate_world("known", 0, params)
-    x, y, _ = empty.start
-    box = Box(x + 1.5, y + side * 0.4, 0.25, 0.4)  # covers the left (+1) or right (-1) half, 1.5 m ahead
-    world = dataclasses.replace(empty, obstacles=[Obstacle("box", [box], [])], _plans={})
+    world, _ = _with_box_ahead(_straight_corridor(), side * 0.4)  # covers the left (+1) or right (-1) half
     demonstrator = Demonstrator(world, DemonstratorParams(reaction_delay_s=0.0, steering=steering), ROBOT)
     robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
     first_turn = 0.0
@@ -89,18 +95,7 @@ def test_demonstrator_turns_toward_the_free_side_of_an_obstacle_ahead(side, expe
 
 
 def test_view_rays_stop_where_the_disc_would_touch_the_wall_ahead():
-    params = world_params(
-        "known",
-        {
-            "turns": "0",
-            "obstacle_density_per_m": "0",
-            "start_heading_jitter_deg": "0",
-            "start_lateral_jitter_m": "0",
-            "width_m": "1.6",
-            "length_m": "6",
-        },
-    )
-    world = generate_world("known", 0, params)
+    world = _straight_corridor(length_m="6")
     view = DemonstratorParams(view_range_m=8.0, view_margin_m=0.0)
     bearings, free = Demonstrator(world, view, ROBOT).free_distances(world.start)
     ahead = world.length_m - 0.5 - ROBOT.radius_m  # the start lies 0.5 m along; the end wall faces the centreline end
@@ -116,27 +111,8 @@ def test_an_unknown_steering_or_a_bad_view_setting_is_refused():
         DemonstratorParams(steering="free_space", view_rays=1)
 
 
-def _box_world(side_m: float = 0.4):
-    """A straight 1.6 m corridor with one box on its left half, 1.5 m ahead of the start."""
-    params = world_params(
-        "known",
-        {
-            "turns": "0",
-            "obstacle_density_per_m": "0",
-            "start_heading_jitter_deg": "0",
-            "start_lateral_jitter_m": "0",
-            "width_m": "1.6",
-            "length_m": "7",
-        },
-    )
-    empty = generate_world("known", 0, params)
-    x, y, _ = empty.start
-    box = Box(x + 1.5, y + side_m, 0.25, 0.4)
-    return dataclasses.replace(empty, obstacles=[Obstacle("box", [box], [])], _plans={}), box
-
-
 def test_an_obstacle_shadow_holds_the_route_off_centre_past_the_obstacle_and_blocks_nothing():
-    world, box = _box_world()
+    world, box = _with_box_ahead(_straight_corridor(length_m="7"), 0.4)  # on the left half
     plain, shadowed = world.plan(ROBOT.radius_m), world.plan(ROBOT.radius_m, obstacle_shadow_m=1.0)
     np.testing.assert_array_equal(plain.clearance, shadowed.clearance)
     assert plain.passable and shadowed.passable

@@ -1,10 +1,8 @@
-"""The study scripts in scripts/ (too slow for the suite in full): each starts and explains itself, and
-the view oracle's camera view sees what one frame shows."""
+"""The view oracle's camera view (scripts/view_oracle.py) sees what one frame shows; every study script's
+--help is checked with the benchmarks' (test_benchmarks.py)."""
 
 import dataclasses
 import importlib.util
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,15 +15,6 @@ from fusionnav.sim.world_params import world_params
 from fusionnav.sim.worlds import generate_world
 
 SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
-
-
-@pytest.mark.parametrize("script", sorted(p.name for p in SCRIPTS.glob("*.py")))
-def test_every_study_script_starts_and_explains_itself(script):
-    done = subprocess.run(
-        [sys.executable, str(SCRIPTS / script), "--help"], capture_output=True, text=True, timeout=120
-    )
-    assert done.returncode == 0, done.stderr
-    assert "usage:" in done.stdout
 
 
 def test_the_camera_view_meets_a_person_where_they_are_not_their_whole_strip():
