@@ -61,6 +61,7 @@ BASE = dict(
     run_of=None,
     lr_schedule="plateau",
     weight_decay=0.0,
+    color_jitter=0.0,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {
@@ -146,6 +147,9 @@ ARMS = {
     # regularised: Adam's L2 weight decay 1e-4; modality dropout 0.3 (as the profile's dropout nets), driven fused
     "cls_wd1e4": {**CLASSES, "episodes": 60, "max_epochs": 10, "weight_decay": 1e-4},
     "cls_mdrop": {**CLASSES, "episodes": 60, "max_epochs": 10, "modality_dropout": 0.3},
+    # photometric augmentation (train --color-jitter): brightness in [1-S, 1+S], each channel in [1-S/2, 1+S/2]
+    "cls_cjit03": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.3},
+    "cls_cjit06": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.6},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile
@@ -289,6 +293,7 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         lr=spec["lr"],
         lr_schedule=spec["lr_schedule"],
         weight_decay=spec["weight_decay"],
+        color_jitter=spec["color_jitter"],
         modality_dropout=spec["modality_dropout"],
         depth_encoding=spec["depth_encoding"],
         keep_weights=spec["weights"],

@@ -152,3 +152,46 @@ def test_a_damaged_cached_file_is_preprocessed_again(camera_sized_data, tmp_path
     again = PreprocessedFrames.from_dataset(dataset, cache_dir=tmp_path)
     assert torch.equal(again.color, expected.color) and torch.equal(again.depth, expected.depth)
     assert damaged.stat().st_size > 1000
+
+
+def test_color_jitter_scales_only_color_within_its_bounds_in_memory_and_streamed(camera_sized_data):
+    strength = 0.4
+    names = _episode_names(camera_sized_data)
+    plain = PreprocessedFrames.from_dataset(FrameDataset(camera_sized_data, names, InputConfig((45, 80))))
+    batches = EpochBatches(len(plain), 32, shuffle=True, seed=5, modality_dropout=0.5, color_jitter=strength)
+    gains = []
+    for plan in batches:
+        color, depth, angular_velocity = plain[plan]
+        stored_color = plain.color[plan.indices] * ~plan.zero_color[:, None, None, None]
+        expected = (stored_color * plan.color_gains[:, :, None, None]).clamp(0, 1)
+        assert torch.allclose(color, expected)
+        assert torch.equal(depth, plain.depth[plan.indices] * ~plan.zero_depth[:, None, None, None])
+        assert torch.equal(angular_velocity, plain.angular_velocity_radps[plan.indices])
+        assert (color[plan.zero_color] == 0).all()
+        gains.append(plan.color_gains)
+    gains = torch.cat(gains)
+    low, high = (1 - strength) * (1 - strength / 2), (1 + strength) * (1 + strength / 2)
+    assert gains.shape == (len(plain), 3) and low <= gains.min() and gains.max() <= high
+    assert gains.std(0).min() > 0.1 and (gains[:, 0] != gains[:, 1]).all()  # a white balance per sample
+    without = EpochBatches(len(plain), 32, shuffle=True, seed=5, modality_dropout=0.5)
+    assert all(p.color_gains is None for p in without)
+
+    streamed = FrameDataset(camera_sized_data, names, InputConfig((45, 80)), color_jitter=strength)
+    torch.manual_seed(0)
+    for index in (0, 17, 89):
+        color, depth, _ = streamed[index]
+        reference = plain[index][0]
+        ratio = color[reference > 0.05] / reference[reference > 0.05]
+        assert not torch.allclose(color, reference) and low - 1e-6 <= ratio.min() and ratio.max() <= high + 1e-6
+        assert torch.equal(depth, plain[index][1])
+
+
+def test_color_jitter_in_memory_is_reproducible_from_the_seed(camera_sized_data):
+    dataset = FrameDataset(
+        camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)), color_jitter=0.3
+    )
+
+    def first_batch(seed):
+        return next(iter(make_loader(dataset, 16, shuffle=True, num_workers=0, seed=seed, in_memory=True)))[0]
+
+    assert torch.equal(first_batch(2), first_batch(2)) and not torch.equal(first_batch(2), first_batch(3))

@@ -14,7 +14,7 @@ import torch
 from torch.utils.data import Dataset
 
 from fusionnav.data.episodes import DatasetError, Episode, list_episodes
-from fusionnav.data.transforms import InputConfig, apply_modality, check_modality, preprocess
+from fusionnav.data.transforms import InputConfig, apply_modality, check_modality, color_gains, jitter_color, preprocess
 
 SPLITS = ("train", "val", "test")
 
@@ -48,7 +48,9 @@ class FrameDataset(Dataset):
     `modality` masks an input for every sample; `modality_dropout` is the probability that a
     sample has one modality (chosen at random) zeroed, for robustness to a failed sensor;
     `mirror_probability` is the probability that a sample is mirrored left-right with its angular
-    velocity negated (a left turn past a mirrored obstacle is the right turn past the original).
+    velocity negated (a left turn past a mirrored obstacle is the right turn past the original);
+    `color_jitter` > 0 scales each sample's color by random brightness and per-channel gains
+    (`fusionnav.data.transforms.color_gains`), so that a net does not learn the recordings' lighting.
 
     With `view_rays`, each sample also holds its frame's view rays (R,) as a fraction of their
     range (an auxiliary training target, `fusionnav.data.episodes`), reversed when mirrored;
@@ -64,6 +66,7 @@ class FrameDataset(Dataset):
         modality_dropout: float = 0.0,
         mirror_probability: float = 0.0,
         view_rays: bool = False,
+        color_jitter: float = 0.0,
     ):
         self.root = Path(root)
         self.episode_names = list(episode_names)
@@ -75,6 +78,9 @@ class FrameDataset(Dataset):
         if not 0.0 <= mirror_probability <= 1.0:
             raise DatasetError(f"mirror probability must be in [0, 1], got {mirror_probability}")
         self.mirror_probability = mirror_probability
+        if not 0.0 <= color_jitter < 1.0:
+            raise DatasetError(f"color jitter must be in [0, 1), got {color_jitter}")
+        self.color_jitter = color_jitter
         episodes = self._open()
         lengths = [len(e) for e in episodes]
         if sum(lengths) == 0:
@@ -122,6 +128,8 @@ class FrameDataset(Dataset):
         if self.mirror_probability and torch.rand(()) < self.mirror_probability:
             color_t, depth_t, angular_velocity = color_t.flip(-1), depth_t.flip(-1), -angular_velocity
             rays = rays.flip(-1) if rays is not None else None
+        if self.color_jitter:
+            color_t = jitter_color(color_t, color_gains(1, self.color_jitter)[0])
         return (color_t, depth_t, angular_velocity) if rays is None else (color_t, depth_t, angular_velocity, rays)
 
 

@@ -6,9 +6,10 @@ as much as the small nets' training step. Here every frame goes through the same
 once, so the values are those the streaming path yields; an epoch is then a seeded permutation
 cut into batches, each gathered from the tensors by indexing and augmented vectorised, with the
 probabilities and semantics of `FrameDataset` (modality dropout zeroes one input, color or depth
-with p 0.5 each; mirroring flips both images left-right and negates the angular velocity).
+with p 0.5 each; mirroring flips both images left-right and negates the angular velocity; color
+jitter scales each sample's color by gains drawn as `fusionnav.data.transforms.color_gains` draws them).
 
-All the randomness of an epoch (order, dropout, mirroring) comes from one generator seeded by
+All the randomness of an epoch (order, dropout, mirroring, color gains) comes from one generator seeded by
 (seed, epoch), so a run is reproducible from its seed and a resumed run draws the epochs it has
 left as an uninterrupted run would.
 
@@ -39,7 +40,7 @@ from tqdm import tqdm
 from fusionnav.atomic import atomic_path
 from fusionnav.data.dataset import FrameDataset
 from fusionnav.data.episodes import Episode
-from fusionnav.data.transforms import InputConfig, apply_modality, preprocess
+from fusionnav.data.transforms import InputConfig, apply_modality, color_gains, jitter_color, preprocess
 
 MEMORY_CAP_BYTES = 4 * 2**30  # never hold more than this in memory, whatever the machine has
 MEMORY_SHARE = 0.25  # nor more than this share of the memory available when training starts
@@ -77,12 +78,14 @@ def preprocessed_nbytes(dataset: FrameDataset) -> int:
 
 
 class BatchPlan(NamedTuple):
-    """One batch: which samples, and which of them lose color, lose depth, or are mirrored ((B,) bools)."""
+    """One batch: which samples, and which of them lose color, lose depth, or are mirrored ((B,) bools);
+    with color jitter, each sample's color gains (B, 3), else None."""
 
     indices: torch.Tensor
     zero_color: torch.Tensor
     zero_depth: torch.Tensor
     mirrored: torch.Tensor
+    color_gains: torch.Tensor | None = None
 
 
 class EpochBatches(Sampler[BatchPlan]):
@@ -90,7 +93,8 @@ class EpochBatches(Sampler[BatchPlan]):
 
     Lightning calls `set_epoch` before every epoch, resumed runs included. The draws per sample
     follow `FrameDataset.__getitem__`: dropout with `modality_dropout`, then color or depth with
-    p 0.5 each; mirroring with `mirror_probability`.
+    p 0.5 each; mirroring with `mirror_probability`; color gains with `color_jitter` (drawn only when
+    it is > 0, so a run without jitter draws what it drew before jitter existed).
     """
 
     def __init__(
@@ -101,9 +105,11 @@ class EpochBatches(Sampler[BatchPlan]):
         seed: int = 0,
         modality_dropout: float = 0.0,
         mirror_probability: float = 0.0,
+        color_jitter: float = 0.0,
     ):
         self.frames, self.batch_size, self.shuffle, self.seed = frames, batch_size, shuffle, seed
         self.modality_dropout, self.mirror_probability = modality_dropout, mirror_probability
+        self.color_jitter = color_jitter
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -121,7 +127,8 @@ class EpochBatches(Sampler[BatchPlan]):
             dropped = torch.rand(size, generator=generator) < self.modality_dropout
             keeps_color = torch.rand(size, generator=generator) < 0.5
             mirrored = torch.rand(size, generator=generator) < self.mirror_probability
-            yield BatchPlan(indices, dropped & ~keeps_color, dropped & keeps_color, mirrored)
+            gains = color_gains(size, self.color_jitter, generator) if self.color_jitter else None
+            yield BatchPlan(indices, dropped & ~keeps_color, dropped & keeps_color, mirrored, gains)
 
 
 class PreprocessedFrames(Dataset):
@@ -193,6 +200,8 @@ class PreprocessedFrames(Dataset):
         for images in (color, depth):
             images.index_copy_(0, mirrored, images.index_select(0, mirrored).flip(-1))
         angular_velocity = torch.where(plan.mirrored, -angular_velocity, angular_velocity)
+        if plan.color_gains is not None:
+            color = jitter_color(color, plan.color_gains)
         if rays is None:
             return color, depth, angular_velocity
         rays = rays.index_select(0, plan.indices)

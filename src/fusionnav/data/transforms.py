@@ -53,3 +53,18 @@ def apply_modality(color: torch.Tensor, depth: torch.Tensor, modality: str) -> t
     elif modality == "depth":
         color = torch.zeros_like(color)
     return color, depth
+
+
+def color_gains(samples: int, strength: float, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Random photometric gains (samples, 3) for `jitter_color`: a brightness factor uniform in
+    [1 - strength, 1 + strength] times a factor per channel uniform in [1 - strength/2, 1 + strength/2]
+    (a lighting level and a white balance the recordings never had)."""
+    brightness = 1 + strength * (2 * torch.rand(samples, 1, generator=generator) - 1)
+    channels = 1 + 0.5 * strength * (2 * torch.rand(samples, 3, generator=generator) - 1)
+    return brightness * channels
+
+
+def jitter_color(color: torch.Tensor, gains: torch.Tensor) -> torch.Tensor:
+    """Color (3, h, w) or (B, 3, h, w) in [0, 1] scaled channel by channel by `gains` ((3,) or (B, 3)),
+    clipped to [0, 1]. A zeroed (dropped) color input stays zero."""
+    return (color * gains[..., None, None]).clamp_(0.0, 1.0)

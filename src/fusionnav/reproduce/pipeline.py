@@ -80,6 +80,7 @@ class Study:
             lr_schedule=p.train.lr_schedule,
             plateau_patience=p.train.plateau_patience,
             mirror_augment=p.train.mirror_augment,
+            color_jitter=p.train.color_jitter,
             early_stopping_patience=p.train.early_stopping_patience,
             keep_weights=p.train.keep_weights,
             view_ray_weight=p.train.view_ray_weight,

@@ -58,6 +58,7 @@ class TrainSettings:
     )
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
+    color_jitter: float = 0.0  # > 0: random brightness and per-channel color gains (train --color-jitter)
     workers: int = 1  # loader processes
     threads: int = 1  # torch threads per training step
     parallel: int = 2  # training runs side by side, each in its own process (results are the same)
@@ -132,6 +133,7 @@ class Profile:
         checks.sizes(self.nets.input_hw, "nets.input_hw", length=2)
         checks.sizes(self.nets.netconemb_fusion_dims, "nets.netconemb_fusion_dims")
         checks.count(self.train.parallel, "train.parallel")
+        checks.number(self.train.color_jitter, "train.color_jitter", low=0, high=1, high_open=True)
         checks.count(self.latency_frames, "latency_frames")
         checks.number(self.dagger.beta, "dagger.beta", low=0, high=1)
         if not isinstance(self.worlds, dict):

@@ -73,6 +73,14 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         "negated (doubles the data for symmetric worlds)",
     )
     parser.add_argument(
+        "--color-jitter",
+        type=float,
+        default=DEFAULTS.color_jitter,
+        metavar="S",
+        help="scale each training sample's color by a brightness factor in [1-S, 1+S] and each channel "
+        "by one in [1-S/2, 1+S/2] (lighting and white balance the recordings lack; 0 = off)",
+    )
+    parser.add_argument(
         "--input-hw",
         type=int,
         nargs=2,
@@ -236,6 +244,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         modality=getattr(args, "modality", "fused"),
         modality_dropout=args.modality_dropout,
         mirror_augment=args.mirror,
+        color_jitter=args.color_jitter,
         lr=getattr(args, "lr", DEFAULTS.lr),
         lr_grid=tuple(args.lr_grid),
         lr_search_epochs=args.lr_search_epochs,

@@ -49,6 +49,7 @@ class TrainConfig:
     modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
     mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)
+    color_jitter: float = 0.0  # > 0: random brightness and per-channel color gains per sample (beyond the paper)
     lr: float | str = 1e-4  # a number, or "auto" for the paper's grid search first
     lr_grid: tuple[float, ...] = paper.LR_GRID
     lr_search_epochs: int = 5
@@ -88,6 +89,7 @@ class TrainConfig:
         check_modality(self.modality)
         checks.number(self.modality_dropout, "--modality-dropout", low=0, high=1, high_open=True)
         checks.number(self.mirror_augment, "--mirror", low=0, high=1)
+        checks.number(self.color_jitter, "--color-jitter", low=0, high=1, high_open=True)
         if self.lr != "auto":
             checks.number(self.lr, "--lr", low=0, low_open=True)
         if isinstance(self.lr_grid, (str, bytes)) or not self.lr_grid:

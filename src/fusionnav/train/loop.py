@@ -167,6 +167,7 @@ def training_set(config: TrainConfig, split: dict, input_config: InputConfig) ->
         config.modality_dropout,
         config.mirror_augment,
         view_rays=config.view_ray_weight > 0,
+        color_jitter=config.color_jitter,
     )
 
 
@@ -281,6 +282,7 @@ def make_loader(
             seed,
             dataset.modality_dropout,
             dataset.mirror_probability,
+            dataset.color_jitter,
         )
     generator = torch.Generator().manual_seed(seed)
     return DataLoader(
@@ -301,9 +303,10 @@ def memory_loader(
     seed: int = 0,
     modality_dropout: float = 0.0,
     mirror_probability: float = 0.0,
+    color_jitter: float = 0.0,
 ) -> DataLoader:
     """Whole batches gathered from `frames` in this process (nothing to collate, no workers)."""
-    batches = EpochBatches(len(frames), batch_size, shuffle, seed, modality_dropout, mirror_probability)
+    batches = EpochBatches(len(frames), batch_size, shuffle, seed, modality_dropout, mirror_probability, color_jitter)
     return DataLoader(frames, sampler=batches, batch_size=None)
 
 
