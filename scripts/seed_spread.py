@@ -1,13 +1,14 @@
 """How much does closed-loop success vary between training runs of one net? Each net, 3 training seeds.
 
-Every net is trained with the quick profile's recipe (scripts/drive_study.py's `cls20` arm: 15 epochs
-keeping the last, nearness depth, turn classes; `--arm base` for the earlier early-stopped regression) on the same
+Every net is trained with the quick profile's recipe (scripts/drive_study.py's `cls_cjit09` arm: 60
+demonstrations, 10 epochs keeping the last, nearness depth, turn classes, color jitter 0.9; `--arm cls20`
+or `--arm base` for earlier recipes) on the same
 demonstrations with training seeds 0, 1, 2 (weight init, shuffling, augmentation draws; the split is
 fixed), and drives the same tuning-block worlds. Per cell it prints each seed's successes, the mean and
 the spread (max - min), then for each pair of nets whether the gap between their means is larger than
 the larger of their two spreads: only then does the table call one net better.
 
-    .venv/bin/python scripts/seed_spread.py OUT [--seeds 0 1 2] [--trials 50] [--arm base]
+    .venv/bin/python scripts/seed_spread.py OUT [--seeds 0 1 2] [--trials 50] [--arm cls20]
     .venv/bin/python scripts/seed_spread.py OUT --nets netconemb &   # two at a time, then
     .venv/bin/python scripts/seed_spread.py OUT --nets netgated; wait
     .venv/bin/python scripts/seed_spread.py OUT                      # the table, from the cache
@@ -35,7 +36,9 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--trials", type=int, default=50, help="trials per cell (default: 50)")
     parser.add_argument("--cells", nargs="+", default=["known-short", "unknown-short"])
-    parser.add_argument("--arm", default="cls20", choices=list(drive_study.ARMS), help="the recipe (default: cls20)")
+    parser.add_argument(
+        "--arm", default="cls_cjit09", choices=list(drive_study.ARMS), help="the recipe (default: cls_cjit09)"
+    )
     parser.add_argument(
         "--nets", nargs="+", default=list(NETS), choices=NETS, help="train and drive only these (the table needs all)"
     )

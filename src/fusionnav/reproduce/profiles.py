@@ -192,13 +192,13 @@ PROFILES: dict[str, Profile] = {
     "quick": Profile(
         name="quick",
         description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
-        "with 128-unit embeddings, 60 demonstrations in 5-7 m worlds, left-right mirroring, 10 epochs keeping the "
-        "last, turn classes, 50 trials per cell (30 per net and family in full-length worlds)",
+        "with 128-unit embeddings, 60 demonstrations in 5-7 m worlds, left-right mirroring, color jitter, 10 epochs "
+        "keeping the last, turn classes, 50 trials per cell (30 per net and family in full-length worlds)",
         record=RecordSettings(episodes=60, camera_hw=(90, 160)),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
-        # the lever study's `cls60_e10` (README): 10 epochs with no early stop or LR drop within them, the
-        # last epoch's weights, nearness depth, one logit per demonstrator rate
+        # the lever study's `cls_cjit09` (README): `cls60_e10` (10 epochs with no early stop or LR drop within
+        # them, the last epoch's weights, nearness depth, one logit per demonstrator rate) with color jitter 0.9
         train=TrainSettings(
             batch_size=64,
             max_epochs=10,
@@ -210,6 +210,7 @@ PROFILES: dict[str, Profile] = {
             depth_encoding="nearness",
             turn_classes="data",
             mirror_augment=0.5,
+            color_jitter=0.9,
         ),
         trials=TrialSettings(per_cell=50, full_length_trials=30),
         dagger=DaggerSettings(rounds=1, trials=50),

@@ -222,7 +222,8 @@ def _top_failures(cell: dict, count: int = 3) -> str:
 
 def _target_row(what: str, cell: dict, rate: float) -> tuple[str, bool]:
     met = cell["success_rate"] >= rate
-    verdict = "yes" if met else f"no, {100 * (rate - cell['success_rate']):.0f} points short"
+    short = round(100 * (rate - cell["success_rate"]))
+    verdict = "yes" if met else f"no, {short} point{'' if short == 1 else 's'} short"
     return (
         f"| {what} | {_display(cell['net'])}, {cell['family']} | {cell['successes']}/{cell['trials']} | "
         f"{100 * cell['success_rate']:.0f}% | ≥ {100 * rate:.0f}% | {verdict} | "
