@@ -279,3 +279,24 @@ def test_bad_study_settings_are_refused_before_anything_runs(tmp_path, capsys):
         assert main(["reproduce", "--profile", "tiny", "--out", str(tmp_path / "x"), "--set", setting]) == 2
         assert capsys.readouterr().err.startswith("fusionnav: error:")
         assert not (tmp_path / "x").exists()
+
+
+def test_the_targets_table_says_by_how_many_points_each_missed_cell_falls_short():
+    from fusionnav.reproduce.report import targets_markdown
+
+    def cell(net, family, successes, failures):
+        return dict(
+            worlds="profile", net=net, family=family, modality="fused", successes=successes, trials=50,
+            success_rate=successes / 50, failures=failures,
+        )  # fmt: skip
+
+    cells = [
+        cell("netemb", "known", 46, {"walker": 4}),
+        cell("netconemb", "known", 44, {"wall_corner": 4, "walker": 2}),
+        cell("netgated", "unknown", 42, {"obstacle": 8}),
+    ]
+    rows = {line.split(" | ")[1]: line for line in targets_markdown(cells) if line.startswith("| every net")}
+    assert "| yes |" in rows["NetEmb, known"]
+    assert "no, 2 points short | 4 wall_corner, 2 walker |" in rows["NetConEmb, known"]
+    assert "no, 1 point short | 8 obstacle |" in rows["NetGated, unknown"]
+    assert "3 of 4 target cells missed." in targets_markdown(cells)  # and the best net's 95 %
