@@ -151,6 +151,8 @@ ARMS = {
     "cls_cjit03": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.3},
     "cls_cjit06": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.6},
     "cls_cjit09": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9},
+    # does the jittered recipe use more epochs? (1.2x the training time of the profile)
+    "cls_cjit09_e12": {**CLASSES, "episodes": 60, "max_epochs": 12, "color_jitter": 0.9},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile
