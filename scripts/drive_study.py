@@ -62,6 +62,8 @@ BASE = dict(
     lr_schedule="plateau",
     weight_decay=0.0,
     color_jitter=0.0,
+    weight_ema=0.0,
+    color_shuffle=0.0,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {
@@ -153,6 +155,11 @@ ARMS = {
     "cls_cjit09": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9},
     # does the jittered recipe use more epochs? (1.2x the training time of the profile)
     "cls_cjit09_e12": {**CLASSES, "episodes": 60, "max_epochs": 12, "color_jitter": 0.9},
+    # the profile's recipe keeping an exponential moving average of its weights (train --weight-ema; about
+    # 170 steps an epoch, so 0.998 averages over the last 3 epochs or so)
+    # the profile's recipe with the color channels in a random order for half the samples (train --color-shuffle)
+    "cls_cshuf05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "color_shuffle": 0.5},
+    "cls_ema998": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "weight_ema": 0.998},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile
@@ -297,6 +304,8 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         lr_schedule=spec["lr_schedule"],
         weight_decay=spec["weight_decay"],
         color_jitter=spec["color_jitter"],
+        weight_ema=spec["weight_ema"],
+        color_shuffle=spec["color_shuffle"],
         modality_dropout=spec["modality_dropout"],
         depth_encoding=spec["depth_encoding"],
         keep_weights=spec["weights"],

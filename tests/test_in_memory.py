@@ -195,3 +195,36 @@ def test_color_jitter_in_memory_is_reproducible_from_the_seed(camera_sized_data)
         return next(iter(make_loader(dataset, 16, shuffle=True, num_workers=0, seed=seed, in_memory=True)))[0]
 
     assert torch.equal(first_batch(2), first_batch(2)) and not torch.equal(first_batch(2), first_batch(3))
+
+
+def test_color_shuffle_reorders_only_color_channels_in_memory_and_streamed(camera_sized_data):
+    names = _episode_names(camera_sized_data)
+    plain = PreprocessedFrames.from_dataset(FrameDataset(camera_sized_data, names, InputConfig((45, 80))))
+    batches = EpochBatches(len(plain), 32, shuffle=True, seed=5, mirror_probability=0.5, color_shuffle=0.5)
+    orders = []
+    for plan in batches:
+        color, depth, _ = plain[plan]
+        stored = plain.color[plan.indices]
+        mirrored = plan.mirrored[:, None, None, None]
+        stored = torch.where(mirrored, stored.flip(-1), stored)
+        expected = torch.stack([image[order] for image, order in zip(stored, plan.color_orders)])
+        assert torch.equal(color, expected) and plan.color_gains is None
+        assert torch.equal(depth, torch.where(mirrored, plain.depth[plan.indices].flip(-1), plain.depth[plan.indices]))
+        orders.append(plan.color_orders)
+    orders = torch.cat(orders)
+    assert (orders.sort(dim=1).values == torch.arange(3)).all()  # permutations of R, G, B
+    reordered = (orders != torch.arange(3)).any(dim=1).float().mean()
+    assert 0.3 < reordered < 0.55  # half the samples drawn, 5 in 6 of them not the identity
+    assert len({tuple(o) for o in orders.tolist()}) == 6
+    assert all(p.color_orders is None for p in EpochBatches(len(plain), 32, shuffle=True, seed=5))
+
+    streamed = FrameDataset(camera_sized_data, names, InputConfig((45, 80)), color_shuffle=1.0)
+    torch.manual_seed(1)
+    seen = set()
+    for index in range(12):
+        color, depth, _ = streamed[index]
+        reference = plain[index][0]
+        order = [next(k for k in range(3) if torch.equal(color[c], reference[k])) for c in range(3)]
+        seen.add(tuple(order))
+        assert torch.equal(depth, plain[index][1])
+    assert len(seen) > 1

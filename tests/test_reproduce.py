@@ -300,3 +300,11 @@ def test_the_targets_table_says_by_how_many_points_each_missed_cell_falls_short(
     assert "no, 2 points short | 4 wall_corner, 2 walker |" in rows["NetConEmb, known"]
     assert "no, 1 point short | 8 obstacle |" in rows["NetGated, unknown"]
     assert "3 of 4 target cells missed." in targets_markdown(cells)  # and the best net's 95 %
+
+
+def test_the_headline_counts_points_from_the_bar_in_the_right_number():
+    from fusionnav.reproduce.report import _points_from_bar
+
+    assert _points_from_bar(0.94) == "-1 point from the bar"
+    assert _points_from_bar(0.88) == "-7 points from the bar"
+    assert _points_from_bar(0.96) == "+1 point from the bar" and _points_from_bar(0.95) == "+0 points from the bar"

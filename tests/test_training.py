@@ -388,3 +388,37 @@ def test_keep_last_keeps_the_final_epochs_weights_and_best_the_lowest_validation
 def test_an_unknown_keep_choice_is_refused(tiny_config, toy_data, tmp_path):
     with pytest.raises(UserError, match="keep_weights"):
         train_model(tiny_config(toy_data, tmp_path / "run", keep_weights="median"))
+
+
+def _net_state(state: dict) -> dict:
+    return {k.removeprefix("net."): v.numpy() for k, v in state.items() if k.startswith("net.")}
+
+
+def test_weight_ema_keeps_and_validates_the_average_and_resumes_it(tiny_config, toy_data, tmp_path):
+    """With --weight-ema the run keeps the averaged weights (not the final step's), validation measures
+    them, and a run resumed after its first epoch ends where an uninterrupted one does."""
+    settings = dict(in_memory="on", early_stopping_patience=99, keep_weights="last", weight_ema=0.9)
+    whole = train_model(tiny_config(toy_data, tmp_path / "whole", max_epochs=2, **settings))
+    checkpoint = torch.load(whole / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    averaged, current = _net_state(checkpoint["state_dict"]), _net_state(checkpoint["current_model_state"])
+    kept = load_file(whole / "model.safetensors")
+    assert all(np.array_equal(kept[k], averaged[k]) for k in averaged)
+    assert any(not np.allclose(kept[k], current[k]) for k in current if kept[k].dtype.kind == "f")
+
+    cut = train_model(tiny_config(toy_data, tmp_path / "resumed", max_epochs=1, **settings))
+    stored = json.loads((cut / "config.json").read_text())
+    (cut / "config.json").write_text(json.dumps({**stored, "status": "training"}))  # as if killed after epoch 1
+    resumed = train_model(tiny_config(toy_data, cut, max_epochs=2, **settings))
+    again = load_file(resumed / "model.safetensors")
+    assert all(np.allclose(again[k], kept[k], atol=1e-6) for k in kept if kept[k].dtype.kind == "f")
+    plain = train_model(tiny_config(toy_data, tmp_path / "plain", max_epochs=2, **{**settings, "weight_ema": 0.0}))
+    history = {
+        run: json.loads((run / "config.json").read_text())["best_val_loss"] for run in (whole, plain)
+    }  # the same steps, validated on other weights
+    assert history[whole] != history[plain]
+
+
+def test_weight_ema_must_lie_in_0_1(tiny_config, toy_data, tmp_path):
+    for bad in (-0.1, 1.0):
+        with pytest.raises(UserError, match="--weight-ema"):
+            tiny_config(toy_data, tmp_path / "run", weight_ema=bad).validate()

@@ -14,7 +14,16 @@ import torch
 from torch.utils.data import Dataset
 
 from fusionnav.data.episodes import DatasetError, Episode, list_episodes
-from fusionnav.data.transforms import InputConfig, apply_modality, check_modality, color_gains, jitter_color, preprocess
+from fusionnav.data.transforms import (
+    InputConfig,
+    apply_modality,
+    check_modality,
+    color_gains,
+    color_orders,
+    jitter_color,
+    preprocess,
+    reorder_color,
+)
 
 SPLITS = ("train", "val", "test")
 
@@ -67,6 +76,7 @@ class FrameDataset(Dataset):
         mirror_probability: float = 0.0,
         view_rays: bool = False,
         color_jitter: float = 0.0,
+        color_shuffle: float = 0.0,
     ):
         self.root = Path(root)
         self.episode_names = list(episode_names)
@@ -81,6 +91,9 @@ class FrameDataset(Dataset):
         if not 0.0 <= color_jitter < 1.0:
             raise DatasetError(f"color jitter must be in [0, 1), got {color_jitter}")
         self.color_jitter = color_jitter
+        if not 0.0 <= color_shuffle <= 1.0:
+            raise DatasetError(f"color shuffle probability must be in [0, 1], got {color_shuffle}")
+        self.color_shuffle = color_shuffle
         episodes = self._open()
         lengths = [len(e) for e in episodes]
         if sum(lengths) == 0:
@@ -130,6 +143,8 @@ class FrameDataset(Dataset):
             rays = rays.flip(-1) if rays is not None else None
         if self.color_jitter:
             color_t = jitter_color(color_t, color_gains(1, self.color_jitter)[0])
+        if self.color_shuffle:
+            color_t = reorder_color(color_t, color_orders(1, self.color_shuffle)[0])
         return (color_t, depth_t, angular_velocity) if rays is None else (color_t, depth_t, angular_velocity, rays)
 
 

@@ -40,7 +40,15 @@ from tqdm import tqdm
 from fusionnav.atomic import atomic_path
 from fusionnav.data.dataset import FrameDataset
 from fusionnav.data.episodes import Episode
-from fusionnav.data.transforms import InputConfig, apply_modality, color_gains, jitter_color, preprocess
+from fusionnav.data.transforms import (
+    InputConfig,
+    apply_modality,
+    color_gains,
+    color_orders,
+    jitter_color,
+    preprocess,
+    reorder_color,
+)
 
 MEMORY_CAP_BYTES = 4 * 2**30  # never hold more than this in memory, whatever the machine has
 MEMORY_SHARE = 0.25  # nor more than this share of the memory available when training starts
@@ -86,6 +94,7 @@ class BatchPlan(NamedTuple):
     zero_depth: torch.Tensor
     mirrored: torch.Tensor
     color_gains: torch.Tensor | None = None
+    color_orders: torch.Tensor | None = None
 
 
 class EpochBatches(Sampler[BatchPlan]):
@@ -106,10 +115,11 @@ class EpochBatches(Sampler[BatchPlan]):
         modality_dropout: float = 0.0,
         mirror_probability: float = 0.0,
         color_jitter: float = 0.0,
+        color_shuffle: float = 0.0,
     ):
         self.frames, self.batch_size, self.shuffle, self.seed = frames, batch_size, shuffle, seed
         self.modality_dropout, self.mirror_probability = modality_dropout, mirror_probability
-        self.color_jitter = color_jitter
+        self.color_jitter, self.color_shuffle = color_jitter, color_shuffle
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -128,7 +138,8 @@ class EpochBatches(Sampler[BatchPlan]):
             keeps_color = torch.rand(size, generator=generator) < 0.5
             mirrored = torch.rand(size, generator=generator) < self.mirror_probability
             gains = color_gains(size, self.color_jitter, generator) if self.color_jitter else None
-            yield BatchPlan(indices, dropped & ~keeps_color, dropped & keeps_color, mirrored, gains)
+            orders = color_orders(size, self.color_shuffle, generator) if self.color_shuffle else None
+            yield BatchPlan(indices, dropped & ~keeps_color, dropped & keeps_color, mirrored, gains, orders)
 
 
 class PreprocessedFrames(Dataset):
@@ -202,6 +213,8 @@ class PreprocessedFrames(Dataset):
         angular_velocity = torch.where(plan.mirrored, -angular_velocity, angular_velocity)
         if plan.color_gains is not None:
             color = jitter_color(color, plan.color_gains)
+        if plan.color_orders is not None:
+            color = reorder_color(color, plan.color_orders)
         if rays is None:
             return color, depth, angular_velocity
         rays = rays.index_select(0, plan.indices)

@@ -68,3 +68,18 @@ def jitter_color(color: torch.Tensor, gains: torch.Tensor) -> torch.Tensor:
     """Color (3, h, w) or (B, 3, h, w) in [0, 1] scaled channel by channel by `gains` ((3,) or (B, 3)),
     clipped to [0, 1]. A zeroed (dropped) color input stays zero."""
     return (color * gains[..., None, None]).clamp_(0.0, 1.0)
+
+
+def color_orders(samples: int, probability: float, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Channel orders (samples, 3) for `reorder_color`: with `probability` a uniformly random
+    permutation of (R, G, B) (identity among them), else the identity."""
+    orders = torch.rand(samples, 3, generator=generator).argsort(dim=1)
+    shuffled = torch.rand(samples, generator=generator) < probability
+    return torch.where(shuffled[:, None], orders, torch.arange(3))
+
+
+def reorder_color(color: torch.Tensor, orders: torch.Tensor) -> torch.Tensor:
+    """Color (3, h, w) or (B, 3, h, w) with its channels taken in `orders` ((3,) or (B, 3))."""
+    if color.ndim == 3:
+        return color[orders]
+    return color[torch.arange(len(color))[:, None], orders]

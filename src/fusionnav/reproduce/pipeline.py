@@ -81,6 +81,8 @@ class Study:
             plateau_patience=p.train.plateau_patience,
             mirror_augment=p.train.mirror_augment,
             color_jitter=p.train.color_jitter,
+            color_shuffle=p.train.color_shuffle,
+            weight_ema=p.train.weight_ema,
             early_stopping_patience=p.train.early_stopping_patience,
             keep_weights=p.train.keep_weights,
             view_ray_weight=p.train.view_ray_weight,

@@ -59,6 +59,8 @@ class TrainSettings:
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
     color_jitter: float = 0.0  # > 0: random brightness and per-channel color gains (train --color-jitter)
+    color_shuffle: float = 0.0  # probability of a random color channel order per sample (train --color-shuffle)
+    weight_ema: float = 0.0  # > 0: keep an exponential moving average of the weights (train --weight-ema)
     workers: int = 1  # loader processes
     threads: int = 1  # torch threads per training step
     parallel: int = 2  # training runs side by side, each in its own process (results are the same)
@@ -134,6 +136,8 @@ class Profile:
         checks.sizes(self.nets.netconemb_fusion_dims, "nets.netconemb_fusion_dims")
         checks.count(self.train.parallel, "train.parallel")
         checks.number(self.train.color_jitter, "train.color_jitter", low=0, high=1, high_open=True)
+        checks.number(self.train.color_shuffle, "train.color_shuffle", low=0, high=1)
+        checks.number(self.train.weight_ema, "train.weight_ema", low=0, high=1, high_open=True)
         checks.count(self.latency_frames, "latency_frames")
         checks.number(self.dagger.beta, "dagger.beta", low=0, high=1)
         if not isinstance(self.worlds, dict):

@@ -231,6 +231,12 @@ def _target_row(what: str, cell: dict, rate: float) -> tuple[str, bool]:
     ), met
 
 
+def _points_from_bar(rate: float) -> str:
+    """'+3 points from the bar', '-1 point from the bar' for a success rate against the quick profile's bar."""
+    points = round(100 * (rate - QUICK_TARGET))
+    return f"{points:+d} point{'' if abs(points) == 1 else 's'} from the bar"
+
+
 def targets_markdown(cells: list[dict]) -> list[str]:
     """The quick profile's closed-loop targets against the measured cells; a missed one says by how much
     and how its trials failed."""
@@ -362,8 +368,7 @@ def write_report(study) -> Path:
             f"{best['successes']}/{best['trials']} ({100 * best['success_rate']:.0f}%); this {verdict} the "
             f"{100 * QUICK_TARGET:.0f}% bar set for the quick profile. Per net (known, fused): "
             + "; ".join(
-                f"{_display(n)} {100 * c['success_rate']:.0f}% "
-                f"({100 * (c['success_rate'] - QUICK_TARGET):+.0f} points from the bar)"
+                f"{_display(n)} {100 * c['success_rate']:.0f}% ({_points_from_bar(c['success_rate'])})"
                 for n, c in known_fused.items()
             )
             + ".",

@@ -81,6 +81,14 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         "by one in [1-S/2, 1+S/2] (lighting and white balance the recordings lack; 0 = off)",
     )
     parser.add_argument(
+        "--color-shuffle",
+        type=float,
+        default=DEFAULTS.color_shuffle,
+        metavar="P",
+        help="probability of putting a training sample's color channels in a random order (after the "
+        "jitter), so that hue tells the net nothing; 0 = off",
+    )
+    parser.add_argument(
         "--input-hw",
         type=int,
         nargs=2,
@@ -172,6 +180,14 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         "rate picks one of them",
     )
     parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay, help="Adam's L2 weight decay")
+    parser.add_argument(
+        "--weight-ema",
+        type=float,
+        default=DEFAULTS.weight_ema,
+        metavar="DECAY",
+        help="validate and keep an exponential moving average of the weights and BatchNorm statistics, "
+        "updated after every step with this decay (0.998 averages over about 500 steps; 0 = off, the paper's)",
+    )
     parser.add_argument("--lr-grid", type=float, nargs="+", default=paper.LR_GRID, help="rates the grid search tries")
     parser.add_argument(
         "--lr-search-epochs", type=int, default=DEFAULTS.lr_search_epochs, help="epochs per rate in the grid search"
@@ -245,6 +261,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         modality_dropout=args.modality_dropout,
         mirror_augment=args.mirror,
         color_jitter=args.color_jitter,
+        color_shuffle=args.color_shuffle,
         lr=getattr(args, "lr", DEFAULTS.lr),
         lr_grid=tuple(args.lr_grid),
         lr_search_epochs=args.lr_search_epochs,
@@ -259,6 +276,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         turn_weight_per_radps=args.turn_weight,
         turn_classes=args.turn_classes,
         weight_decay=args.weight_decay,
+        weight_ema=args.weight_ema,
         seed=args.seed,
         split_seed=args.split_seed,
         val_fraction=args.val_fraction,

@@ -50,6 +50,7 @@ class TrainConfig:
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
     mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)
     color_jitter: float = 0.0  # > 0: random brightness and per-channel color gains per sample (beyond the paper)
+    color_shuffle: float = 0.0  # probability of a random order of the color channels per sample (beyond the paper)
     lr: float | str = 1e-4  # a number, or "auto" for the paper's grid search first
     lr_grid: tuple[float, ...] = paper.LR_GRID
     lr_search_epochs: int = 5
@@ -67,6 +68,8 @@ class TrainConfig:
     # per rate, cross-entropy, the most likely rate drives; "data": the training labels' distinct rates
     turn_classes: tuple[float, ...] | str = ()
     keep_weights: str = "best"  # "best": the epoch with the lowest validation loss (the paper); "last": the final epoch
+    # > 0: validate and keep an exponential moving average of the weights, this decay per step (beyond the paper)
+    weight_ema: float = 0.0
     weight_decay: float = 0.0
     seed: int = 0
     split_seed: int = 0
@@ -90,6 +93,7 @@ class TrainConfig:
         checks.number(self.modality_dropout, "--modality-dropout", low=0, high=1, high_open=True)
         checks.number(self.mirror_augment, "--mirror", low=0, high=1)
         checks.number(self.color_jitter, "--color-jitter", low=0, high=1, high_open=True)
+        checks.number(self.color_shuffle, "--color-shuffle", low=0, high=1)
         if self.lr != "auto":
             checks.number(self.lr, "--lr", low=0, low_open=True)
         if isinstance(self.lr_grid, (str, bytes)) or not self.lr_grid:
@@ -109,6 +113,7 @@ class TrainConfig:
             checks.turn_classes(self.turn_classes, "--turn-classes")
         checks.choice(self.keep_weights, "--keep", KEEP_WEIGHTS_CHOICES)
         checks.number(self.weight_decay, "--weight-decay", low=0)
+        checks.number(self.weight_ema, "--weight-ema", low=0, high=1, high_open=True)
         checks.number(self.seed, "--seed", low=0, high=2**32 - 1, integer=True)
         checks.number(self.split_seed, "--split-seed", low=0, high=2**32 - 1, integer=True)
         checks.number(self.val_fraction, "--val-fraction", low=0, high=1, low_open=True, high_open=True)

@@ -168,6 +168,7 @@ def training_set(config: TrainConfig, split: dict, input_config: InputConfig) ->
         config.mirror_augment,
         view_rays=config.view_ray_weight > 0,
         color_jitter=config.color_jitter,
+        color_shuffle=config.color_shuffle,
     )
 
 
@@ -283,6 +284,7 @@ def make_loader(
             dataset.modality_dropout,
             dataset.mirror_probability,
             dataset.color_jitter,
+            dataset.color_shuffle,
         )
     generator = torch.Generator().manual_seed(seed)
     return DataLoader(
@@ -304,9 +306,12 @@ def memory_loader(
     modality_dropout: float = 0.0,
     mirror_probability: float = 0.0,
     color_jitter: float = 0.0,
+    color_shuffle: float = 0.0,
 ) -> DataLoader:
     """Whole batches gathered from `frames` in this process (nothing to collate, no workers)."""
-    batches = EpochBatches(len(frames), batch_size, shuffle, seed, modality_dropout, mirror_probability, color_jitter)
+    batches = EpochBatches(
+        len(frames), batch_size, shuffle, seed, modality_dropout, mirror_probability, color_jitter, color_shuffle
+    )
     return DataLoader(frames, sampler=batches, batch_size=None)
 
 

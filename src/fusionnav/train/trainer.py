@@ -21,7 +21,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import lightning as L
-from lightning.pytorch.callbacks import Callback, EarlyStopping, ModelCheckpoint
+from lightning.pytorch.callbacks import Callback, EarlyStopping, EMAWeightAveraging, ModelCheckpoint
 
 from fusionnav.data.dataset import load_split
 from fusionnav.data.transforms import InputConfig, check_modality
@@ -46,13 +46,24 @@ from fusionnav.train.run_config import CONFIG_FILE, RunConfig
 log = logging.getLogger("fusionnav.train")
 
 
+class WeightEMA(EMAWeightAveraging):
+    """An exponential moving average of the weights (and BatchNorm statistics), updated after every
+    step with `decay`: validation measures it, and the run keeps it (Lightning's EMAWeightAveraging)."""
+
+    def averaged_net(self):
+        """The averaged copy of the net (outside validation the module holds the current weights)."""
+        return self._average_model.module.net
+
+
 class RunRecorder(Callback):
     """After each epoch: append the loss curve, and save the weights when validation improves
-    (keep="best") or every epoch (keep="last")."""
+    (keep="best") or every epoch (keep="last"); with an `ema`, its averaged weights, which are
+    also what validation measured."""
 
-    def __init__(self, run_dir: Path, keep: str = "best"):
+    def __init__(self, run_dir: Path, keep: str = "best", ema: WeightEMA | None = None):
         self.run_dir = run_dir
         self.keep = keep
+        self.ema = ema
         self.history: list[dict] = []
         self.best_val_loss = float("inf")
         self.best_epoch = -1
@@ -72,7 +83,7 @@ class RunRecorder(Callback):
         if improved:
             self.best_val_loss, self.best_epoch = row["val_loss"], row["epoch"]
         if improved or self.keep == "last":
-            save_weights(module.net, self.run_dir / WEIGHTS_FILE)
+            save_weights(module.net if self.ema is None else self.ema.averaged_net(), self.run_dir / WEIGHTS_FILE)
         write_loss_curve_csv(self.history, self.run_dir / "loss_curve.csv")
 
     def state_dict(self):
@@ -212,7 +223,8 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
     )
     run_config.write(run_dir)
     module = imitation_module(net, config, lr, train_set)
-    recorder = RunRecorder(run_dir, config.keep_weights)
+    ema = WeightEMA(decay=config.weight_ema) if config.weight_ema > 0 else None
+    recorder = RunRecorder(run_dir, config.keep_weights, ema)
     stopper = EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stopping_patience)
     # the one "top" checkpoint without a monitor is the latest, written after every epoch (save_last
     # with save_top_k=0 would write it only when training ends, and a killed run would start over)
@@ -224,7 +236,8 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
         save_on_train_epoch_end=True,
         enable_version_counter=False,
     )
-    trainer = make_trainer(config, config.max_epochs, [recorder, stopper, last], run_dir, log_name="train")
+    callbacks = [recorder, stopper, last] if ema is None else [ema, recorder, stopper, last]
+    trainer = make_trainer(config, config.max_epochs, callbacks, run_dir, log_name="train")
     resume = run_dir / LAST_CHECKPOINT
     resumed_epochs = finished_epochs(run_dir)  # refuses a damaged checkpoint before any work
     if resumed_epochs:
