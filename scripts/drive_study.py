@@ -64,6 +64,8 @@ BASE = dict(
     color_jitter=0.0,
     weight_ema=0.0,
     color_shuffle=0.0,
+    turn_label_sigma=0.0,
+    depth_resize="nearest",
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {
@@ -159,6 +161,10 @@ ARMS = {
     # 170 steps an epoch, so 0.998 averages over the last 3 epochs or so)
     # the profile's recipe with the color channels in a random order for half the samples (train --color-shuffle)
     "cls_cshuf05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "color_shuffle": 0.5},
+    # soft turn-class targets (train --turn-label-sigma): the rates near the label share its weight
+    "cls_soft10": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "turn_label_sigma": 0.1},
+    # each depth block's closest reading instead of one pixel of it (train --depth-resize closest)
+    "cls_closest": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_resize": "closest"},
     "cls_ema998": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "weight_ema": 0.998},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
@@ -306,8 +312,10 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         color_jitter=spec["color_jitter"],
         weight_ema=spec["weight_ema"],
         color_shuffle=spec["color_shuffle"],
+        turn_label_sigma_radps=spec["turn_label_sigma"],
         modality_dropout=spec["modality_dropout"],
         depth_encoding=spec["depth_encoding"],
+        depth_resize=spec["depth_resize"],
         keep_weights=spec["weights"],
         view_ray_weight=spec["view_ray_weight"],
         turn_weight_per_radps=spec["turn_weight"],

@@ -72,16 +72,17 @@ def graph_of(path):
     return onnx.load(str(path)).graph
 
 
+@pytest.mark.parametrize("resize", ["nearest", "closest"])
 @pytest.mark.parametrize("encoding", ["depth", "nearness"])
 @pytest.mark.parametrize("frame_hw, input_hw", [((45, 80), (45, 80)), ((45, 80), (15, 20)), ((360, 640), (90, 160))])
-def test_in_graph_preprocessing_equals_the_shared_preprocess(frame_hw, input_hw, encoding):
+def test_in_graph_preprocessing_equals_the_shared_preprocess(frame_hw, input_hw, encoding, resize):
     rng = np.random.default_rng(0)
     color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)
     depth = rng.integers(0, 9000, frame_hw, dtype=np.uint16)
     depth[::7] = 0  # no readings
-    config = InputConfig(input_hw=input_hw, depth_encoding=encoding)
+    config = InputConfig(input_hw=input_hw, depth_encoding=encoding, depth_resize=resize)
     net = RawFrameNet(lambda c, d: (c, d), config, frame_hw)
-    row_sums, picked = frame_step(color, depth, net.factors)
+    row_sums, picked = frame_step(color, depth, net.factors, resize)
     color_t, depth_t = net(torch.from_numpy(row_sums), torch.from_numpy(picked), torch.tensor([0.001]))
     expected_color, expected_depth = preprocess(color, depth, 0.001, config)
     assert torch.allclose(color_t[0], expected_color, atol=1e-6) and torch.allclose(

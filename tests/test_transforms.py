@@ -34,11 +34,34 @@ def test_runs_saved_before_the_encoding_existed_keep_plain_depth():
     assert InputConfig.from_json(nearness.to_json()) == nearness
 
 
+def test_closest_resize_keeps_a_thin_leg_and_the_nearest_reading_of_each_block():
+    depth = np.full((4, 8), 3000, dtype=np.uint16)
+    depth[:, 5] = 800  # a leg one pixel wide, which nearest resizing (even columns) drops
+    depth[0:2, 0:2] = 0  # a block with no reading at all
+    depth[2, 2], depth[3, 3] = 0, 2500  # a hole and a nearer reading in one block
+    color = np.zeros((4, 8, 3), dtype=np.uint8)
+    expected = np.array([[0.0, 3.0, 0.8, 3.0], [3.0, 2.5, 0.8, 3.0]]) / 6.0
+    for run in (preprocess, preprocess_numpy):
+        closest = np.asarray(run(color, depth, 0.001, InputConfig(input_hw=(2, 4), depth_resize="closest"))[1])
+        np.testing.assert_allclose(closest[0], expected, atol=1e-6)
+        nearest = np.asarray(run(color, depth, 0.001, InputConfig(input_hw=(2, 4)))[1])
+        assert not np.isclose(nearest[0], 0.8 / 6.0).any()  # the leg is gone
+
+
+def test_runs_saved_before_the_resize_existed_keep_nearest_and_unknown_ones_are_refused():
+    assert InputConfig.from_json({"input_hw": [45, 80], "max_depth_m": 6.0}).depth_resize == "nearest"
+    closest = InputConfig(depth_resize="closest")
+    assert InputConfig.from_json(closest.to_json()) == closest
+    with pytest.raises(UserError, match="depth resize"):
+        InputConfig(depth_resize="bilinear")
+
+
 def test_an_unknown_encoding_is_refused():
     with pytest.raises(UserError, match="depth encoding"):
         InputConfig(depth_encoding="disparity")
 
 
+@pytest.mark.parametrize("resize", ["nearest", "closest"])
 @pytest.mark.parametrize("encoding", ["depth", "nearness"])
 @pytest.mark.parametrize(
     "frame_hw, input_hw",
@@ -51,12 +74,12 @@ def test_an_unknown_encoding_is_refused():
         ((20, 32), (45, 80)),
     ],
 )
-def test_numpy_preprocessing_equals_the_torch_preprocessing(frame_hw, input_hw, encoding):
+def test_numpy_preprocessing_equals_the_torch_preprocessing(frame_hw, input_hw, encoding, resize):
     rng = np.random.default_rng(1)
     color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)
     depth = rng.integers(0, 9000, frame_hw, dtype=np.uint16)
     depth[::5] = 0  # no readings
-    config = InputConfig(input_hw=input_hw, depth_encoding=encoding)
+    config = InputConfig(input_hw=input_hw, depth_encoding=encoding, depth_resize=resize)
     color_np, depth_np = preprocess_numpy(color, depth, 0.001, config)
     color_t, depth_t = preprocess(color, depth, 0.001, config)
     assert color_np.dtype == depth_np.dtype == np.float32

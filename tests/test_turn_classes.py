@@ -43,6 +43,19 @@ def test_labels_go_to_the_nearest_rate_and_the_loss_is_its_cross_entropy(tiny_ne
     assert torch.allclose(module._losses(batch)[0], expected)
 
 
+def test_soft_turn_labels_weigh_each_rate_by_a_gaussian_of_its_distance_from_the_label(tiny_net):
+    net = build_model(make_config("netemb", input_hw=(45, 80), turn_classes_radps=RATES, **tiny_net))
+    batch = (torch.rand(2, 3, 45, 80), torch.rand(2, 1, 45, 80), torch.tensor([0.15, -0.3]))
+    log_p = torch.log_softmax(net.outputs(*batch[:2]), dim=1)
+    weights = torch.exp(-0.5 * ((torch.tensor(RATES)[None] - batch[2][:, None]) / 0.1) ** 2)
+    expected = -(weights / weights.sum(1, keepdim=True) * log_p).sum(1).mean()
+    soft = ImitationModule(net, lr=1e-3, turn_label_sigma_radps=0.1)._losses(batch)[0]
+    assert torch.allclose(soft, expected)
+    assert not torch.allclose(soft, ImitationModule(net, lr=1e-3)._losses(batch)[0])
+    narrow = ImitationModule(net, lr=1e-3, turn_label_sigma_radps=1e-3)._losses(batch)[0]  # the hard target
+    assert torch.allclose(narrow, ImitationModule(net, lr=1e-3)._losses(batch)[0])
+
+
 def test_a_trained_classes_run_commands_only_its_rates_and_learns_the_turn(classes_run, toy_data):
     config = json.loads((classes_run / "config.json").read_text())
     assert config["model"]["turn_classes_radps"] == list(RATES)

@@ -2,8 +2,15 @@
 depth encoding, the frame checks, and the NumPy preprocessing the ONNX runtime uses.
 
 Color: (H, W, 3) uint8 RGB -> (3, h, w) float in [0, 1], area-resized.
-Depth: (H, W) uint16 in sensor units -> (1, h, w) float in [0, 1], nearest-resized so that invalid
-pixels (0) stay 0 rather than smearing into their neighbours. Two encodings (`depth_encoding`):
+Depth: (H, W) uint16 in sensor units -> (1, h, w) float in [0, 1], resized so that invalid pixels
+(0) stay 0 rather than smearing into their neighbours. Two resizes (`depth_resize`):
+
+- "nearest" (the default, and the resize of runs made before `depth_resize` existed): torch's
+  nearest-neighbour resize, one pixel of each block.
+- "closest": the closest reading in each block (0 only where the whole block has none), so that a
+  thin chair leg or stool leg narrower than a block is not dropped, and a hole never hides a reading.
+
+Two encodings (`depth_encoding`):
 
 - "depth" (the default, and the encoding of runs made before `depth_encoding` existed):
   metres / max_depth_m, 0 for none, so that no reading looks like a wall at the lens.
@@ -25,6 +32,7 @@ from fusionnav import checks
 from fusionnav.errors import UserError
 
 DEPTH_ENCODINGS = ("nearness", "depth")
+DEPTH_RESIZES = ("nearest", "closest")
 
 
 @dataclass
@@ -34,11 +42,13 @@ class InputConfig:
     input_hw: tuple[int, int] = (90, 160)
     max_depth_m: float = 6.0  # depth beyond this is clipped
     depth_encoding: str = "depth"  # see the module docstring
+    depth_resize: str = "nearest"  # see the module docstring
 
     def __post_init__(self):
         self.input_hw = checks.sizes(self.input_hw, "input_hw", length=2)
         checks.number(self.max_depth_m, "max_depth_m", low=0, low_open=True)
         check_depth_encoding(self.depth_encoding)
+        check_depth_resize(self.depth_resize)
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -49,13 +59,20 @@ class InputConfig:
             input_hw=tuple(raw["input_hw"]),
             max_depth_m=float(raw["max_depth_m"]),
             depth_encoding=raw.get("depth_encoding", "depth"),
-        )  # runs from before the field
+            depth_resize=raw.get("depth_resize", "nearest"),
+        )  # runs from before the fields
 
 
 def check_depth_encoding(encoding: str) -> str:
     if encoding not in DEPTH_ENCODINGS:
         raise UserError(f"unknown depth encoding {encoding!r}; choose from {', '.join(DEPTH_ENCODINGS)}")
     return encoding
+
+
+def check_depth_resize(resize: str) -> str:
+    if resize not in DEPTH_RESIZES:
+        raise UserError(f"unknown depth resize {resize!r}; choose from {', '.join(DEPTH_RESIZES)}")
+    return resize
 
 
 def encode_depth(depth_over_max, encoding: str):
@@ -85,13 +102,16 @@ def preprocess_numpy(
 ) -> tuple[np.ndarray, np.ndarray]:
     """One frame (H, W, 3) uint8 + (H, W) uint16 -> color (3, h, w) and depth (1, h, w) float32, as
     `transforms.preprocess` makes them: torch's area resize (adaptive average pooling) and nearest
-    resize, index for index."""
+    resize (or the closest reading over adaptive pooling's bins), index for index."""
     check_frames(color[None], depth[None])
     (h, w), (frame_h, frame_w) = config.input_hw, depth.shape
     color_f = color.astype(np.float32) / 255.0
     if (frame_h, frame_w) != (h, w):
         color_f = _area_resize(_area_resize(color_f, h, axis=0), w, axis=1)
-        depth = depth[_nearest_index(frame_h, h)][:, _nearest_index(frame_w, w)]
+        if config.depth_resize == "closest":
+            depth = _closest_resize(_closest_resize(depth, h, axis=0), w, axis=1)
+        else:
+            depth = depth[_nearest_index(frame_h, h)][:, _nearest_index(frame_w, w)]
     depth_f = encode_depth(
         depth.astype(np.float32) * np.float32(depth_scale_m / config.max_depth_m), config.depth_encoding
     )
@@ -114,3 +134,20 @@ def _nearest_index(n: int, size: int) -> np.ndarray:
     """The input index torch's nearest resize takes for each of `size` outputs: floor(i * n / size) in float32."""
     scale = np.float32(n) / np.float32(size)
     return np.minimum(np.floor(np.arange(size, dtype=np.float32) * scale).astype(np.int64), n - 1)
+
+
+def closest_reading(depth: np.ndarray, axis) -> np.ndarray:
+    """The smallest nonzero value of uint16 `depth` along `axis` (an int or a tuple), 0 where all are 0."""
+    valid = depth > 0
+    closest = np.where(valid, depth, np.iinfo(depth.dtype).max).min(axis=axis)
+    return np.where(valid.any(axis=axis), closest, 0).astype(depth.dtype)
+
+
+def _closest_resize(depth: np.ndarray, size: int, axis: int) -> np.ndarray:
+    """`closest_reading` over each bin of torch's adaptive pooling along `axis` (as `_area_resize`)."""
+    n = depth.shape[axis]
+    out = np.arange(size)
+    start, end = out * n // size, -(-(out + 1) * n // size)
+    return np.stack(
+        [closest_reading(np.take(depth, range(a, b), axis=axis), axis) for a, b in zip(start, end)], axis=axis
+    )

@@ -14,7 +14,14 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from fusionnav.data.inputs import DEPTH_ENCODINGS, InputConfig, check_depth_encoding, check_frames, encode_depth  # noqa: F401  (re-exported)
+from fusionnav.data.inputs import (  # noqa: F401  (re-exported)
+    DEPTH_ENCODINGS,
+    DEPTH_RESIZES,
+    InputConfig,
+    check_depth_encoding,
+    check_frames,
+    encode_depth,
+)
 from fusionnav.modalities import MODALITIES, check_modality  # noqa: F401  (re-exported: the data API)
 
 # Frames may be read-only views (memory maps, ROS message buffers); preprocess never writes into
@@ -35,15 +42,26 @@ def preprocess(
     check_frames(color, depth)
     color_t = torch.from_numpy(np.ascontiguousarray(color)).permute(0, 3, 1, 2).float().div_(255.0)
     depth_t = torch.from_numpy(np.ascontiguousarray(depth).astype(np.float32))[:, None]
-    depth_t = encode_depth(depth_t.mul_(depth_scale_m / config.max_depth_m), config.depth_encoding)
+    depth_t = depth_t.mul_(depth_scale_m / config.max_depth_m)
     size = tuple(config.input_hw)
     if color_t.shape[-2:] != size:
         color_t = F.interpolate(color_t, size=size, mode="area")
-        depth_t = F.interpolate(depth_t, size=size, mode="nearest")
+        depth_t = resize_depth(depth_t, size, config.depth_resize)
+    depth_t = encode_depth(depth_t, config.depth_encoding)
     color_t, depth_t = apply_modality(color_t, depth_t, modality)
     if not batched:
         return color_t[0], depth_t[0]
     return color_t, depth_t
+
+
+def resize_depth(depth: torch.Tensor, size: tuple[int, int], resize: str) -> torch.Tensor:
+    """Depth (B, 1, H, W), 0 = no reading, to `size`: torch's nearest resize, or with "closest" the
+    closest reading over each bin of adaptive pooling (0 where a bin holds none)."""
+    if resize != "closest":
+        return F.interpolate(depth, size=size, mode="nearest")
+    far = torch.where(depth > 0, depth, torch.inf)
+    closest = -F.adaptive_max_pool2d(-far, size)
+    return torch.where(torch.isinf(closest), 0.0, closest)
 
 
 def apply_modality(color: torch.Tensor, depth: torch.Tensor, modality: str) -> tuple[torch.Tensor, torch.Tensor]:

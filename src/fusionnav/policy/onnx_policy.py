@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from fusionnav import checks
-from fusionnav.data.inputs import InputConfig, preprocess_numpy
+from fusionnav.data.inputs import InputConfig, closest_reading, preprocess_numpy
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
 
@@ -36,16 +36,24 @@ RAW_FRAME_INPUTS = ("color_row_sums", "depth", "depth_scale_m")
 TENSOR_INPUTS = ("color", "depth")
 
 
-def frame_step(color: np.ndarray, depth: np.ndarray, factors: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def frame_step(
+    color: np.ndarray, depth: np.ndarray, factors: tuple[int, int], depth_resize: str = "nearest"
+) -> tuple[np.ndarray, np.ndarray]:
     """The NumPy half of the preprocessing of a raw-frame graph: the sums of every `fh` rows of the
-    uint8 color frame, (1, h, W * 3) uint16, and every fh-th row and fw-th column of depth, (1, h, w)
-    uint16. Integer adds in NumPy take a fifth of the time of ONNX Runtime's float cast of every pixel."""
+    uint8 color frame, (1, h, W * 3) uint16, and every fh-th row and fw-th column of depth, or with
+    `depth_resize` "closest" the closest reading of each fh x fw block, (1, h, w) uint16. Integer adds
+    in NumPy take a fifth of the time of ONNX Runtime's float cast of every pixel."""
     fh, fw = factors
     rows = color.reshape(color.shape[0] // fh, fh, -1)
     sums = rows[:, 0].astype(np.uint16)
     for k in range(1, fh):
         sums += rows[:, k]
-    return sums[None], np.ascontiguousarray(depth[::fh, ::fw], dtype=np.uint16)[None]
+    if depth_resize == "closest":
+        h, w = depth.shape[0] // fh, depth.shape[1] // fw
+        picked = closest_reading(depth.reshape(h, fh, w, fw), axis=(1, 3))
+    else:
+        picked = depth[::fh, ::fw]
+    return sums[None], np.ascontiguousarray(picked, dtype=np.uint16)[None]
 
 
 def import_onnxruntime():
@@ -156,7 +164,7 @@ class OnnxPolicy:
                 f"depth); got color {color.shape} {color.dtype} and depth {depth.shape}; export again "
                 "with a dataset recorded at this camera size"
             )
-        color_row_sums, depth_picked = frame_step(color, depth, self.factors)
+        color_row_sums, depth_picked = frame_step(color, depth, self.factors, self.input_config.depth_resize)
         return dict(zip(RAW_FRAME_INPUTS, (color_row_sums, depth_picked, np.array([depth_scale_m], np.float32))))
 
     def __call__(self, color: np.ndarray, depth: np.ndarray, depth_scale_m: float = 0.001) -> float:

@@ -87,8 +87,10 @@ class Study:
             keep_weights=p.train.keep_weights,
             view_ray_weight=p.train.view_ray_weight,
             depth_encoding=p.train.depth_encoding,
+            depth_resize=p.train.depth_resize,
             turn_weight_per_radps=p.train.turn_weight_per_radps,
             turn_classes=self.turn_classes,
+            turn_label_sigma_radps=p.train.turn_label_sigma_radps,
             num_workers=p.train.workers,
             frame_cache=str(self.out_dir / "frame_cache"),  # the study's runs preprocess each episode once
             threads=p.train.threads,

@@ -11,7 +11,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from fusionnav import checks
-from fusionnav.data.inputs import DEPTH_ENCODINGS
+from fusionnav.data.inputs import DEPTH_ENCODINGS, DEPTH_RESIZES
 from fusionnav.errors import UserError
 from fusionnav.export.trial_policy import BACKENDS
 from fusionnav.modalities import MODALITIES, check_modality
@@ -49,6 +49,7 @@ class TrainSettings:
     early_stopping_patience: int = 5
     keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)
     depth_encoding: str = "depth"  # "depth" (depth / max, the paper's scaling) or "nearness" (1 - depth / max)
+    depth_resize: str = "nearest"  # "nearest" or "closest" (each block's closest reading; train --depth-resize)
     view_ray_weight: float = (
         0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)
     )
@@ -56,6 +57,7 @@ class TrainSettings:
     turn_classes: str = (
         "none"  # the nets' output layer: "none" (regression, the paper's), "data" or rates (train --turn-classes)
     )
+    turn_label_sigma_radps: float = 0.0  # > 0: soft turn-class targets (train --turn-label-sigma)
     modality_dropout: float = 0.3  # for the "beyond the paper" nets
     mirror_augment: float = 0.0  # probability of a left-right mirrored sample, label negated
     color_jitter: float = 0.0  # > 0: random brightness and per-channel color gains (train --color-jitter)
@@ -138,6 +140,7 @@ class Profile:
         checks.number(self.train.color_jitter, "train.color_jitter", low=0, high=1, high_open=True)
         checks.number(self.train.color_shuffle, "train.color_shuffle", low=0, high=1)
         checks.number(self.train.weight_ema, "train.weight_ema", low=0, high=1, high_open=True)
+        checks.number(self.train.turn_label_sigma_radps, "train.turn_label_sigma_radps", low=0)
         checks.count(self.latency_frames, "latency_frames")
         checks.number(self.dagger.beta, "dagger.beta", low=0, high=1)
         if not isinstance(self.worlds, dict):
@@ -160,6 +163,7 @@ class Profile:
             raise UserError(
                 f"train.turn_weight_per_radps must be a finite number >= 0, got {self.train.turn_weight_per_radps}"
             )
+        checks.choice(self.train.depth_resize, "train.depth_resize", DEPTH_RESIZES)
         if self.train.depth_encoding not in DEPTH_ENCODINGS:
             raise UserError(
                 f"train.depth_encoding must be one of {', '.join(DEPTH_ENCODINGS)}, got {self.train.depth_encoding!r}"

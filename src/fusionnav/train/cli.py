@@ -8,6 +8,7 @@ from pathlib import Path
 
 from fusionnav import checks, paper
 from fusionnav.cli_options import deprecated_alias
+from fusionnav.data.inputs import DEPTH_RESIZES
 from fusionnav.modalities import MODALITIES
 from fusionnav.models.registry import MODEL_NAMES
 from fusionnav.train.config import (
@@ -107,6 +108,14 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         "'nearness' = 1 - depth / max, no reading = 0, so that it reads as far away",
     )
     parser.add_argument(
+        "--depth-resize",
+        choices=DEPTH_RESIZES,
+        default=DEFAULTS.depth_resize,
+        help="how depth frames shrink to the input size: 'nearest' = one pixel of each block (default); "
+        "'closest' = the closest reading in each block, so that a leg thinner than a block stays in view "
+        "and a hole never hides a reading",
+    )
+    parser.add_argument(
         "--model-config",
         type=model_sizes,
         default={},
@@ -178,6 +187,15 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         "likely rate drives; or the rates themselves, e.g. -0.5,-0.15,0,0.15,0.5 (labels go to the "
         "nearest). A regression averages two ways past an obstacle into straight ahead; a choice of "
         "rate picks one of them",
+    )
+    parser.add_argument(
+        "--turn-label-sigma",
+        type=float,
+        default=DEFAULTS.turn_label_sigma_radps,
+        metavar="RADPS",
+        help="with turn classes: train on soft targets, each rate weighted by exp(-(rate - label)^2 / "
+        "2 RADPS^2) (the rates near the label share its weight, so a near miss costs less than a far "
+        "one); 0 = the label's nearest rate only",
     )
     parser.add_argument("--weight-decay", type=float, default=DEFAULTS.weight_decay, help="Adam's L2 weight decay")
     parser.add_argument(
@@ -257,6 +275,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         input_hw=tuple(args.input_hw),
         max_depth_m=args.max_depth_m,
         depth_encoding=args.depth_encoding,
+        depth_resize=args.depth_resize,
         modality=getattr(args, "modality", "fused"),
         modality_dropout=args.modality_dropout,
         mirror_augment=args.mirror,
@@ -275,6 +294,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         view_ray_weight=args.view_ray_weight,
         turn_weight_per_radps=args.turn_weight,
         turn_classes=args.turn_classes,
+        turn_label_sigma_radps=args.turn_label_sigma,
         weight_decay=args.weight_decay,
         weight_ema=args.weight_ema,
         seed=args.seed,

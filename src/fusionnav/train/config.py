@@ -6,7 +6,7 @@ import importlib.util
 from dataclasses import dataclass, field
 
 from fusionnav import checks, paper
-from fusionnav.data.inputs import DEPTH_ENCODINGS
+from fusionnav.data.inputs import DEPTH_ENCODINGS, DEPTH_RESIZES
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
 from fusionnav.models.registry import check_model
@@ -46,6 +46,7 @@ class TrainConfig:
     depth_encoding: str = (
         "depth"  # "depth" (depth / max, no reading = 0) or "nearness" (1 - depth / max); see data.transforms
     )
+    depth_resize: str = "nearest"  # "nearest" (one pixel per block) or "closest" (each block's closest reading)
     modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
     mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)
@@ -67,6 +68,7 @@ class TrainConfig:
     # the net's output (beyond the paper): () one unit, regression (the paper's); rates in rad/s: one logit
     # per rate, cross-entropy, the most likely rate drives; "data": the training labels' distinct rates
     turn_classes: tuple[float, ...] | str = ()
+    turn_label_sigma_radps: float = 0.0  # > 0: soft turn-class targets, a Gaussian of this width (beyond the paper)
     keep_weights: str = "best"  # "best": the epoch with the lowest validation loss (the paper); "last": the final epoch
     # > 0: validate and keep an exponential moving average of the weights, this decay per step (beyond the paper)
     weight_ema: float = 0.0
@@ -89,6 +91,7 @@ class TrainConfig:
         checks.sizes(self.input_hw, "the input size (--input-hw H W)", length=2)
         checks.number(self.max_depth_m, "--max-depth-m", low=0, low_open=True)
         checks.choice(self.depth_encoding, "--depth-encoding", DEPTH_ENCODINGS)
+        checks.choice(self.depth_resize, "--depth-resize", DEPTH_RESIZES)
         check_modality(self.modality)
         checks.number(self.modality_dropout, "--modality-dropout", low=0, high=1, high_open=True)
         checks.number(self.mirror_augment, "--mirror", low=0, high=1)
@@ -111,6 +114,7 @@ class TrainConfig:
         checks.number(self.turn_weight_per_radps, "--turn-weight", low=0)
         if self.turn_classes != TURN_CLASSES_FROM_DATA:
             checks.turn_classes(self.turn_classes, "--turn-classes")
+        checks.number(self.turn_label_sigma_radps, "--turn-label-sigma", low=0)
         checks.choice(self.keep_weights, "--keep", KEEP_WEIGHTS_CHOICES)
         checks.number(self.weight_decay, "--weight-decay", low=0)
         checks.number(self.weight_ema, "--weight-ema", low=0, high=1, high_open=True)

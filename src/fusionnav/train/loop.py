@@ -68,6 +68,7 @@ class ImitationModule(L.LightningModule):
         turn_weight_per_radps: float = 0.0,
         modality: str = "fused",
         lr_schedule: str = "plateau",
+        turn_label_sigma_radps: float = 0.0,
     ):
         super().__init__()
         self.net = net
@@ -77,6 +78,7 @@ class ImitationModule(L.LightningModule):
         self.lr_schedule = lr_schedule
         self.view_ray_weight = view_ray_weight
         self.turn_weight_per_radps = turn_weight_per_radps
+        self.turn_label_sigma_radps = turn_label_sigma_radps
         self.view_ray_head = torch.nn.Linear(net.head[-1].in_features, view_ray_count) if view_ray_weight > 0 else None
 
     def _forward(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -92,9 +94,14 @@ class ImitationModule(L.LightningModule):
 
     def _sample_losses(self, outputs: torch.Tensor, angular_velocity: torch.Tensor) -> torch.Tensor:
         """Per-sample loss (B,): the squared error of the regression, or the cross-entropy of the
-        nearest turn class."""
+        nearest turn class (with `turn_label_sigma_radps` > 0, of a target that gives each rate the
+        weight exp(-(rate - label)^2 / 2 sigma^2), normalised)."""
         if self.net.output_units == 1:
             return (outputs[:, 0] - angular_velocity) ** 2
+        if self.turn_label_sigma_radps > 0:  # soft targets: nearby rates share the label's weight
+            distance = self.net.turn_rates_radps[None, :] - angular_velocity[:, None]
+            targets = torch.softmax(-0.5 * (distance / self.turn_label_sigma_radps) ** 2, dim=1)
+            return F.cross_entropy(outputs, targets, reduction="none")
         return F.cross_entropy(outputs, self.net.turn_class_of(angular_velocity), reduction="none")
 
     def _losses(self, batch) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -224,6 +231,7 @@ def imitation_module(
         config.turn_weight_per_radps,
         config.modality,
         config.lr_schedule,
+        config.turn_label_sigma_radps,
     )
 
 

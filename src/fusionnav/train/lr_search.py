@@ -107,7 +107,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
         f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
         f"{config.lr_search_epochs} epochs"
     )
-    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
+    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding, config.depth_resize)
     train_set = training_set(config, split, input_config)
     L.seed_everything(config.seed, verbose=False)
     net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **net_overrides(config, train_set)))

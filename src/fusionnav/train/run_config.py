@@ -19,7 +19,7 @@ from fusionnav.errors import UserError
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"  # best weights (by validation loss)
 STATUSES = ("training", "complete")
-_INPUT_KEYS = ("input_hw", "max_depth_m", "depth_encoding")  # in `input` only; older files repeat them
+_INPUT_KEYS = ("input_hw", "max_depth_m", "depth_encoding", "depth_resize")  # in `input` only; older files repeat them
 
 
 @dataclass

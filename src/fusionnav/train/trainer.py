@@ -21,6 +21,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import lightning as L
+import torch
 from lightning.pytorch.callbacks import Callback, EarlyStopping, EMAWeightAveraging, ModelCheckpoint
 
 from fusionnav.data.dataset import load_split
@@ -47,12 +48,48 @@ log = logging.getLogger("fusionnav.train")
 
 
 class WeightEMA(EMAWeightAveraging):
-    """An exponential moving average of the weights (and BatchNorm statistics), updated after every
-    step with `decay`: validation measures it, and the run keeps it (Lightning's EMAWeightAveraging)."""
+    """An exponential moving average of the weights, updated after every step with `decay`:
+    validation measures it, and the run keeps it (Lightning's EMAWeightAveraging).
+
+    Averaged weights do not match averaged BatchNorm statistics (the nets drove into walls with
+    them), so before each validation the averaged net's statistics are measured afresh on
+    `bn_batches` training batches.
+    """
+
+    def __init__(self, decay: float, bn_batches: int = 32):
+        super().__init__(decay=decay)
+        self.bn_batches = bn_batches
 
     def averaged_net(self):
         """The averaged copy of the net (outside validation the module holds the current weights)."""
         return self._average_model.module.net
+
+    def on_validation_epoch_start(self, trainer, pl_module):
+        super().on_validation_epoch_start(trainer, pl_module)  # the module now holds the averaged weights
+        if not trainer.sanity_checking and trainer.train_dataloader is not None:
+            measure_batch_norm(pl_module.net, trainer.train_dataloader, self.bn_batches)
+
+
+@torch.no_grad()
+def measure_batch_norm(net, loader, batches: int) -> None:
+    """Set every BatchNorm's running statistics to those of `net`'s own activations over the first
+    `batches` batches of `loader` (torch.optim.swa_utils.update_bn, on a part of the loader)."""
+    norms = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if not norms:
+        return
+    modes, momenta = [m.training for m in norms], [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # a cumulative average over the batches
+        m.train()
+    device = next(net.parameters()).device
+    for k, batch in enumerate(loader):
+        if k == batches:
+            break
+        net(batch[0].to(device), batch[1].to(device))
+    for m, mode, momentum in zip(norms, modes, momenta):
+        m.momentum = momentum
+        m.train(mode)
 
 
 class RunRecorder(Callback):
@@ -181,7 +218,7 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
     first discard whatever run the directory holds."""
     _validate(config)
     run_dir = Path(config.out_dir)
-    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding)
+    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding, config.depth_resize)
     if overwrite:
         clear_run(run_dir)
     previous = _previous_run(run_dir, config, input_config)
