@@ -394,7 +394,12 @@ def main(argv=None) -> int:
 
         def preprocessing():
             return {
-                "frame_step": timed(lambda: frame_step(color, depth, deployed_policy.factors), n),
+                "frame_step": timed(
+                    lambda: frame_step(
+                        color, depth, deployed_policy.factors, deployed_policy.input_config.depth_resize
+                    ),
+                    n,
+                ),
                 "graph_preprocess": timed(lambda: preprocess_session.run(None, raw_feeds), n),
             }
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from fusionnav import checks
-from fusionnav.data.inputs import InputConfig, closest_reading, preprocess_numpy
+from fusionnav.data.inputs import InputConfig, preprocess_numpy
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
 
@@ -48,9 +48,13 @@ def frame_step(
     sums = rows[:, 0].astype(np.uint16)
     for k in range(1, fh):
         sums += rows[:, k]
-    if depth_resize == "closest":
-        h, w = depth.shape[0] // fh, depth.shape[1] // fw
-        picked = closest_reading(depth.reshape(h, fh, w, fw), axis=(1, 3))
+    if depth_resize == "closest":  # no reading (0) wraps round to the largest value, and back
+        shifted = depth.astype(np.uint16) - np.uint16(1)
+        picked = shifted[::fh, ::fw].copy()
+        for dy in range(fh):
+            for dx in range(fw):
+                np.minimum(picked, shifted[dy::fh, dx::fw], out=picked)
+        picked += np.uint16(1)
     else:
         picked = depth[::fh, ::fw]
     return sums[None], np.ascontiguousarray(picked, dtype=np.uint16)[None]
