@@ -165,6 +165,15 @@ ARMS = {
     "cls_soft10": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "turn_label_sigma": 0.1},
     # each depth block's closest reading instead of one pixel of it (train --depth-resize closest)
     "cls_closest": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_resize": "closest"},
+    # the demonstrator gives obstacles a wider berth (footprints 0.1 m larger in its route's cost): the
+    # unknown family's cones and stools reach further at the floor than the camera sees near them
+    "cls_berth10": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "demo": {"obstacle_berth_m": 0.1},
+    },
     "cls_ema998": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "weight_ema": 0.998},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},

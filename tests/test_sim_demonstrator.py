@@ -141,3 +141,25 @@ def test_a_shadowed_demonstrator_reaches_the_goal_and_records_its_shadow():
             assert robot.status == GOAL, f"{family} seed {seed}"
     with pytest.raises(UserError, match="obstacle_shadow_m"):
         DemonstratorParams(obstacle_shadow_m=-0.5)
+
+
+def test_an_obstacle_berth_passes_obstacles_wider_and_blocks_nothing():
+    world, box = _with_box_ahead(_straight_corridor(length_m="7"), 0.4)  # on the left half
+    plain, wide = world.plan(ROBOT.radius_m), world.plan(ROBOT.radius_m, obstacle_berth_m=0.1)
+    np.testing.assert_array_equal(plain.clearance, wide.clearance)
+    assert plain.passable and wide.passable
+    beside = np.argmin(np.abs(plain.route[:, 0] - box.cx)), np.argmin(np.abs(wide.route[:, 0] - box.cx))
+    plain_offset, wide_offset = (world.start.y_m - r.route[i, 1] for r, i in zip((plain, wide), beside))
+    assert plain_offset > 0.2 and wide_offset > plain_offset + 0.03  # right of the box, nearer the right wall
+    params = DemonstratorParams(obstacle_berth_m=0.1)
+    assert params.to_json()["obstacle_berth_m"] == 0.1 and "obstacle_berth_m" not in DemonstratorParams().to_json()
+    for family in ("known", "unknown"):
+        for seed in range(4):
+            world = generate_world(family, 1_000_000 + seed)
+            robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
+            demonstrator = Demonstrator(world, params, ROBOT)
+            while robot.status == RUNNING:
+                robot.step(demonstrator.step(robot.pose, robot.time_s)[1])
+            assert robot.status == GOAL, f"{family} seed {seed}"
+    with pytest.raises(UserError, match="obstacle_berth_m"):
+        DemonstratorParams(obstacle_berth_m=float("nan"))

@@ -15,6 +15,9 @@ radius r can stand on a cell whose clearance is at least r plus a small margin.
   a shadow that far downstream along the corridor, which raises the cost as the obstacle does but
   blocks nothing: the route keeps its line past an obstacle and swings back to the middle only once
   the obstacle lies that far behind (a teleoperator who remembers what is beside the robot).
+  With `obstacle_berth_m` > 0 the cost sees every standing obstacle's footprint that much larger
+  (walls and walkers as they are), so the route gives obstacles a wider berth where the corridor
+  has room, passing nearer the wall on the other side; what is passable does not change.
 """
 
 from __future__ import annotations
@@ -133,10 +136,14 @@ def _shadows(world, length_m: float) -> list[Capsule]:
 
 
 def plan_world(
-    world, robot_radius_m: float, resolution_m: float = RESOLUTION_M, obstacle_shadow_m: float = 0.0
+    world,
+    robot_radius_m: float,
+    resolution_m: float = RESOLUTION_M,
+    obstacle_shadow_m: float = 0.0,
+    obstacle_berth_m: float = 0.0,
 ) -> Plan:
     """Rasterize `world`, check that it is passable and compute the cost-to-go field (see the module's
-    docstring for `obstacle_shadow_m`)."""
+    docstring for `obstacle_shadow_m` and `obstacle_berth_m`)."""
     xmin, ymin, xmax, ymax = world.bounds(margin_m=0.0)
     nx = int(math.ceil((xmax - xmin) / resolution_m)) + 1
     ny = int(math.ceil((ymax - ymin) / resolution_m)) + 1
@@ -155,6 +162,10 @@ def plan_world(
         felt[inside] = np.minimum(
             free[inside], ShapeSet(_shadows(world, obstacle_shadow_m)).distance(points[inside]) - robot_radius_m
         )
+    if obstacle_berth_m > 0 and world.obstacles:
+        felt = felt.copy()
+        footprints = ShapeSet([s for o in world.obstacles for s in o.footprint])
+        felt[inside] = np.minimum(felt[inside], footprints.distance(points[inside]) - robot_radius_m - obstacle_berth_m)
     shortfall = np.clip((PREFERRED_CLEARANCE_M - felt) / PREFERRED_CLEARANCE_M, 0, 1)
     step_cost = 1.0 + CLEARANCE_WEIGHT * shortfall**2 + np.where(roomy, 0.0, TIGHT_PENALTY)
 

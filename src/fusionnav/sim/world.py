@@ -150,12 +150,16 @@ class World:
             "attempts": self.attempts,
         }
 
-    def plan(self, robot_radius_m: float = ROBOT_RADIUS_M, obstacle_shadow_m: float = 0.0):
-        """The route planner's view of this world for a robot disc (computed once per radius and shadow;
-        `fusionnav.sim.planning` says what the shadow does)."""
+    def plan(
+        self, robot_radius_m: float = ROBOT_RADIUS_M, obstacle_shadow_m: float = 0.0, obstacle_berth_m: float = 0.0
+    ):
+        """The route planner's view of this world for a robot disc (computed once per radius, shadow and
+        berth; `fusionnav.sim.planning` says what the shadow and the berth do)."""
         from fusionnav.sim.planning import plan_world
 
-        key = (round(float(robot_radius_m), 6), round(float(obstacle_shadow_m), 6))
+        key = tuple(round(float(v), 6) for v in (robot_radius_m, obstacle_shadow_m, obstacle_berth_m))
         if key not in self._plans:
-            self._plans[key] = plan_world(self, robot_radius_m, obstacle_shadow_m=obstacle_shadow_m)
+            self._plans[key] = plan_world(
+                self, robot_radius_m, obstacle_shadow_m=obstacle_shadow_m, obstacle_berth_m=obstacle_berth_m
+            )
         return self._plans[key]
