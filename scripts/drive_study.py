@@ -174,6 +174,13 @@ ARMS = {
         "color_jitter": 0.9,
         "demo": {"obstacle_berth_m": 0.1},
     },
+    "cls_berth20": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "demo": {"obstacle_berth_m": 0.2},
+    },
     "cls_ema998": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "weight_ema": 0.998},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},

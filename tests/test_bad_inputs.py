@@ -472,6 +472,7 @@ RECORD_OPTIONS = {
     "steering_bogus": (["--episodes", "1", "--steering", "wild"], "--steering"),
     "shadow_negative": (["--episodes", "1", "--obstacle-shadow-m", "-1"], "--obstacle-shadow-m"),
     "shadow_nan": (["--episodes", "1", "--obstacle-shadow-m", "nan"], "--obstacle-shadow-m"),
+    "berth_negative": (["--episodes", "1", "--obstacle-berth-m", "-0.1"], "--obstacle-berth-m"),
 }
 
 
@@ -565,6 +566,7 @@ DAGGER_OPTIONS = {
     "threads_0": (["--threads", "0"], "--threads"),
     "episodes_0": (["--episodes", "0"], "--episodes"),
     "shadow_negative": (["--obstacle-shadow-m", "-0.1"], "--obstacle-shadow-m"),
+    "berth_nan": (["--obstacle-berth-m", "nan"], "--obstacle-berth-m"),
 }
 
 
@@ -863,6 +865,7 @@ PROFILE_SETTINGS = {
     "episodes_2": ("record.episodes=2", "record.episodes"),
     "noise_nan": ("record.noise_injection=nan", "noise_injection"),
     "shadow_negative": ("record.obstacle_shadow_m=-1", "obstacle_shadow_m"),
+    "berth_negative": ("record.obstacle_berth_m=-1", "obstacle_berth_m"),
     "record_workers_0": ("record.workers=0", "record.workers"),
     "trial_workers_0": ("trials.workers=0", "trials.workers"),
     "families_bogus": ("trials.families=moon", "family"),

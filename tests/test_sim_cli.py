@@ -18,12 +18,13 @@ def test_sim_show_writes_the_map_and_views(tmp_path, capsys):
     assert "unknown world 1000002" in capsys.readouterr().out
 
 
-def test_sim_record_keeps_the_demonstrators_obstacle_shadow_in_the_metadata(tmp_path):
+def test_sim_record_keeps_the_demonstrators_obstacle_shadow_and_berth_in_the_metadata(tmp_path):
     data = tmp_path / "data"
     argv = ["sim", "record", "--episodes", "1", "--obstacle-shadow-m", "0.6", "--out", str(data), "--no-progress"]
-    assert main([*argv, *SMALL]) == 0
+    assert main([*argv, "--obstacle-berth-m", "0.15", *SMALL]) == 0
     episode = Episode(data / "episodes" / "known-s000000")
     assert episode.meta.extra["settings"]["demonstrator"]["obstacle_shadow_m"] == 0.6
+    assert episode.meta.extra["settings"]["demonstrator"]["obstacle_berth_m"] == 0.15
     assert episode.meta.extra["outcome"] == "goal"
 
 

@@ -62,9 +62,19 @@ def test_with_beta_1_the_demonstrator_drives_its_own_labels_to_the_goal(tmp_path
 
 def test_the_labelling_demonstrator_keeps_the_obstacle_shadow_it_is_given(tmp_path):
     kwargs = dict(world=SHORT, camera=TINY_CAMERA, progress=False, beta=1.0)
-    aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_010, obstacle_shadow_m=0.7, **kwargs)
+    aggregate(
+        always_left,
+        tmp_path / "d",
+        "known",
+        1,
+        seed_start=500_010,
+        obstacle_shadow_m=0.7,
+        obstacle_berth_m=0.1,
+        **kwargs,
+    )
     meta = json.loads((tmp_path / "d" / "episodes" / "dagger-known-s500010" / "meta.json").read_text())
     assert meta["extra"]["settings"]["demonstrator"]["obstacle_shadow_m"] == 0.7
+    assert meta["extra"]["settings"]["demonstrator"]["obstacle_berth_m"] == 0.1
     assert meta["extra"]["outcome"] == "goal"
 
 

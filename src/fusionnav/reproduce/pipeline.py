@@ -162,7 +162,11 @@ def stage_record(study: Study) -> dict:
         workers=p.workers,
         world=study.profile.worlds.get("known"),
         camera=_camera(study),
-        demonstrator=DemonstratorParams(noise_probability=p.noise_injection, obstacle_shadow_m=p.obstacle_shadow_m),
+        demonstrator=DemonstratorParams(
+            noise_probability=p.noise_injection,
+            obstacle_shadow_m=p.obstacle_shadow_m,
+            obstacle_berth_m=p.obstacle_berth_m,
+        ),
         progress=study.progress,
     )
     return {
@@ -445,6 +449,7 @@ def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
         policy_name=f"{d.net} ({previous[0]})",
         progress=study.progress,
         obstacle_shadow_m=study.profile.record.obstacle_shadow_m,
+        obstacle_berth_m=study.profile.record.obstacle_berth_m,
     )
     return summarize(episodes)
 

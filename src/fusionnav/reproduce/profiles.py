@@ -28,6 +28,7 @@ class RecordSettings:
     camera_hw: tuple[int, int] = (90, 160)  # rendered color + depth resolution (16:9 like a D415 mode)
     noise_injection: float = 0.04  # chance per step that the demonstrator starts a perturbation (recovery data)
     obstacle_shadow_m: float = 0.0  # the demonstrator swings back only once an obstacle is this far behind
+    obstacle_berth_m: float = 0.0  # the demonstrator's route sees obstacle footprints this much larger
     workers: int = 2
 
 
@@ -132,6 +133,7 @@ class Profile:
         checks.sizes(self.record.camera_hw, "record.camera_hw", length=2)
         checks.number(self.record.noise_injection, "record.noise_injection", low=0, high=1)
         checks.number(self.record.obstacle_shadow_m, "record.obstacle_shadow_m", low=0)
+        checks.number(self.record.obstacle_berth_m, "record.obstacle_berth_m", low=0)
         checks.count(self.record.workers, "record.workers")
         checks.count(self.record.seed_start, "record.seed_start", minimum=0)
         checks.sizes(self.nets.input_hw, "nets.input_hw", length=2)

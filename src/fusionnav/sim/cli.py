@@ -279,6 +279,14 @@ def _add_shadow_flag(parser, who: str) -> None:
         help=f"{who} (route steering) holds its line past a standing obstacle and swings back to the middle only "
         "once the obstacle lies this far behind (m; 0, the default: as soon as the obstacle's cost allows)",
     )
+    parser.add_argument(
+        "--obstacle-berth-m",
+        type=float,
+        default=0.0,
+        help=f"{who} (route steering) gives standing obstacles this much more berth than walls: its route's "
+        "cost sees their footprints this much larger (m; 0, the default: obstacles and walls alike). A cone's "
+        "base plate or a stool's star base reaches further at the floor than a camera sees near it",
+    )
 
 
 def _add_steering_flag(parser) -> None:
@@ -299,9 +307,13 @@ def run_record(args) -> int:
     params, camera, sensor = _settings(args)
     checks.number(args.noise_probability, "--noise-probability", low=0, high=1)
     checks.number(args.obstacle_shadow_m, "--obstacle-shadow-m", low=0)
+    checks.number(args.obstacle_berth_m, "--obstacle-berth-m", low=0)
     checks.output_directory(args.out)
     demonstrator = DemonstratorParams(
-        noise_probability=args.noise_probability, steering=args.steering, obstacle_shadow_m=args.obstacle_shadow_m
+        noise_probability=args.noise_probability,
+        steering=args.steering,
+        obstacle_shadow_m=args.obstacle_shadow_m,
+        obstacle_berth_m=args.obstacle_berth_m,
     )
     summary = record_dataset(
         args.out,
@@ -363,6 +375,7 @@ def run_dagger(args) -> int:
     checks.number(args.beta, "--beta", low=0, high=1)
     checks.number(args.time_limit_factor, "--time-limit-factor", low=0, low_open=True)
     checks.number(args.obstacle_shadow_m, "--obstacle-shadow-m", low=0)
+    checks.number(args.obstacle_berth_m, "--obstacle-berth-m", low=0)
     checks.output_directory(args.out, inputs=[run])
     policy = load_policy(run, onnx_threads=args.threads)
     set_torch_threads(args.threads)
@@ -380,6 +393,7 @@ def run_dagger(args) -> int:
         policy_name=str(run),
         progress=not args.no_progress,
         obstacle_shadow_m=args.obstacle_shadow_m,
+        obstacle_berth_m=args.obstacle_berth_m,
     )
     print(f"{summarize(episodes)}; into {args.out}")
     return 0

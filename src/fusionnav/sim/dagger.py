@@ -66,9 +66,11 @@ def aggregate(
     policy_name: str = "",
     progress: bool = True,
     obstacle_shadow_m: float = 0.0,
+    obstacle_berth_m: float = 0.0,
 ) -> list[DaggerEpisode]:
     """Drive `policy` in worlds `seed_start`.. of `family` and write the demonstrator-labelled episodes into `out_dir`
-    (label them with the `obstacle_shadow_m` the data set's demonstrations were recorded with)."""
+    (label them with the `obstacle_shadow_m` and `obstacle_berth_m` the data set's demonstrations were
+    recorded with)."""
     from fusionnav.sim.scene import SceneRenderer
 
     check_family(family)
@@ -79,7 +81,7 @@ def aggregate(
     camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
     params.validate(robot.radius_m)
     # noise-free: labels are the expert's decision in the state reached
-    expert_params = DemonstratorParams(obstacle_shadow_m=obstacle_shadow_m)
+    expert_params = DemonstratorParams(obstacle_shadow_m=obstacle_shadow_m, obstacle_berth_m=obstacle_berth_m)
     settings = {
         "family": family,
         "world_params": params.to_json(),
