@@ -4,6 +4,7 @@ with the metrics files, resumption, and refusal of a directory made with other s
 import json
 import re
 import shutil
+from collections import Counter
 
 import pytest
 
@@ -122,7 +123,7 @@ def test_success_table_has_every_cell_with_counts_from_the_trial_files(study):
 
 
 def test_the_failure_table_counts_each_cells_failures_by_class_from_its_trial_file(study):
-    from fusionnav.sim.failures import FAILURE_CLASSES
+    from fusionnav.sim.failures import FAILURE_CLASSES, failure_details
 
     rows = _table((study / "report.md").read_text(), "## Why closed-loop trials failed")
     assert len(rows) == 3 * 3 * 2 + 3 * 2 + 3 * 2  # nets x inputs x families, dropout nets depth only, full length
@@ -136,10 +137,10 @@ def test_the_failure_table_counts_each_cells_failures_by_class_from_its_trial_fi
         failures = [r["failure"] for r in trials["results"] if not r["success"]]
         assert row[3] == f"{len(failures)}/{trials['trials']}" and None not in failures
         side_on = [r["failure"] for r in trials["results"] if r.get("side_on")]
+        kinds = Counter(r["obstacle_kind"] for r in trials["results"] if r["failure"] == "obstacle")
+        assert trials["obstacle_kinds"] == dict(kinds.most_common())
         assert row[4:] == [
-            f"{failures.count(kind)} ({side_on.count(kind)} side-on)"
-            if side_on.count(kind)
-            else str(failures.count(kind))
+            str(failures.count(kind)) + failure_details(side_on.count(kind), kinds if kind == "obstacle" else None)
             for kind in FAILURE_CLASSES
         ]
 

@@ -20,7 +20,9 @@ from fusionnav.sim.failures import (
     classify_failure,
     contact_bearing_deg,
     corridor_progress,
+    failure_details,
     is_side_on,
+    touched_obstacle_kind,
 )
 from fusionnav.sim.geometry import Box
 from fusionnav.sim.obstacles import Obstacle
@@ -83,6 +85,20 @@ def test_touching_a_wall_at_a_bend_of_a_lab_lane_is_wall_corner():
 
 def test_touching_a_standing_obstacle_is_obstacle(straight):
     assert _ended_at(straight, 3.0 - 0.2 - RADIUS + 0.01, 0.0) == "obstacle"
+
+
+def test_an_obstacle_collision_names_the_kind_of_obstacle_it_touched(straight):
+    stool = Obstacle("stool", [Box(6.5, 0.3, 0.25, 0.25)], [])
+    world = replace(straight, obstacles=[*straight.obstacles, stool], _plans={})
+    assert touched_obstacle_kind(world, 3.0 - 0.2 - RADIUS + 0.01, 0.0, "obstacle") == "box"
+    assert touched_obstacle_kind(world, 6.5 - 0.25 - RADIUS + 0.01, 0.3, "obstacle") == "stool"
+    assert touched_obstacle_kind(world, 1.5, 0.6, "wall_straight") is None
+    assert failure_details(2, {"cone": 2, "stool": 1}) == " (2 side-on; cone 2, stool 1)"
+    assert (
+        failure_details(0, {"ball": 1}) == " (ball 1)"
+        and failure_details(0) == ""
+        and failure_details(3) == " (3 side-on)"
+    )
 
 
 def test_touching_a_walker_is_walker_where_the_walker_was_at_that_moment(straight):

@@ -403,6 +403,7 @@ def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what:
                 "timeouts": summary["timeouts"],
                 "failures": summary.get("failures"),  # absent in trial files from before failures were classified
                 "side_on": summary.get("side_on"),  # absent in trial files from before contacts were located
+                "obstacle_kinds": summary.get("obstacle_kinds"),  # absent in files from before kinds were named
                 "plot": str((out / "paths.png").relative_to(study.out_dir)),
             }
         )

@@ -20,7 +20,7 @@ from fusionnav.evaluate.metrics import table2_markdown, table3_markdown  # noqa:
 from fusionnav.modalities import MODALITIES  # noqa: E402
 from fusionnav.models.registry import DISPLAY_NAMES  # noqa: E402
 from fusionnav.reproduce.profiles import NETS  # noqa: E402
-from fusionnav.sim.failures import FAILURE_CLASSES, STUCK_PROGRESS_M, STUCK_WINDOW_S  # noqa: E402
+from fusionnav.sim.failures import FAILURE_CLASSES, STUCK_PROGRESS_M, STUCK_WINDOW_S, failure_details  # noqa: E402
 from fusionnav.sim.seeds import HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START  # noqa: E402
 from fusionnav.sim.world_params import world_params  # noqa: E402
 from fusionnav.train.curves import read_loss_curve_csv  # noqa: E402
@@ -170,7 +170,8 @@ def failures_markdown(cells: list[dict]) -> list[str]:
         f"in its last {STUCK_WINDOW_S:g} s; "
         "`nonfinite_command` when the net output NaN or inf. In brackets, the collisions that were *side-on*: "
         "they touched the robot further round than the camera's half field of view from its heading, so the "
-        "robot turned or drifted into something its frame no longer showed. Replay and film failures with "
+        "robot turned or drifted into something its frame no longer showed; for obstacles, the kinds touched. "
+        "Replay and film failures with "
         "`fusionnav navigate RUN --video K`.",
         "",
         "| Network | Input | Family | failed / trials | " + " | ".join(FAILURE_CLASSES) + " |",
@@ -184,17 +185,17 @@ def failures_markdown(cells: list[dict]) -> list[str]:
             c["modality"],
             family,
             f"{c['trials'] - c['successes']}/{c['trials']}",
-            *(_failure_count(counts, c.get("side_on"), kind) for kind in FAILURE_CLASSES),
+            *(_failure_count(counts, c.get("side_on"), kind, c.get("obstacle_kinds")) for kind in FAILURE_CLASSES),
         ]
         lines.append("| " + " | ".join(row) + " |")
     return [*lines, ""]
 
 
-def _failure_count(counts: dict | None, side_on: dict | None, kind: str) -> str:
+def _failure_count(counts: dict | None, side_on: dict | None, kind: str, obstacle_kinds: dict | None = None) -> str:
     if not counts:
         return "–"
     side = (side_on or {}).get(kind, 0)
-    return f"{counts[kind]} ({side} side-on)" if side else str(counts[kind])
+    return f"{counts[kind]}{failure_details(side, obstacle_kinds if kind == 'obstacle' else None)}"
 
 
 def full_length_markdown(cells: list[dict], profile) -> list[str]:

@@ -19,6 +19,9 @@
 
 Progress along the corridor is the arc length of the nearest point on the corridor's centreline.
 
+`touched_obstacle_kind` names the kind of standing obstacle an `obstacle` collision touched (a
+cone, a stool, ...), the one whose footprint is nearest the robot's centre.
+
 `contact_bearing_deg` says where on the robot a collision touched: the bearing of the touched
 surface from the heading (left positive). A contact further round than the camera's half field of
 view (about 34° on the simulated D415) is *side-on*: the robot turned or drifted into something
@@ -94,6 +97,23 @@ def contact_bearing_deg(world, x_m: float, y_m: float, heading_rad: float, time_
         gy = shapes.distance_at(x_m, y_m + step) - shapes.distance_at(x_m, y_m - step)
         direction = math.atan2(-gy, -gx)
     return round(math.degrees(math.remainder(direction - heading_rad, 2 * math.pi)), 1)
+
+
+def touched_obstacle_kind(world, x_m: float, y_m: float, failure: str | None) -> str | None:
+    """For an `obstacle` collision: the kind of the standing obstacle whose footprint is nearest
+    (x_m, y_m) (`fusionnav.sim.obstacles`); None for any other trial."""
+    if failure != "obstacle" or not world.obstacles:
+        return None
+    return min(world.obstacles, key=lambda o: ShapeSet(o.footprint).distance_at(x_m, y_m)).kind
+
+
+def failure_details(side_on: int, obstacle_kinds: dict[str, int] | None = None) -> str:
+    """' (2 side-on; cone 2, stool 1)' for a failure class's count: its side-on collisions and, for
+    obstacles, the kinds touched; '' when there is neither."""
+    parts = [f"{side_on} side-on"] if side_on else []
+    if obstacle_kinds:
+        parts.append(", ".join(f"{kind} {n}" for kind, n in obstacle_kinds.items()))
+    return f" ({'; '.join(parts)})" if parts else ""
 
 
 def is_side_on(bearing_deg: float | None, camera_half_fov_deg: float) -> bool:

@@ -45,7 +45,9 @@ from fusionnav.sim.failures import (
     classify_failure,
     contact_bearing_deg,
     corridor_progress,
+    failure_details,
     is_side_on,
+    touched_obstacle_kind,
 )
 from fusionnav.sim.parts import simulated_loop
 from fusionnav.sim.robot import COLLISION, GOAL, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
@@ -106,6 +108,7 @@ class TrialResult:
     faults: dict = field(default_factory=dict)  # those periods by the watchdog's reason: {"bad_output": 3, ...}
     contact_bearing_deg: float | None = None  # a collision: where it touched, from the heading (fusionnav.sim.failures)
     side_on: bool = False  # a collision that touched outside the camera's horizontal field of view
+    obstacle_kind: str | None = None  # an obstacle collision: the kind it touched (cone, stool, ...)
 
     @property
     def success(self) -> bool:
@@ -161,12 +164,21 @@ class TrialSummary:
         """Of each class's collisions, how many touched outside the camera's field of view."""
         return {kind: sum(r.failure == kind and r.side_on for r in self.results) for kind in FAILURE_CLASSES}
 
+    @property
+    def obstacle_kinds(self) -> dict[str, int]:
+        """The obstacle collisions by the kind touched, most frequent first."""
+        kinds = Counter(r.obstacle_kind for r in self.results if r.failure == "obstacle" and r.obstacle_kind)
+        return dict(kinds.most_common())
+
     def failures_line(self) -> str:
-        """E.g. "failures: 3 obstacle (2 side-on), 1 wall_corner, 1 timeout", most frequent first."""
-        side_on = self.side_on
+        """E.g. "failures: 3 obstacle (2 side-on; cone 2, stool 1), 1 wall_corner, 1 timeout", most frequent first."""
+        side_on, kinds = self.side_on, self.obstacle_kinds
         counted = sorted(((n, kind) for kind, n in self.failures.items() if n), key=lambda item: -item[0])
         return "failures: " + (
-            ", ".join(f"{n} {kind}" + (f" ({side_on[kind]} side-on)" if side_on[kind] else "") for n, kind in counted)
+            ", ".join(
+                f"{n} {kind}" + failure_details(side_on[kind], kinds if kind == "obstacle" else None)
+                for n, kind in counted
+            )
             or "none"
         )
 
@@ -199,6 +211,7 @@ class TrialSummary:
             "timeouts": self.count(TIMEOUT),
             "failures": self.failures,
             "side_on": self.side_on,
+            "obstacle_kinds": self.obstacle_kinds,
             "seed_start": self.seed_start,
             "seconds": round(self.seconds, 2),
             "settings": self.settings,
@@ -327,6 +340,7 @@ def drive_trial(
     path = sim.path_array()
     failure = classify_failure(w, sim.status, path, sim.time_s, nonfinite, robot)
     bearing = contact_bearing_deg(w, sim.pose.x_m, sim.pose.y_m, sim.pose.theta_rad, sim.time_s, failure)
+    obstacle_kind = touched_obstacle_kind(w, sim.pose.x_m, sim.pose.y_m, failure)
     return w, TrialResult(
         seed=seed,
         outcome=sim.status,
@@ -345,6 +359,7 @@ def drive_trial(
         faults=dict(faults),
         contact_bearing_deg=bearing,
         side_on=is_side_on(bearing, camera.horizontal_fov_deg / 2),
+        obstacle_kind=obstacle_kind,
     )
 
 
