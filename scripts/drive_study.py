@@ -66,6 +66,7 @@ BASE = dict(
     color_shuffle=0.0,
     turn_label_sigma=0.0,
     depth_resize="nearest",
+    keep_epochs=0,
 )
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {
@@ -181,6 +182,8 @@ ARMS = {
         "color_jitter": 0.9,
         "demo": {"obstacle_berth_m": 0.2},
     },
+    # the profile's recipe keeping the weights of epochs 7-10 (train --keep-epochs 4), to drive each of them
+    "cls_keep4": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "keep_epochs": 4},
     "cls_ema998": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "weight_ema": 0.998},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
@@ -332,6 +335,7 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         modality_dropout=spec["modality_dropout"],
         depth_encoding=spec["depth_encoding"],
         depth_resize=spec["depth_resize"],
+        keep_epochs=spec["keep_epochs"],
         keep_weights=spec["weights"],
         view_ray_weight=spec["view_ray_weight"],
         turn_weight_per_radps=spec["turn_weight"],

@@ -199,6 +199,7 @@ TRAIN_OPTIONS = {
     "weight_ema_negative": (["--weight-ema", "-0.5"], "--weight-ema"),
     "turn_label_sigma_negative": (["--turn-label-sigma", "-0.1"], "--turn-label-sigma"),
     "depth_resize_bogus": (["--depth-resize", "bilinear"], "--depth-resize"),
+    "keep_epochs_negative": (["--keep-epochs", "-1"], "--keep-epochs"),
     "val_fraction_0": (["--val-fraction", "0"], "--val-fraction"),
     "fractions_sum_above_1": (["--val-fraction", "0.6", "--test-fraction", "0.6"], "sum"),
     "weight_decay_negative": (["--weight-decay", "-1"], "--weight-decay"),

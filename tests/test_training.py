@@ -422,3 +422,16 @@ def test_weight_ema_must_lie_in_0_1(tiny_config, toy_data, tmp_path):
     for bad in (-0.1, 1.0):
         with pytest.raises(UserError, match="--weight-ema"):
             tiny_config(toy_data, tmp_path / "run", weight_ema=bad).validate()
+
+
+def test_keep_epochs_keeps_the_weights_of_the_last_n_epochs(tiny_config, toy_data, tmp_path):
+    run = train_model(
+        tiny_config(toy_data, tmp_path / "run", max_epochs=4, in_memory="on", keep_weights="last", keep_epochs=2)
+    )
+    kept = sorted(p.name for p in (run / "epochs").iterdir())
+    assert kept == ["epoch-03.safetensors", "epoch-04.safetensors"]
+    final, last_epoch = load_file(run / "model.safetensors"), load_file(run / "epochs" / "epoch-04.safetensors")
+    assert all(np.array_equal(final[k], last_epoch[k]) for k in final)
+    third = load_file(run / "epochs" / "epoch-03.safetensors")
+    assert any(not np.array_equal(third[k], final[k]) for k in final)
+    assert not (train_model(tiny_config(toy_data, tmp_path / "plain", max_epochs=1)) / "epochs").exists()

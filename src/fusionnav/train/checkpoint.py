@@ -23,7 +23,8 @@ from fusionnav.models import FusionNet, build_model, config_from_json
 from fusionnav.train.run_config import CONFIG_FILE, WEIGHTS_FILE, RunConfig
 
 LAST_CHECKPOINT = Path("checkpoints") / "last.ckpt"
-RUN_FILES = (CONFIG_FILE, WEIGHTS_FILE, "loss_curve.csv", "loss_curve.png", "checkpoints", "lr_search")
+EPOCHS_DIR = "epochs"  # with --keep-epochs N: epoch-NN.safetensors, the weights after each of the last N epochs
+RUN_FILES = (CONFIG_FILE, WEIGHTS_FILE, "loss_curve.csv", "loss_curve.png", "checkpoints", "lr_search", EPOCHS_DIR)
 
 
 def finished_epochs(run_dir: Path) -> int:

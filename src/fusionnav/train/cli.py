@@ -160,6 +160,14 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         "guide to closed-loop driving)",
     )
     parser.add_argument(
+        "--keep-epochs",
+        type=int,
+        default=DEFAULTS.keep_epochs,
+        metavar="N",
+        help="also keep the weights after each of the last N epochs, as RUN/epochs/epoch-NN.safetensors "
+        "(to drive or compare them; 0 = none)",
+    )
+    parser.add_argument(
         "--view-ray-weight",
         type=float,
         default=DEFAULTS.view_ray_weight,
@@ -291,6 +299,7 @@ def config_from_args(args, **fixed) -> TrainConfig:
         plateau_patience=args.plateau_patience,
         early_stopping_patience=args.early_stopping_patience,
         keep_weights=args.keep_weights,
+        keep_epochs=args.keep_epochs,
         view_ray_weight=args.view_ray_weight,
         turn_weight_per_radps=args.turn_weight,
         turn_classes=args.turn_classes,

@@ -70,6 +70,7 @@ class TrainConfig:
     turn_classes: tuple[float, ...] | str = ()
     turn_label_sigma_radps: float = 0.0  # > 0: soft turn-class targets, a Gaussian of this width (beyond the paper)
     keep_weights: str = "best"  # "best": the epoch with the lowest validation loss (the paper); "last": the final epoch
+    keep_epochs: int = 0  # > 0: also keep the weights of each of the last this many epochs in RUN/epochs/
     # > 0: validate and keep an exponential moving average of the weights, this decay per step (beyond the paper)
     weight_ema: float = 0.0
     weight_decay: float = 0.0
@@ -116,6 +117,7 @@ class TrainConfig:
             checks.turn_classes(self.turn_classes, "--turn-classes")
         checks.number(self.turn_label_sigma_radps, "--turn-label-sigma", low=0)
         checks.choice(self.keep_weights, "--keep", KEEP_WEIGHTS_CHOICES)
+        checks.count(self.keep_epochs, "--keep-epochs", minimum=0)
         checks.number(self.weight_decay, "--weight-decay", low=0)
         checks.number(self.weight_ema, "--weight-ema", low=0, high=1, high_open=True)
         checks.number(self.seed, "--seed", low=0, high=2**32 - 1, integer=True)

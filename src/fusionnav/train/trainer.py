@@ -28,7 +28,14 @@ from fusionnav.data.dataset import load_split
 from fusionnav.data.transforms import InputConfig, check_modality
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, count_trainable_parameters, make_config
-from fusionnav.train.checkpoint import LAST_CHECKPOINT, WEIGHTS_FILE, clear_run, finished_epochs, save_weights
+from fusionnav.train.checkpoint import (
+    EPOCHS_DIR,
+    LAST_CHECKPOINT,
+    WEIGHTS_FILE,
+    clear_run,
+    finished_epochs,
+    save_weights,
+)
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES, TrainConfig
 from fusionnav.train.curves import plot_loss_curve, write_loss_curve_csv
 from fusionnav.train.loop import (
@@ -97,10 +104,11 @@ class RunRecorder(Callback):
     (keep="best") or every epoch (keep="last"); with an `ema`, its averaged weights, which are
     also what validation measured."""
 
-    def __init__(self, run_dir: Path, keep: str = "best", ema: WeightEMA | None = None):
+    def __init__(self, run_dir: Path, keep: str = "best", ema: WeightEMA | None = None, keep_epochs: int = 0):
         self.run_dir = run_dir
         self.keep = keep
         self.ema = ema
+        self.keep_epochs = keep_epochs
         self.history: list[dict] = []
         self.best_val_loss = float("inf")
         self.best_epoch = -1
@@ -119,8 +127,15 @@ class RunRecorder(Callback):
         improved = row["val_loss"] < self.best_val_loss
         if improved:
             self.best_val_loss, self.best_epoch = row["val_loss"], row["epoch"]
+        net = module.net if self.ema is None else self.ema.averaged_net()
         if improved or self.keep == "last":
-            save_weights(module.net if self.ema is None else self.ema.averaged_net(), self.run_dir / WEIGHTS_FILE)
+            save_weights(net, self.run_dir / WEIGHTS_FILE)
+        if self.keep_epochs:
+            epochs = self.run_dir / EPOCHS_DIR
+            epochs.mkdir(exist_ok=True)
+            save_weights(net, epochs / f"epoch-{row['epoch']:02d}.safetensors")
+            for old in sorted(epochs.glob("epoch-*.safetensors"))[: -self.keep_epochs]:
+                old.unlink()
         write_loss_curve_csv(self.history, self.run_dir / "loss_curve.csv")
 
     def state_dict(self):
@@ -261,7 +276,7 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
     run_config.write(run_dir)
     module = imitation_module(net, config, lr, train_set)
     ema = WeightEMA(decay=config.weight_ema) if config.weight_ema > 0 else None
-    recorder = RunRecorder(run_dir, config.keep_weights, ema)
+    recorder = RunRecorder(run_dir, config.keep_weights, ema, config.keep_epochs)
     stopper = EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stopping_patience)
     # the one "top" checkpoint without a monitor is the latest, written after every epoch (save_last
     # with save_top_k=0 would write it only when training ends, and a killed run would start over)
