@@ -57,7 +57,8 @@ class RawFrameNet(nn.Module):
 
     For frames `fh` x `fw` times the input size, `preprocess`'s area resize is the mean of each
     fh x fw block, and its nearest resize picks every fh-th row and fw-th column from the first.
-    `frame_step` sums every fh rows and picks the depth pixels; the graph turns the row sums into block
+    `frame_step` sums every fh rows and picks the depth pixels (with `depth_resize` "closest", each
+    block's closest reading); the graph turns the row sums into block
     means with one small matrix product (fw pixels x 3 channels -> 3 means) and scales the depth.
     `export_onnx` checks the result against `preprocess` itself.
     """

@@ -8,7 +8,7 @@ Two kinds of graph:
   (`frame_step`: sums of every fh rows of color, every fh-th/fw-th depth pixel) and the start of
   the graph (block means, depth scaling and encoding), so that each raw pixel is touched once, by
   a vectorized integer add. Inputs: `color_row_sums` (1, h, W * 3) uint16, `depth` (1, h, w)
-  uint16 (the picked pixels), `depth_scale_m` (1,) float32.
+  uint16 (the picked pixels, or each block's closest reading), `depth_scale_m` (1,) float32.
 - **Preprocessed tensors** (other sizes): `fusionnav.data.inputs.preprocess_numpy` runs before
   the graph; inputs `color` (1, 3, h, w) and `depth` (1, 1, h, w) float32.
 

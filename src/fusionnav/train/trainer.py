@@ -134,7 +134,8 @@ class RunRecorder(Callback):
             epochs = self.run_dir / EPOCHS_DIR
             epochs.mkdir(exist_ok=True)
             save_weights(net, epochs / f"epoch-{row['epoch']:02d}.safetensors")
-            for old in sorted(epochs.glob("epoch-*.safetensors"))[: -self.keep_epochs]:
+            saved = sorted(epochs.glob("epoch-*.safetensors"), key=lambda p: int(p.stem.removeprefix("epoch-")))
+            for old in saved[: -self.keep_epochs]:
                 old.unlink()
         write_loss_curve_csv(self.history, self.run_dir / "loss_curve.csv")
 
