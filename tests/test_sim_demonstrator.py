@@ -127,18 +127,24 @@ def test_an_obstacle_shadow_holds_the_route_off_centre_past_the_obstacle_and_blo
     assert abs(offset_at(shadowed, world.length_m - 0.5)) < 0.1  # and it is back in the middle by the goal
 
 
-def test_a_shadowed_demonstrator_reaches_the_goal_and_records_its_shadow():
-    params = DemonstratorParams(obstacle_shadow_m=1.0)
-    assert params.to_json()["obstacle_shadow_m"] == 1.0 and "obstacle_shadow_m" not in DemonstratorParams().to_json()
+def _assert_reaches_every_goal(params: DemonstratorParams, worlds: int, **plan_settings) -> None:
+    """The demonstrator with `params` reaches the goal in the first `worlds` trial worlds of each family,
+    driving on the plan `plan_settings` give."""
     for family in ("known", "unknown"):
-        for seed in range(6):
+        for seed in range(worlds):
             world = generate_world(family, 1_000_000 + seed)
             robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
             demonstrator = Demonstrator(world, params, ROBOT)
-            assert demonstrator.plan is world.plan(ROBOT.radius_m, 1.0)
+            assert demonstrator.plan is world.plan(ROBOT.radius_m, **plan_settings)
             while robot.status == RUNNING:
                 robot.step(demonstrator.step(robot.pose, robot.time_s)[1])
             assert robot.status == GOAL, f"{family} seed {seed}"
+
+
+def test_a_shadowed_demonstrator_reaches_the_goal_and_records_its_shadow():
+    params = DemonstratorParams(obstacle_shadow_m=1.0)
+    assert params.to_json()["obstacle_shadow_m"] == 1.0 and "obstacle_shadow_m" not in DemonstratorParams().to_json()
+    _assert_reaches_every_goal(params, 6, obstacle_shadow_m=1.0)
     with pytest.raises(UserError, match="obstacle_shadow_m"):
         DemonstratorParams(obstacle_shadow_m=-0.5)
 
@@ -153,13 +159,6 @@ def test_an_obstacle_berth_passes_obstacles_wider_and_blocks_nothing():
     assert plain_offset > 0.2 and wide_offset > plain_offset + 0.03  # right of the box, nearer the right wall
     params = DemonstratorParams(obstacle_berth_m=0.1)
     assert params.to_json()["obstacle_berth_m"] == 0.1 and "obstacle_berth_m" not in DemonstratorParams().to_json()
-    for family in ("known", "unknown"):
-        for seed in range(4):
-            world = generate_world(family, 1_000_000 + seed)
-            robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
-            demonstrator = Demonstrator(world, params, ROBOT)
-            while robot.status == RUNNING:
-                robot.step(demonstrator.step(robot.pose, robot.time_s)[1])
-            assert robot.status == GOAL, f"{family} seed {seed}"
+    _assert_reaches_every_goal(params, 4, obstacle_berth_m=0.1)
     with pytest.raises(UserError, match="obstacle_berth_m"):
         DemonstratorParams(obstacle_berth_m=float("nan"))

@@ -137,10 +137,9 @@ def _nearest_index(n: int, size: int) -> np.ndarray:
 
 
 def closest_reading(depth: np.ndarray, axis) -> np.ndarray:
-    """The smallest nonzero value of uint16 `depth` along `axis` (an int or a tuple), 0 where all are 0."""
-    valid = depth > 0
-    closest = np.where(valid, depth, np.iinfo(depth.dtype).max).min(axis=axis)
-    return np.where(valid.any(axis=axis), closest, 0).astype(depth.dtype)
+    """The smallest nonzero value of uint16 `depth` along `axis` (an int or a tuple), 0 where all are 0:
+    no reading (0) wraps round to the largest value on subtracting 1, and back on adding it."""
+    return (depth.astype(np.uint16) - np.uint16(1)).min(axis=axis) + np.uint16(1)
 
 
 def _closest_resize(depth: np.ndarray, size: int, axis: int) -> np.ndarray:
