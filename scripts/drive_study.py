@@ -185,6 +185,9 @@ ARMS = {
     # the profile's recipe keeping the weights of epochs 7-10 (train --keep-epochs 4), to drive each of them
     "cls_keep4": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "keep_epochs": 4},
     "cls_ema998": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "weight_ema": 0.998},
+    # the profile's recipe at the paper's 90x160 input (4x the pixels): does a stool's base, 2-6 cm above the
+    # floor, show at twice the resolution?
+    "cls_hw90": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "input_hw": (90, 160)},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile

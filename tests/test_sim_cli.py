@@ -1,12 +1,17 @@
 """The simulator's commands as a user runs them: outputs where asked, one clear line on bad input."""
 
+import argparse
 import json
+import shutil
 
 import numpy as np
 import pytest
 
 from fusionnav.cli import main
 from fusionnav.data.episodes import Episode
+from fusionnav.sim.demonstrator import DemonstratorParams
+from fusionnav.sim.cli import _reference_demonstrator as reference_demonstrator
+from fusionnav.sim.record import recorded_demonstrator
 
 SMALL = ["--camera-hw", "27", "48", "--world-param", "length_m=5"]
 
@@ -26,6 +31,11 @@ def test_sim_record_keeps_the_demonstrators_obstacle_shadow_and_berth_in_the_met
     assert episode.meta.extra["settings"]["demonstrator"]["obstacle_shadow_m"] == 0.6
     assert episode.meta.extra["settings"]["demonstrator"]["obstacle_berth_m"] == 0.15
     assert episode.meta.extra["outcome"] == "goal"
+    # what a failure video compares a policy trained on this data with: the same route, noise off
+    labeller = recorded_demonstrator(data)
+    assert (labeller.obstacle_shadow_m, labeller.obstacle_berth_m, labeller.noise_probability) == (0.6, 0.15, 0.0)
+    assert labeller.reaction_delay_s == DemonstratorParams.recording().reaction_delay_s
+    assert recorded_demonstrator(tmp_path / "no-such-data") is None
 
 
 def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
@@ -141,3 +151,18 @@ def test_sim_show_and_data_show_draw_depth_in_one_colormap():
 
     assert depth_colormap().name.startswith(DEPTH_COLORMAP)
     assert inspect.depth_colormap is plots.depth_colormap is failure_videos.depth_colormap is depth_colormap
+
+
+def test_failure_videos_compare_a_run_with_the_demonstrator_that_labelled_its_data(tmp_path, tiny_run):
+    data = tmp_path / "data"
+    argv = ["sim", "record", "--episodes", "1", "--obstacle-berth-m", "0.2", "--out", str(data), "--no-progress"]
+    assert main([*argv, *SMALL]) == 0
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    config = json.loads((run / "config.json").read_text())
+    config["data"]["root"] = str(data)
+    (run / "config.json").write_text(json.dumps(config))
+    args = argparse.Namespace(demonstrator=False, run=str(run), steering="route")
+    assert reference_demonstrator(args).obstacle_berth_m == 0.2
+    args.run = str(tiny_run)  # trained on synthetic frames: no demonstrator to read, so the default one
+    assert reference_demonstrator(args) is None

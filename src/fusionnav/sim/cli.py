@@ -476,6 +476,23 @@ def run_navigate(args) -> int:
     return 0
 
 
+def _reference_demonstrator(args):
+    """The `DemonstratorParams` a failure video compares the policy with: the one that labelled the run's
+    training data where its data set is at hand, else (None) the default one."""
+    from fusionnav.sim.demonstrator import DemonstratorParams
+    from fusionnav.sim.record import recorded_demonstrator
+    from fusionnav.train.run_config import RunConfig
+
+    if args.demonstrator:
+        return DemonstratorParams(steering=args.steering)
+    run = Path(args.run)
+    try:
+        data_root = RunConfig.read(run if run.is_dir() else run.parent).data.root
+    except UserError:  # an ONNX file away from its run, or a run without its config
+        return None
+    return recorded_demonstrator(data_root) if data_root else None
+
+
 def _film_failures(args, policy, summary, out_dir: Path, params, camera, sensor) -> None:
     import sys
 
@@ -492,6 +509,7 @@ def _film_failures(args, policy, summary, out_dir: Path, params, camera, sensor)
         sensor=sensor,
         time_limit_factor=args.time_limit_factor,
         progress=not args.no_progress,
+        demonstrator=_reference_demonstrator(args),
     )
     for video in videos:
         if not video.reproduced:

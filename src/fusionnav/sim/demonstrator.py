@@ -24,7 +24,7 @@ perturbation stops early when the robot gets close to anything.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -92,6 +92,13 @@ class DemonstratorParams:
     def recording(cls) -> DemonstratorParams:
         """The defaults used for recording: noise injection on."""
         return cls(noise_probability=0.04)
+
+    @classmethod
+    def from_json(cls, raw: dict) -> DemonstratorParams:
+        """The params `to_json` wrote (a recording's settings); what it leaves out at 0 reads as 0."""
+        known = {f.name for f in fields(cls)}
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k in known}
+        return cls(**values)
 
     def to_json(self) -> dict:
         raw = {

@@ -8,7 +8,8 @@ A frame shows
 
 - the colour and depth frames exactly as the policy got them (after modality masking),
 - the policy's angular velocity so far beside the demonstrator's noise-free decision at the same
-  poses (`Demonstrator.decide`: what it would have commanded there), and
+  poses (`Demonstrator.decide`: what it would have commanded there; `fusionnav navigate` passes
+  the settings of the demonstrator that labelled the run's training data), and
 - the path so far over the world map, walkers where they were at that moment; the last frame
   marks where the trial ended.
 """
@@ -64,9 +65,12 @@ def write_failure_videos(
     robot: RobotParams | None = None,
     time_limit_factor: float = 1.5,
     progress: bool = True,
+    demonstrator: DemonstratorParams | None = None,
 ) -> list[FailureVideo]:
     """One MP4 for each of the first `count` failed trials of `summary` (only those of class
-    `failure` when given), replayed by `policy` with the settings the trials ran with."""
+    `failure` when given), replayed by `policy` with the settings the trials ran with. The video's
+    reference is `demonstrator`'s decision (the one that labelled the policy's training data,
+    `record.recorded_demonstrator`; by default the default demonstrator's)."""
     if count < 0:
         raise UserError(f"the number of failure videos must be >= 0, got {count}")
     if failure is not None:
@@ -93,6 +97,7 @@ def write_failure_videos(
             camera,
             sensor,
             robot,
+            demonstrator or DemonstratorParams(),
         )
         try:
             with mp4_writer(out_path, FRAME_SIZE_PX, fps=robot.control_hz) as send:
@@ -131,9 +136,10 @@ class _FailureFrames:
         camera: CameraParams,
         sensor: SensorParams,
         robot: RobotParams,
+        demonstrator: DemonstratorParams,
     ):
         self.world, self.result, self.robot = world, result, robot
-        self.demonstrator = Demonstrator(world, DemonstratorParams(), robot)
+        self.demonstrator = Demonstrator(world, demonstrator, robot)
         self.send = None  # the video's send(frame), set before the first step
         self.count = 0
         self._pending, self._background = None, None

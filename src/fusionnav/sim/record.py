@@ -25,7 +25,7 @@ import queue
 import shutil
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +102,23 @@ class Demonstration:
     def perturbed_fraction(self) -> float:
         pairs = list(zip(self.labels_radps, self.executed_radps))
         return sum(a != b for a, b in pairs) / len(pairs) if pairs else 0.0
+
+
+def recorded_demonstrator(dataset_root: str | Path) -> DemonstratorParams | None:
+    """The demonstrator that labelled a simulator data set, read from its first episode's settings,
+    with its noise injection off: what its labels mean at any pose (the route's obstacle shadow and
+    berth, lookahead, rates). None where the data holds no simulator recording to read it from."""
+    episodes = Path(dataset_root) / "episodes"
+    first = (
+        min((p for p in episodes.iterdir() if (p / "meta.json").is_file()), default=None) if episodes.is_dir() else None
+    )
+    if first is None:
+        return None
+    try:
+        raw = json.loads((first / "meta.json").read_text())["extra"]["settings"]["demonstrator"]
+        return replace(DemonstratorParams.from_json(raw), noise_probability=0.0)
+    except (OSError, ValueError, KeyError, TypeError, UserError):  # (UserError: values it would refuse)
+        return None
 
 
 def drive_demonstrator(world, settings: RecordSettings, seed: int) -> Demonstration:
