@@ -18,6 +18,7 @@ from fusionnav.sim.failures import (
     STUCK_WINDOW_S,
     check_failure_class,
     classify_failure,
+    closest_approach_m,
     contact_bearing_deg,
     corridor_progress,
     failure_details,
@@ -99,6 +100,25 @@ def test_an_obstacle_collision_names_the_kind_of_obstacle_it_touched(straight):
         and failure_details(0) == ""
         and failure_details(3) == " (3 side-on)"
     )
+
+
+def test_closest_approach_is_the_robots_edge_to_each_kind_of_thing_and_zero_where_it_touched(straight):
+    stool = Obstacle("stool", [Box(3.0, -0.55, 0.1, 0.1)], [])
+    world = replace(straight, obstacles=[*straight.obstacles, stool], _plans={})
+    x = np.linspace(2.0, 4.0, 21)
+    passing = np.stack([x, np.full_like(x, 0.45)], axis=1)  # left of the box (half 0.2 at y = 0), walls at +-0.8
+    gaps = closest_approach_m(world, passing, np.arange(len(x)) * 0.2, RADIUS)
+    assert gaps["box"] == pytest.approx(0.45 - 0.2 - RADIUS) and gaps["wall"] == pytest.approx(0.8 - 0.45 - RADIUS)
+    assert gaps["stool"] == pytest.approx(0.45 + 0.45 - RADIUS)  # its near edge at y = -0.45
+    assert gaps["walker"] > 1.0  # it walks across at x = 5.5
+    into_box = np.array([[2.0, 0.0], [3.0 - 0.2 - RADIUS + 0.01, 0.0]])
+    assert closest_approach_m(world, into_box, np.array([0.0, 10.0]), RADIUS)["box"] == 0.0
+    walker = straight.walkers[0]
+    wx, wy = walker.position(2.0)  # where the walker is at 2 s
+    beside_walker = np.array([[wx - 1.0, wy], [wx - walker.radius_m - RADIUS - 0.05, wy]])
+    assert closest_approach_m(straight, beside_walker, np.array([0.0, 2.0]), RADIUS)["walker"] == pytest.approx(0.05)
+    empty = replace(straight, obstacles=[], walkers=[], _plans={})
+    assert set(closest_approach_m(empty, passing, np.zeros(len(x)), RADIUS)) == {"wall"}
 
 
 def test_touching_a_walker_is_walker_where_the_walker_was_at_that_moment(straight):
@@ -202,6 +222,15 @@ def test_trials_carry_their_failure_classes_and_videos_replay_the_failed_ones(tm
     assert touched["side_on"] == (touched["contact_bearing_deg"] > TINY_CAMERA.horizontal_fov_deg / 2)
     side_on = " (1 side-on)" if touched["side_on"] else ""
     assert summary.failures_line() == f"failures: 1 wall_straight{side_on}, 1 stuck"
+    assert touched["closest_m"] == {"wall": 0.0} and stuck["closest_m"]["wall"] > 0  # no obstacles, no walkers here
+    assert saved["closest_approach_m"] == {
+        "wall": {
+            "median": round(stuck["closest_m"]["wall"] / 2, 3),
+            "p10": pytest.approx(0.1 * stuck["closest_m"]["wall"], abs=1e-3),
+            "trials": 2,
+        }
+    }
+    assert summary.closest_line() == f"closest approach, median of trials: wall {stuck['closest_m']['wall'] / 2:.2f} m"
 
     settings = dict(world=STRAIGHT_NARROW, camera=TINY_CAMERA, time_limit_factor=0.05, progress=False)
     first = write_failure_videos(SeedSteering(), summary, tmp_path / "videos", 1, **settings)

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+import fusionnav.sim.scene as scene
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import CameraParams, SensorParams
 from fusionnav.sim.demonstrator import DemonstratorPolicy
@@ -35,6 +36,24 @@ def test_the_demonstrator_as_oracle_policy_succeeds_in_every_trial(family, tmp_p
     )
     assert summary.successes == 3 and summary.success_rate == 1.0
     assert all(r.outcome == "goal" and r.time_s < r.time_limit_s for r in summary.results)
+
+
+class RenderedDemonstrator(DemonstratorPolicy):
+    needs_images = True  # asks for frames it then ignores
+
+
+@pytest.mark.parametrize("family", ["known", "unknown"])
+def test_the_demonstrator_drives_without_rendering_the_same_trials_as_with(family, monkeypatch):
+    bare = run_trials(DemonstratorPolicy(), family, 2, world=SHORT, camera=TINY_CAMERA, progress=False)
+    rendered = run_trials(RenderedDemonstrator(), family, 2, world=SHORT, camera=TINY_CAMERA, progress=False)
+    assert [r.path for r in bare.results] == [r.path for r in rendered.results]
+    assert [r.closest_m for r in bare.results] == [r.closest_m for r in rendered.results]
+
+    def no_renderer(*args):
+        raise AssertionError("the demonstrator's trials rendered a frame")
+
+    monkeypatch.setattr(scene, "SceneRenderer", no_renderer)
+    assert run_trials(DemonstratorPolicy(), family, 1, world=SHORT, camera=TINY_CAMERA, progress=False).successes == 1
 
 
 @pytest.mark.parametrize("family", ["known", "unknown"])

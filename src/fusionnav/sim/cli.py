@@ -470,6 +470,7 @@ def run_navigate(args) -> int:
         print(f"policy on {summary.backend['name']}: {summary.backend.get('file', run)} ({summary.backend['graph']})")
     print(summary.line())
     print(summary.failures_line())
+    print(summary.closest_line())
     print(f"wrote {', '.join(summary.files.values())}")
     if args.video:
         _film_failures(args, policy, summary, out / "videos", params, camera, sensor)

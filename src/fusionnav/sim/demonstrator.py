@@ -261,6 +261,7 @@ class DemonstratorPolicy:
     """
 
     name = "demonstrator"
+    needs_images = False  # trials need not render for it (`fusionnav.sim.trials.drive_trial`)
 
     def __init__(self, params: DemonstratorParams | None = None):
         self.params = params or DemonstratorParams()

@@ -22,6 +22,10 @@ Progress along the corridor is the arc length of the nearest point on the corrid
 `touched_obstacle_kind` names the kind of standing obstacle an `obstacle` collision touched (a
 cone, a stool, ...), the one whose footprint is nearest the robot's centre.
 
+`closest_approach_m` says how close a trial came to each kind of thing, failed or not: the
+clearance the policy keeps from walls, walkers and each obstacle kind, beside which the
+demonstrator's own (`fusionnav navigate --demonstrator` in the same worlds) is the yardstick.
+
 `contact_bearing_deg` says where on the robot a collision touched: the bearing of the touched
 surface from the heading (left positive). A contact further round than the camera's half field of
 view (about 34° on the simulated D415) is *side-on*: the robot turned or drifted into something
@@ -105,6 +109,22 @@ def touched_obstacle_kind(world, x_m: float, y_m: float, failure: str | None) ->
     if failure != "obstacle" or not world.obstacles:
         return None
     return min(world.obstacles, key=lambda o: ShapeSet(o.footprint).distance_at(x_m, y_m)).kind
+
+
+def closest_approach_m(world, path_xy: np.ndarray, times_s: np.ndarray, robot_radius_m: float) -> dict[str, float]:
+    """How close the robot's edge came over a trial to each kind of thing in its world, in metres (0
+    where it touched): `wall`, each standing obstacle kind (`cone`, `stool`, `box`, ...) and `walker`
+    (where each person was at that moment). `path_xy` (N, 2) and `times_s` (N,) are the trial's poses."""
+    points = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
+    centre_gap = {"wall": float(_surfaces(world, "wall").distance(points).min())}
+    for obstacle in world.obstacles:
+        gap = float(ShapeSet(obstacle.footprint).distance(points).min())
+        centre_gap[obstacle.kind] = min(centre_gap.get(obstacle.kind, math.inf), gap)
+    if world.walkers:
+        where = np.array([world.walker_positions(t) for t in times_s])  # (N, walkers, 2)
+        radii = np.array([w.radius_m for w in world.walkers])
+        centre_gap["walker"] = float((np.linalg.norm(where - points[:, None, :], axis=-1) - radii).min())
+    return {kind: round(max(0.0, gap - robot_radius_m), 3) for kind, gap in centre_gap.items()}
 
 
 def failure_details(side_on: int, obstacle_kinds: dict[str, int] | None = None) -> str:

@@ -25,6 +25,7 @@ trial world was ever recorded for training (`fusionnav.sim.seeds` holds every ra
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import time
@@ -43,13 +44,14 @@ from fusionnav.sim.camera import CameraParams, SensorModel, SensorParams
 from fusionnav.sim.failures import (
     FAILURE_CLASSES,
     classify_failure,
+    closest_approach_m,
     contact_bearing_deg,
     corridor_progress,
     failure_details,
     is_side_on,
     touched_obstacle_kind,
 )
-from fusionnav.sim.parts import simulated_loop
+from fusionnav.sim.parts import no_images, simulated_loop
 from fusionnav.sim.robot import COLLISION, GOAL, TIMEOUT, RobotParams, SimulatedRobot, time_limit_s
 from fusionnav.sim.seeds import TRIAL_SEED_START, check_trial_seeds
 from fusionnav.sim.world import World
@@ -109,6 +111,9 @@ class TrialResult:
     contact_bearing_deg: float | None = None  # a collision: where it touched, from the heading (fusionnav.sim.failures)
     side_on: bool = False  # a collision that touched outside the camera's horizontal field of view
     obstacle_kind: str | None = None  # an obstacle collision: the kind it touched (cone, stool, ...)
+    closest_m: dict = field(
+        default_factory=dict
+    )  # the closest the robot's edge came to walls, walkers, each obstacle kind
 
     @property
     def success(self) -> bool:
@@ -170,6 +175,30 @@ class TrialSummary:
         kinds = Counter(r.obstacle_kind for r in self.results if r.failure == "obstacle" and r.obstacle_kind)
         return dict(kinds.most_common())
 
+    @property
+    def closest_approach(self) -> dict[str, dict]:
+        """Per kind of thing (wall, walker, each obstacle kind), over the trials whose world holds it:
+        the median and 10th percentile of how close the robot's edge came (m), and how many trials;
+        tightest median first."""
+        gaps: dict[str, list[float]] = {}
+        for r in self.results:
+            for kind, gap in r.closest_m.items():
+                gaps.setdefault(kind, []).append(gap)
+        table = {
+            kind: {
+                "median": round(float(np.median(v)), 3),
+                "p10": round(float(np.percentile(v, 10)), 3),
+                "trials": len(v),
+            }
+            for kind, v in gaps.items()
+        }
+        return dict(sorted(table.items(), key=lambda item: (item[1]["median"], item[0])))
+
+    def closest_line(self) -> str:
+        """E.g. "closest approach, median of trials: stool 0.00 m, cone 0.07 m, wall 0.12 m"."""
+        parts = [f"{kind} {row['median']:.2f} m" for kind, row in self.closest_approach.items()]
+        return "closest approach, median of trials: " + (", ".join(parts) or "nothing to pass")
+
     def failures_line(self) -> str:
         """E.g. "failures: 3 obstacle (2 side-on; cone 2, stool 1), 1 wall_corner, 1 timeout", most frequent first."""
         side_on, kinds = self.side_on, self.obstacle_kinds
@@ -212,6 +241,7 @@ class TrialSummary:
             "failures": self.failures,
             "side_on": self.side_on,
             "obstacle_kinds": self.obstacle_kinds,
+            "closest_approach_m": self.closest_approach,
             "seed_start": self.seed_start,
             "seconds": round(self.seconds, 2),
             "settings": self.settings,
@@ -284,7 +314,10 @@ def drive_trial(
 
     `on_step(pose, time_s, color, depth, command)`, when given, sees every control period: the pose
     and time the frames were taken at, the colour and depth exactly as the policy got them (after
-    modality masking) and the policy's raw output (NaN when the policy was not asked)."""
+    modality masking) and the policy's raw output (NaN when the policy was not asked).
+
+    A policy whose `needs_images` is False (the demonstrator, which steers by the world's geometry)
+    drives without rendering, unless `on_step` wants the frames: the same trial, in a fraction of the time."""
     from fusionnav.sim.scene import SceneRenderer
 
     w = generate_world(family, seed, params, robot.radius_m)
@@ -298,7 +331,8 @@ def drive_trial(
     blank_color = np.zeros((camera.height, camera.width, 3), dtype=np.uint8)
     blank_depth = np.zeros((camera.height, camera.width), dtype=np.uint16)
     commands, nonfinite, clipped, faults = [], 0, 0, Counter()
-    with SceneRenderer(w, camera) as renderer:
+    rendered = on_step is not None or getattr(policy, "needs_images", True)
+    with SceneRenderer(w, camera) if rendered else contextlib.nullcontext() as renderer:
 
         def images(pose, time_s):
             rgb, depth_m = renderer.render(pose, time_s)
@@ -306,7 +340,7 @@ def drive_trial(
             depth = blank_depth if modality == "color" else sensor_model.depth(depth_m)
             return color, depth
 
-        loop = simulated_loop(sim, policy, images)
+        loop = simulated_loop(sim, policy, images if rendered else no_images)
         observe = getattr(policy, "sim_observe", None)
         if observe:
 
@@ -341,6 +375,9 @@ def drive_trial(
     failure = classify_failure(w, sim.status, path, sim.time_s, nonfinite, robot)
     bearing = contact_bearing_deg(w, sim.pose.x_m, sim.pose.y_m, sim.pose.theta_rad, sim.time_s, failure)
     obstacle_kind = touched_obstacle_kind(w, sim.pose.x_m, sim.pose.y_m, failure)
+    times_s = np.minimum(
+        np.arange(len(path)) / robot.control_hz, sim.time_s
+    )  # a point per step; the last where it ended
     return w, TrialResult(
         seed=seed,
         outcome=sim.status,
@@ -360,6 +397,7 @@ def drive_trial(
         contact_bearing_deg=bearing,
         side_on=is_side_on(bearing, camera.horizontal_fov_deg / 2),
         obstacle_kind=obstacle_kind,
+        closest_m=closest_approach_m(w, path, times_s, robot.radius_m),
     )
 
 
