@@ -6,6 +6,7 @@ import re
 import shutil
 from collections import Counter
 
+import numpy as np
 import pytest
 
 from fusionnav.cli import main
@@ -41,6 +42,7 @@ def test_every_stage_finished_and_the_report_links_existing_figures(study):
             "train_dropout",
             "navigate",
             "navigate_full",
+            "navigate_demonstrator",
             "dagger",
             "latency",
             "report",
@@ -234,6 +236,37 @@ def test_profile_overrides_are_typed_and_checked():
         resolve_profile("quick", ["train.epochs=3"])
     with pytest.raises(UserError, match="unknown profile 'huge'"):
         resolve_profile("huge")
+
+
+def test_the_clearance_table_gives_each_fused_cell_and_the_demonstrator_in_the_same_worlds(study):
+    report = (study / "report.md").read_text()
+    rows = _table(report, "## How close the robot came to things")
+    families, names = ("known", "unknown"), {"NetEmb": "netemb", "NetConEmb": "netconemb", "NetGated": "netgated"}
+    expected = [(n, f, "profile") for n in names for f in families] + [
+        (n, f, "full-length") for n in names for f in families
+    ]
+    expected += [("demonstrator", f, w) for w in ("profile", "full-length") for f in families]
+    assert [tuple(r[:3]) for r in rows] == expected
+    header = report.split("## How close the robot came to things", 1)[1].split("| Network | Family | worlds | ", 1)[1]
+    kinds = [k.strip() for k in header.split("\n", 1)[0].strip(" |").split("|")]
+    assert kinds[0] == "wall"
+    for net, family, worlds, *values in rows:
+        if net == "demonstrator":
+            cell = study / "trials-demonstrator" / f"{family}-{worlds}"
+        else:
+            cell = study / ("trials" if worlds == "profile" else "trials-full") / names[net] / f"{family}-fused"
+        trials = json.loads((cell / "trials.json").read_text())
+        for kind, text in zip(kinds, values):
+            gaps = [r["closest_m"][kind] for r in trials["results"] if kind in r["closest_m"]]
+            assert text == (f"{np.median(gaps):.2f} ({np.percentile(gaps, 10):.2f})" if gaps else "–")
+        if net == "demonstrator":
+            assert (
+                trials["policy"] == "demonstrator"
+                and f"{trials['successes']}/{trials['trials']} {family} ({worlds})" in report
+            )
+    demonstrator = json.loads((study / "trials-demonstrator" / "known-profile" / "trials.json").read_text())
+    ours = json.loads((study / "trials" / "netemb" / "known-fused" / "trials.json").read_text())
+    assert [r["seed"] for r in demonstrator["results"]] == [r["seed"] for r in ours["results"]]  # the same worlds
 
 
 def test_full_length_trials_drive_every_net_in_each_familys_default_worlds(study):

@@ -9,8 +9,8 @@ import pytest
 
 from fusionnav.cli import main
 from fusionnav.data.episodes import Episode
-from fusionnav.sim.demonstrator import DemonstratorParams
 from fusionnav.sim.cli import _reference_demonstrator as reference_demonstrator
+from fusionnav.sim.demonstrator import DemonstratorParams
 from fusionnav.sim.record import recorded_demonstrator
 
 SMALL = ["--camera-hw", "27", "48", "--world-param", "length_m=5"]

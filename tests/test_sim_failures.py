@@ -110,7 +110,7 @@ def test_closest_approach_is_the_robots_edge_to_each_kind_of_thing_and_zero_wher
     gaps = closest_approach_m(world, passing, np.arange(len(x)) * 0.2, RADIUS)
     assert gaps["box"] == pytest.approx(0.45 - 0.2 - RADIUS) and gaps["wall"] == pytest.approx(0.8 - 0.45 - RADIUS)
     assert gaps["stool"] == pytest.approx(0.45 + 0.45 - RADIUS)  # its near edge at y = -0.45
-    assert gaps["walker"] > 1.0  # it walks across at x = 5.5
+    assert "walker" not in gaps  # it walks across at x = 5.5: never within PASSED_WITHIN_M of this path
     into_box = np.array([[2.0, 0.0], [3.0 - 0.2 - RADIUS + 0.01, 0.0]])
     assert closest_approach_m(world, into_box, np.array([0.0, 10.0]), RADIUS)["box"] == 0.0
     walker = straight.walkers[0]

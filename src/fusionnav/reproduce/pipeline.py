@@ -352,6 +352,40 @@ def stage_navigate_full(study: Study) -> dict:
     return {"cells": _run_trial_cells(study, tasks, cells, "full-length trials")}
 
 
+def stage_navigate_demonstrator(study: Study) -> dict:
+    """The demonstrator that labelled the study's data (noise off) in the same worlds as the nets: the
+    yardstick for their success and for how close they pass things. It steers by the world's
+    geometry, so its trials drive without rendering, here in this process (seconds a cell)."""
+    from fusionnav.sim.demonstrator import DemonstratorParams, DemonstratorPolicy
+    from fusionnav.sim.record import recorded_demonstrator
+    from fusionnav.sim.trials import run_trials
+
+    p = study.profile.trials
+    policy = DemonstratorPolicy(recorded_demonstrator(study.data_dir) or DemonstratorParams())
+    sizes = [("profile", p.per_cell)] + ([("full-length", p.full_length_trials)] if p.full_length_trials else [])
+    cells, sizes_of_cells = [], []
+    for worlds, trials in sizes:
+        for family in p.families:
+            out = study.out_dir / "trials-demonstrator" / f"{family}-{worlds}"
+            cells.append(("demonstrator", "demonstrator", family, "fused", out))
+            sizes_of_cells.append(worlds)
+            if not (out / "trials.json").exists():
+                world = study.profile.worlds.get(family) if worlds == "profile" else None
+                summary = run_trials(
+                    policy,
+                    family,
+                    trials,
+                    p.seed_start,
+                    out_dir=out,
+                    world=world,
+                    camera=_camera(study),
+                    progress=False,
+                )
+                log.info(f"{summary.line()}; {summary.failures_line()}")
+    rows = _run_trial_cells(study, [], cells, "demonstrator trials")  # (collects the rows; nothing left to run)
+    return {"cells": [{**row, "worlds": worlds} for row, worlds in zip(rows, sizes_of_cells)]}
+
+
 def _prepare_trial_policy(task: tuple) -> None:
     """Export one run for its trials (run in a worker process; `_trial_policy` then finds the export)."""
     study, run_dir, camera = task
@@ -404,6 +438,7 @@ def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what:
                 "failures": summary.get("failures"),  # absent in trial files from before failures were classified
                 "side_on": summary.get("side_on"),  # absent in trial files from before contacts were located
                 "obstacle_kinds": summary.get("obstacle_kinds"),  # absent in files from before kinds were named
+                "closest_approach_m": summary.get("closest_approach_m"),  # absent in files from before clearances
                 "plot": str((out / "paths.png").relative_to(study.out_dir)),
             }
         )
@@ -616,6 +651,12 @@ STAGES = (
     Stage("train_dropout", "the modality-dropout nets' offline metrics (beyond the paper)", 0.01, stage_train_dropout),
     Stage("navigate", "closed-loop trials: nets x modality x family", 0.33, stage_navigate),
     Stage("navigate_full", "closed-loop trials in full-length worlds: nets x family, fused", 0.15, stage_navigate_full),
+    Stage(
+        "navigate_demonstrator",
+        "the demonstrator in the same worlds: the yardstick for success and clearance",
+        0.01,
+        stage_navigate_demonstrator,
+    ),
     Stage("dagger", "DAgger rounds vs the demonstrations-only net (beyond the paper)", 0.12, stage_dagger),
     Stage("latency", "control latency per net", 0.01, stage_latency),
     Stage("report", "write the report", 0.01, stage_report),

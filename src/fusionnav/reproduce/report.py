@@ -20,7 +20,13 @@ from fusionnav.evaluate.metrics import table2_markdown, table3_markdown  # noqa:
 from fusionnav.modalities import MODALITIES  # noqa: E402
 from fusionnav.models.registry import DISPLAY_NAMES  # noqa: E402
 from fusionnav.reproduce.profiles import NETS  # noqa: E402
-from fusionnav.sim.failures import FAILURE_CLASSES, STUCK_PROGRESS_M, STUCK_WINDOW_S, failure_details  # noqa: E402
+from fusionnav.sim.failures import (  # noqa: E402
+    FAILURE_CLASSES,
+    PASSED_WITHIN_M,
+    STUCK_PROGRESS_M,
+    STUCK_WINDOW_S,
+    failure_details,
+)
 from fusionnav.sim.seeds import HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START  # noqa: E402
 from fusionnav.sim.world_params import world_params  # noqa: E402
 from fusionnav.train.curves import read_loss_curve_csv  # noqa: E402
@@ -198,6 +204,37 @@ def _failure_count(counts: dict | None, side_on: dict | None, kind: str, obstacl
     return f"{counts[kind]}{failure_details(side, obstacle_kinds if kind == 'obstacle' else None)}"
 
 
+def clearance_markdown(cells: list[dict], demonstrator_cells: list[dict]) -> list[str]:
+    """Report lines: how close the fused nets' trials came to walls, walkers and each obstacle kind,
+    beside the demonstrator's in the same worlds (its success there too), from each cell's
+    `closest_approach_m` (cells from before clearances were measured are left out)."""
+    rows = [c for c in cells if c["modality"] == "fused" and c.get("closest_approach_m")] + [
+        c for c in demonstrator_cells if c.get("closest_approach_m")
+    ]
+    if not rows:
+        return []
+    found = {kind for c in rows for kind in c["closest_approach_m"]}
+    kinds = [k for k in ("wall", "walker") if k in found] + sorted(found - {"wall", "walker"})
+    success = ", ".join(f"{c['successes']}/{c['trials']} {c['family']} ({c['worlds']})" for c in demonstrator_cells)
+    lines = [
+        "## How close the robot came to things",
+        "",
+        "Over each trial, the closest the robot's edge came to a wall, a walking person and each kind of standing "
+        f"obstacle it passed (came within {PASSED_WITHIN_M:g} m of), in metres (0: it touched), as the median over the "
+        "cell's trials that passed that kind, with the 10th percentile in brackets. The demonstrator that labelled the data drives the same worlds "
+        "(noise off, from the true geometry) as the yardstick"
+        + (f"; it reached the goal in {success}." if success else "."),
+        "",
+        "| Network | Family | worlds | " + " | ".join(kinds) + " |",
+        "|" + "---|" * (3 + len(kinds)),
+    ]
+    for c in rows:
+        gaps = c["closest_approach_m"]
+        cells_text = [f"{gaps[k]['median']:.2f} ({gaps[k]['p10']:.2f})" if k in gaps else "–" for k in kinds]
+        lines.append(f"| {_display(c['net'])} | {c['family']} | {c['worlds']} | " + " | ".join(cells_text) + " |")
+    return [*lines, ""]
+
+
 def full_length_markdown(cells: list[dict], profile) -> list[str]:
     if not cells:
         return []
@@ -329,6 +366,11 @@ def write_report(study) -> Path:
         if (out_dir / "stages" / "navigate_full.json").exists()
         else []
     )
+    demonstrator_cells = (
+        _stage(out_dir, "navigate_demonstrator")["cells"]
+        if (out_dir / "stages" / "navigate_demonstrator.json").exists()
+        else []
+    )
     latency = json.loads((out_dir / "latency.json").read_text())
     record = _stage(out_dir, "record")
     plot_loss_curves(out_dir, figures / "loss_curves.png")
@@ -442,6 +484,7 @@ def write_report(study) -> Path:
         "",
         success_markdown(dropout_cells, with_paper=False),
         *failures_markdown(cells + full_cells),
+        *clearance_markdown(paper_cells + full_cells, demonstrator_cells),
         *(targets_markdown(cells + full_cells) if profile.name == "quick" else []),
         *(
             dagger_markdown(_stage(out_dir, "dagger"), profile.dagger)

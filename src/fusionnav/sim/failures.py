@@ -46,6 +46,7 @@ from fusionnav.sim.world_params import GOAL_OFFSET_M
 FAILURE_CLASSES = ("wall_straight", "wall_corner", "obstacle", "walker", "timeout", "stuck", "nonfinite_command")
 STUCK_WINDOW_S = 30.0
 STUCK_PROGRESS_M = 0.5  # in STUCK_WINDOW_S at 0.1 m/s the robot drives 3 m
+PASSED_WITHIN_M = 1.0  # closest_approach_m: what the robot's edge came this close to, it passed (lanes are 1–2 m wide)
 
 
 def check_failure_class(failure: str) -> str:
@@ -112,9 +113,11 @@ def touched_obstacle_kind(world, x_m: float, y_m: float, failure: str | None) ->
 
 
 def closest_approach_m(world, path_xy: np.ndarray, times_s: np.ndarray, robot_radius_m: float) -> dict[str, float]:
-    """How close the robot's edge came over a trial to each kind of thing in its world, in metres (0
+    """How close the robot's edge came over a trial to each kind of thing it passed, in metres (0
     where it touched): `wall`, each standing obstacle kind (`cone`, `stool`, `box`, ...) and `walker`
-    (where each person was at that moment). `path_xy` (N, 2) and `times_s` (N,) are the trial's poses."""
+    (where each person was at that moment). A thing is passed when the edge came within
+    `PASSED_WITHIN_M` of it (a trial that ended before it reached a stool says nothing of stools).
+    `path_xy` (N, 2) and `times_s` (N,) are the trial's poses."""
     points = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
     centre_gap = {"wall": float(_surfaces(world, "wall").distance(points).min())}
     for obstacle in world.obstacles:
@@ -124,7 +127,8 @@ def closest_approach_m(world, path_xy: np.ndarray, times_s: np.ndarray, robot_ra
         where = np.array([world.walker_positions(t) for t in times_s])  # (N, walkers, 2)
         radii = np.array([w.radius_m for w in world.walkers])
         centre_gap["walker"] = float((np.linalg.norm(where - points[:, None, :], axis=-1) - radii).min())
-    return {kind: round(max(0.0, gap - robot_radius_m), 3) for kind, gap in centre_gap.items()}
+    edge_gap = {kind: max(0.0, gap - robot_radius_m) for kind, gap in centre_gap.items()}
+    return {kind: round(gap, 3) for kind, gap in edge_gap.items() if gap <= PASSED_WITHIN_M}
 
 
 def failure_details(side_on: int, obstacle_kinds: dict[str, int] | None = None) -> str:
