@@ -58,6 +58,8 @@ BASE = dict(
     dagger_worlds="short",
     command_gain=1.0,
     mirror_average=False,
+    turn_decode="argmax",  # turn classes: "side_mean" picks a side by probability mass, then its expected rate
+    logit_adjust=0.0,  # turn classes: the output bias lowered by this x log(the training labels' class prior)
     run_of=None,
     lr_schedule="plateau",
     weight_decay=0.0,
@@ -185,6 +187,11 @@ ARMS = {
     # the profile's recipe keeping the weights of epochs 7-10 (train --keep-epochs 4), to drive each of them
     "cls_keep4": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "keep_epochs": 4},
     "cls_ema998": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "weight_ema": 0.998},
+    # the profile's nets driven with their turn rates chosen otherwise (no retraining): they pick +-0.05 where
+    # the labels say +-0.15 (offline mean |command| 0.055 against the labels' 0.065 rad/s); do they drive
+    # better turning as much as the labels do?
+    "cls_side_mean": {"run_of": "cls_cjit09", "turn_decode": "side_mean"},
+    "cls_logit_adjust03": {"run_of": "cls_cjit09", "logit_adjust": 0.3},
     # the profile's recipe at the paper's 90x160 input (4x the pixels): does a stool's base, 2-6 cm above the
     # floor, show at twice the resolution?
     "cls_hw90": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "input_hw": (90, 160)},
@@ -384,6 +391,72 @@ def gained_policy(make_policy, gain: float, mirror_average: bool = False) -> Gai
     return (MirrorAveragedPolicy if mirror_average else GainedPolicy)(make_policy(), gain)
 
 
+class SideMeanPolicy:
+    """A turn-class net (torch) that turns left, right or not by which holds most probability, then at
+    the expected rate of that side's classes, instead of at the single most likely rate."""
+
+    def __init__(self, run: Path):
+        import torch
+
+        from fusionnav.policy.torch_policy import TorchPolicy
+
+        torch.set_num_threads(1)
+        self.policy = TorchPolicy.from_run(run)
+        self.name = self.policy.name
+
+    def __getattr__(self, name):
+        if name == "policy":
+            raise AttributeError(name)
+        return getattr(self.policy, name)
+
+    def __call__(self, color, depth, depth_scale_m: float = 0.001) -> float:
+        import torch
+
+        from fusionnav.data.transforms import preprocess
+
+        color_t, depth_t = preprocess(color, depth, depth_scale_m, self.policy.input_config, self.policy.modality)
+        with torch.no_grad():
+            p = torch.softmax(self.policy.model.outputs(color_t[None], depth_t[None])[0], dim=0)
+        rates = self.policy.model.turn_rates_radps
+        left, right = rates < 0, rates > 0
+        mass = {"left": float(p[left].sum()), "right": float(p[right].sum()), "straight": float(p[rates == 0].sum())}
+        side = max(mass, key=mass.get)
+        if side == "straight":
+            return 0.0
+        chosen = left if side == "left" else right
+        return float((p[chosen] * rates[chosen]).sum() / p[chosen].sum())
+
+
+def logit_adjusted_run(out: Path, run: Path, tau: float) -> Path:
+    """A copy of a turn-class run whose output bias is lowered by tau x log(prior): the prior of the turn
+    classes among its training labels, mirrored as its training mirrored them (post-hoc logit adjustment)."""
+    import numpy as np
+    from safetensors.numpy import load_file, save_file
+
+    from fusionnav.data.dataset import FrameDataset
+    from fusionnav.policy.torch_policy import TorchPolicy
+
+    adjusted = out / f"{run.name}-logit-adjust{tau:g}"
+    if (adjusted / "model.safetensors").exists():
+        return adjusted
+    policy = TorchPolicy.from_run(run)
+    config = policy.run_config
+    labels = FrameDataset(config.data.root, config.data.episodes("train"), policy.input_config, policy.modality)
+    rates = policy.model.turn_rates_radps.numpy()
+    counts = np.bincount(
+        np.abs(np.asarray(labels.angular_velocity_radps)[:, None] - rates[None]).argmin(axis=1), minlength=len(rates)
+    )
+    mirror = config.mirror_augment
+    prior = (1 - mirror) * counts + mirror * counts[::-1]
+    weights = load_file(str(run / "model.safetensors"))
+    last_bias = [k for k in weights if k.startswith("head.") and k.endswith(".bias")][-1]
+    weights[last_bias] = (weights[last_bias] - tau * np.log(prior / prior.sum())).astype(np.float32)
+    adjusted.mkdir(exist_ok=True)
+    (adjusted / "config.json").write_text((run / "config.json").read_text())
+    save_file(weights, str(adjusted / "model.safetensors"))
+    return adjusted
+
+
 def drive(
     out: Path,
     arm: str,
@@ -393,6 +466,7 @@ def drive(
     seed_start: int,
     gain: float = 1.0,
     mirror_average: bool = False,
+    turn_decode: str = "argmax",
 ) -> dict[int, bool]:
     from fusionnav.export.trial_policy import trial_policy_maker
     from fusionnav.sim.camera import CameraParams
@@ -403,6 +477,8 @@ def drive(
     if not (target / "trials.json").exists():
         world = SHORT_WORLDS[family] if worlds == "short" else None
         make_policy = trial_policy_maker(run, (90, 160))  # ONNX Runtime when installed, as navigate
+        if turn_decode == "side_mean":
+            make_policy = partial(SideMeanPolicy, run)  # the logits, on torch
         if gain != 1.0 or mirror_average:
             make_policy = partial(gained_policy, make_policy, gain, mirror_average)
         run_trials_in_processes(
@@ -463,6 +539,8 @@ def main(argv=None) -> int:
                 parser.error(f"arm {arm} drives the net of arm {spec['run_of']}{args.suffix}; run that arm first")
         else:
             run = train(args.out, name, spec, record(args.out, spec))
+        if spec["logit_adjust"]:
+            run = logit_adjusted_run(args.out, run, spec["logit_adjust"])
         config = json.loads((run / "config.json").read_text())
         entry = {
             "spec": spec,
@@ -473,7 +551,17 @@ def main(argv=None) -> int:
         }
         for cell in args.cells:
             n = args.full_trials if cell.endswith("full") else args.trials
-            by_seed = drive(args.out, name, run, cell, n, args.seed_start, spec["command_gain"], spec["mirror_average"])
+            by_seed = drive(
+                args.out,
+                name,
+                run,
+                cell,
+                n,
+                args.seed_start,
+                spec["command_gain"],
+                spec["mirror_average"],
+                spec["turn_decode"],
+            )
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)
         # read again: a study running beside this one may have added arms
