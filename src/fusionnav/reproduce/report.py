@@ -219,11 +219,11 @@ def clearance_markdown(cells: list[dict], demonstrator_cells: list[dict]) -> lis
     lines = [
         "## How close the robot came to things",
         "",
-        "Over each trial, the closest the robot's edge came to a wall, a walking person and each kind of standing "
-        f"obstacle it passed (came within {PASSED_WITHIN_M:g} m of), in metres (0: it touched), as the median over the "
-        "cell's trials that passed that kind, with the 10th percentile in brackets. The demonstrator that labelled the data drives the same worlds "
-        "(noise off, from the true geometry) as the yardstick"
-        + (f"; it reached the goal in {success}." if success else "."),
+        "Over each trial, the closest the robot's edge came to a wall, a walking person and each kind of "
+        f"standing obstacle it passed (came within {PASSED_WITHIN_M:g} m of), in metres (0: it touched), as the "
+        "median over the cell's trials that passed that kind, with the 10th percentile in brackets. The "
+        "demonstrator that labelled the data drives the same worlds (noise off, from the true geometry) as the "
+        "yardstick" + (f"; it reached the goal in {success}." if success else "."),
         "",
         "| Network | Family | worlds | " + " | ".join(kinds) + " |",
         "|" + "---|" * (3 + len(kinds)),

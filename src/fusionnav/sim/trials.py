@@ -111,9 +111,8 @@ class TrialResult:
     contact_bearing_deg: float | None = None  # a collision: where it touched, from the heading (fusionnav.sim.failures)
     side_on: bool = False  # a collision that touched outside the camera's horizontal field of view
     obstacle_kind: str | None = None  # an obstacle collision: the kind it touched (cone, stool, ...)
-    closest_m: dict = field(
-        default_factory=dict
-    )  # the closest the robot's edge came to walls, walkers, each obstacle kind
+    # the closest the robot's edge came to walls, walkers and each obstacle kind it passed (m; fusionnav.sim.failures)
+    closest_m: dict = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -177,7 +176,7 @@ class TrialSummary:
 
     @property
     def closest_approach(self) -> dict[str, dict]:
-        """Per kind of thing (wall, walker, each obstacle kind), over the trials whose world holds it:
+        """Per kind of thing (wall, walker, each obstacle kind), over the trials that passed one:
         the median and 10th percentile of how close the robot's edge came (m), and how many trials;
         tightest median first."""
         gaps: dict[str, list[float]] = {}
