@@ -9,7 +9,7 @@ import pytest
 
 from fusionnav.cli import main
 from fusionnav.data.episodes import Episode
-from fusionnav.sim.cli import _reference_demonstrator as reference_demonstrator
+from fusionnav.sim.cli import reference_demonstrator
 from fusionnav.sim.demonstrator import DemonstratorParams
 from fusionnav.sim.record import recorded_demonstrator
 

@@ -477,7 +477,7 @@ def run_navigate(args) -> int:
     return 0
 
 
-def _reference_demonstrator(args):
+def reference_demonstrator(args):
     """The `DemonstratorParams` a failure video compares the policy with: the one that labelled the run's
     training data where its data set is at hand, else (None) the default one."""
     from fusionnav.sim.demonstrator import DemonstratorParams
@@ -510,7 +510,7 @@ def _film_failures(args, policy, summary, out_dir: Path, params, camera, sensor)
         sensor=sensor,
         time_limit_factor=args.time_limit_factor,
         progress=not args.no_progress,
-        demonstrator=_reference_demonstrator(args),
+        demonstrator=reference_demonstrator(args),
     )
     for video in videos:
         if not video.reproduced:
