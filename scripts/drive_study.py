@@ -192,6 +192,19 @@ ARMS = {
     # better turning as much as the labels do?
     "cls_side_mean": {"run_of": "cls_cjit09", "turn_decode": "side_mean"},
     "cls_logit_adjust03": {"run_of": "cls_cjit09", "logit_adjust": 0.3},
+    # the profile's recipe with twice the width (half the reference's channels, 256-unit embeddings): capacity
+    "cls_wide": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "sizes": {
+            "trunk_channels": [16, 32, 64, 64],
+            "embed_dim": 256,
+            "head_dims": [128, 64],
+            "turn_classes_radps": TURN_CLASSES,
+        },
+    },
     # the profile's recipe at the paper's 90x160 input (4x the pixels): does a stool's base, 2-6 cm above the
     # floor, show at twice the resolution?
     "cls_hw90": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "input_hw": (90, 160)},
