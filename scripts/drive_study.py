@@ -192,6 +192,8 @@ ARMS = {
     # better turning as much as the labels do?
     "cls_side_mean": {"run_of": "cls_cjit09", "turn_decode": "side_mean"},
     "cls_logit_adjust03": {"run_of": "cls_cjit09", "logit_adjust": 0.3},
+    # the profile's recipe on 1.5x the demonstrations (1.5x the training samples)
+    "cls90_e10": {**CLASSES, "episodes": 90, "max_epochs": 10, "color_jitter": 0.9},
     # the profile's recipe with twice the width (half the reference's channels, 256-unit embeddings): capacity
     "cls_wide": {
         **CLASSES,
