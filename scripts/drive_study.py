@@ -446,6 +446,7 @@ def logit_adjusted_run(out: Path, run: Path, tau: float) -> Path:
     """A copy of a turn-class run whose output bias is lowered by tau x log(prior): the prior of the turn
     classes among its training labels, mirrored as its training mirrored them (post-hoc logit adjustment)."""
     import numpy as np
+    import torch
     from safetensors.numpy import load_file, save_file
 
     from fusionnav.data.dataset import FrameDataset
@@ -457,15 +458,18 @@ def logit_adjusted_run(out: Path, run: Path, tau: float) -> Path:
     policy = TorchPolicy.from_run(run)
     config = policy.run_config
     labels = FrameDataset(config.data.root, config.data.episodes("train"), policy.input_config, policy.modality)
-    rates = policy.model.turn_rates_radps.numpy()
-    counts = np.bincount(
-        np.abs(np.asarray(labels.angular_velocity_radps)[:, None] - rates[None]).argmin(axis=1), minlength=len(rates)
+    classes = policy.model.turn_class_of(
+        torch.as_tensor(np.asarray(labels.angular_velocity_radps), dtype=torch.float32)
     )
+    counts = np.bincount(classes.numpy(), minlength=policy.model.output_units)
     mirror = config.mirror_augment
     prior = (1 - mirror) * counts + mirror * counts[::-1]
+    shift = np.zeros(len(prior))
+    seen = prior > 0  # a class no label holds keeps its bias (its log prior would be -inf)
+    shift[seen] = -tau * np.log(prior[seen] / prior.sum())
     weights = load_file(str(run / "model.safetensors"))
-    last_bias = [k for k in weights if k.startswith("head.") and k.endswith(".bias")][-1]
-    weights[last_bias] = (weights[last_bias] - tau * np.log(prior / prior.sum())).astype(np.float32)
+    output_bias = f"head.{len(policy.model.head) - 1}.bias"  # the output layer's (load_file sorts keys as text)
+    weights[output_bias] = (weights[output_bias] + shift).astype(np.float32)
     adjusted.mkdir(exist_ok=True)
     (adjusted / "config.json").write_text((run / "config.json").read_text())
     save_file(weights, str(adjusted / "model.safetensors"))

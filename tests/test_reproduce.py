@@ -13,6 +13,7 @@ from fusionnav.cli import main
 from fusionnav.errors import UserError
 from fusionnav.reproduce.pipeline import STAGES, Study, profile_differences
 from fusionnav.reproduce.profiles import resolve_profile
+from fusionnav.reproduce.report import clearance_markdown
 from fusionnav.train.run_config import RunConfig
 
 
@@ -203,6 +204,34 @@ def test_a_rerun_may_change_how_fast_the_study_runs(study, capsys):
     faster = ["--set", "trials.workers=1", "--set", "train.parallel=1", "--set", "record.workers=1"]
     assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress", *faster]) == 0
     assert capsys.readouterr().out.count("done earlier, skipping") == len(STAGES)
+
+
+def test_a_resumed_study_that_runs_a_stage_writes_its_report_again(study, capsys):
+    (study / "stages" / "navigate_demonstrator.json").unlink()  # as in a directory from before that stage existed
+    report = study / "report.md"
+    report.write_text("stale")
+    assert main(["reproduce", "--profile", "tiny", "--out", str(study), "--no-progress"]) == 0
+    assert capsys.readouterr().out.count("done earlier, skipping") == len(STAGES) - 2
+    assert "## How close the robot came to things" in report.read_text()
+    marker = json.loads((study / "stages" / "navigate_demonstrator.json").read_text())
+    assert marker["result"]["demonstrator"]["noise_probability"] == 0.0  # which demonstrator drove, noise off
+
+
+def test_the_clearance_table_says_which_cells_predate_clearances():
+    gaps = {"wall": {"median": 0.2, "p10": 0.1, "trials": 2}}
+    cell = {"net": "netemb", "family": "known", "worlds": "profile", "modality": "fused", "successes": 2, "trials": 2}
+    lines = clearance_markdown(
+        [{**cell, "closest_approach_m": gaps}, {**cell, "family": "unknown"}, {**cell, "modality": "depth"}],
+        [{**cell, "net": "demonstrator", "closest_approach_m": gaps}],
+    )
+    text = "\n".join(lines)
+    assert "1 of the nets' 2 fused cells were driven before clearances were measured" in text
+    assert "it reached the goal in 2/2 known (profile)." in text
+    assert [line for line in lines if line.startswith("| NetEmb") or line.startswith("| demonstrator")] == [
+        "| NetEmb | known | profile | 0.20 (0.10) |",
+        "| demonstrator | known | profile | 0.20 (0.10) |",
+    ]
+    assert clearance_markdown([cell], []) == []
 
 
 def test_profile_differences_name_each_setting_but_the_speed_ones():

@@ -361,14 +361,19 @@ def stage_navigate_demonstrator(study: Study) -> dict:
     from fusionnav.sim.trials import run_trials
 
     p = study.profile.trials
-    policy = DemonstratorPolicy(recorded_demonstrator(study.data_dir) or DemonstratorParams())
-    sizes = [("profile", p.per_cell)] + ([("full-length", p.full_length_trials)] if p.full_length_trials else [])
-    cells, sizes_of_cells = [], []
-    for worlds, trials in sizes:
+    labeller = recorded_demonstrator(study.data_dir)
+    if labeller is None:
+        log.warning(
+            f"fusionnav: warning: {study.data_dir} does not say which demonstrator labelled it; the default one drives"
+        )
+    policy = DemonstratorPolicy(labeller or DemonstratorParams())
+    world_sets = [("profile", p.per_cell)] + ([("full-length", p.full_length_trials)] if p.full_length_trials else [])
+    cells, worlds_of_cells = [], []
+    for worlds, trials in world_sets:
         for family in p.families:
             out = study.out_dir / "trials-demonstrator" / f"{family}-{worlds}"
             cells.append(("demonstrator", "demonstrator", family, "fused", out))
-            sizes_of_cells.append(worlds)
+            worlds_of_cells.append(worlds)
             if not (out / "trials.json").exists():
                 world = study.profile.worlds.get(family) if worlds == "profile" else None
                 summary = run_trials(
@@ -383,7 +388,10 @@ def stage_navigate_demonstrator(study: Study) -> dict:
                 )
                 log.info(f"{summary.line()}; {summary.failures_line()}")
     rows = _run_trial_cells(study, [], cells, "demonstrator trials")  # (collects the rows; nothing left to run)
-    return {"cells": [{**row, "worlds": worlds} for row, worlds in zip(rows, sizes_of_cells)]}
+    return {
+        "demonstrator": policy.params.to_json(),
+        "cells": [{**row, "worlds": worlds} for row, worlds in zip(rows, worlds_of_cells)],
+    }
 
 
 def _prepare_trial_policy(task: tuple) -> None:
@@ -730,14 +738,16 @@ def run_study(profile: Profile, out_dir: str | Path, progress: bool = True, logg
     started = time.perf_counter()
     weight_done = 0.0
     total_weight = sum(s.weight for s in STAGES)
+    ran_a_stage = False
     for index, stage in enumerate(STAGES, 1):
         marker = out_dir / "stages" / f"{stage.name}.json"
         head = f"[{index}/{len(STAGES)}] {stage.title}"
-        if marker.exists():
+        if marker.exists() and not (stage is STAGES[-1] and ran_a_stage):  # a stage that ran needs a new report
             _check_stage_marker(marker)
             log.info(f"{head}: done earlier, skipping")
             total_weight -= stage.weight
             continue
+        ran_a_stage = True
         elapsed = time.perf_counter() - started
         eta = (
             f", about {_format_minutes(elapsed / weight_done * (total_weight - weight_done))} left"

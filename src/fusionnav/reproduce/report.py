@@ -208,11 +208,17 @@ def clearance_markdown(cells: list[dict], demonstrator_cells: list[dict]) -> lis
     """Report lines: how close the fused nets' trials came to walls, walkers and each obstacle kind,
     beside the demonstrator's in the same worlds (its success there too), from each cell's
     `closest_approach_m` (cells from before clearances were measured are left out)."""
-    rows = [c for c in cells if c["modality"] == "fused" and c.get("closest_approach_m")] + [
-        c for c in demonstrator_cells if c.get("closest_approach_m")
-    ]
+    fused = [c for c in cells if c["modality"] == "fused"]
+    measured = [c for c in fused if c.get("closest_approach_m")]
+    rows = measured + [c for c in demonstrator_cells if c.get("closest_approach_m")]
     if not rows:
         return []
+    unmeasured = (
+        f" {len(fused) - len(measured)} of the nets' {len(fused)} fused cells were driven before clearances were "
+        "measured and are left out (delete their trial directories and rerun to drive them again)."
+        if len(measured) < len(fused)
+        else ""
+    )
     found = {kind for c in rows for kind in c["closest_approach_m"]}
     kinds = [k for k in ("wall", "walker") if k in found] + sorted(found - {"wall", "walker"})
     success = ", ".join(f"{c['successes']}/{c['trials']} {c['family']} ({c['worlds']})" for c in demonstrator_cells)
@@ -223,7 +229,7 @@ def clearance_markdown(cells: list[dict], demonstrator_cells: list[dict]) -> lis
         f"standing obstacle it passed (came within {PASSED_WITHIN_M:g} m of), in metres (0: it touched), as the "
         "median over the cell's trials that passed that kind, with the 10th percentile in brackets. The "
         "demonstrator that labelled the data drives the same worlds (noise off, from the true geometry) as the "
-        "yardstick" + (f"; it reached the goal in {success}." if success else "."),
+        "yardstick" + (f"; it reached the goal in {success}." if success else ".") + unmeasured,
         "",
         "| Network | Family | worlds | " + " | ".join(kinds) + " |",
         "|" + "---|" * (3 + len(kinds)),

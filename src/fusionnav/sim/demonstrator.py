@@ -95,7 +95,8 @@ class DemonstratorParams:
 
     @classmethod
     def from_json(cls, raw: dict) -> DemonstratorParams:
-        """The params `to_json` wrote (a recording's settings); what it leaves out at 0 reads as 0."""
+        """The params `to_json` wrote (a recording's settings): keys it leaves out (at their defaults) take
+        their defaults, and keys this version does not know are ignored."""
         known = {f.name for f in fields(cls)}
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k in known}
         return cls(**values)

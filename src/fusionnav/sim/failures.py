@@ -24,7 +24,9 @@ cone, a stool, ...), the one whose footprint is nearest the robot's centre.
 
 `closest_approach_m` says how close a trial came to each kind of thing, failed or not: the
 clearance the policy keeps from walls, walkers and each obstacle kind, beside which the
-demonstrator's own (`fusionnav navigate --demonstrator` in the same worlds) is the yardstick.
+demonstrator's own in the same worlds is the yardstick (`reproduce` drives the one that labelled
+its data; `fusionnav navigate --demonstrator` drives the default one). It is measured at the
+control steps' poses, 2 cm apart at 0.1 m/s and 5 Hz.
 
 `contact_bearing_deg` says where on the robot a collision touched: the bearing of the touched
 surface from the heading (left positive). A contact further round than the camera's half field of

@@ -175,7 +175,7 @@ class TrialSummary:
         return dict(kinds.most_common())
 
     @property
-    def closest_approach(self) -> dict[str, dict]:
+    def closest_approach_m(self) -> dict[str, dict]:
         """Per kind of thing (wall, walker, each obstacle kind), over the trials that passed one:
         the median and 10th percentile of how close the robot's edge came (m), and how many trials;
         tightest median first."""
@@ -195,7 +195,7 @@ class TrialSummary:
 
     def closest_line(self) -> str:
         """E.g. "closest approach, median of trials: stool 0.00 m, cone 0.07 m, wall 0.12 m"."""
-        parts = [f"{kind} {row['median']:.2f} m" for kind, row in self.closest_approach.items()]
+        parts = [f"{kind} {row['median']:.2f} m" for kind, row in self.closest_approach_m.items()]
         return "closest approach, median of trials: " + (", ".join(parts) or "nothing to pass")
 
     def failures_line(self) -> str:
@@ -240,7 +240,7 @@ class TrialSummary:
             "failures": self.failures,
             "side_on": self.side_on,
             "obstacle_kinds": self.obstacle_kinds,
-            "closest_approach_m": self.closest_approach,
+            "closest_approach_m": self.closest_approach_m,
             "seed_start": self.seed_start,
             "seconds": round(self.seconds, 2),
             "settings": self.settings,
