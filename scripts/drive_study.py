@@ -70,6 +70,7 @@ BASE = dict(
     depth_resize="nearest",
     keep_epochs=0,
 )
+STUDY_SEED_START = 1_100_000  # the study's trial worlds, in the tuning block
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {
     "known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -531,7 +532,13 @@ def main(argv=None) -> int:
     parser.add_argument("--cells", nargs="+", default=["known-short", "unknown-short", "known-full"])
     parser.add_argument("--trials", type=int, default=50, help="trials per short-world cell (default: 50)")
     parser.add_argument("--full-trials", type=int, default=30, help="trials per full-length cell (default: 30)")
-    parser.add_argument("--seed-start", type=int, default=1_100_000, help="first trial seed (tuning block)")
+    parser.add_argument(
+        "--seed-start",
+        type=int,
+        default=STUDY_SEED_START,
+        help=f"first trial seed, in the tuning block (default {STUDY_SEED_START:,}); another start drives the arms' "
+        "nets (trained once) in other worlds, as ARM-wSEED, to check a finding on worlds no arm was chosen on",
+    )
     args = parser.parse_args(argv)
     unknown = [a for a in args.arms if a not in ARMS]
     if unknown:
@@ -550,6 +557,7 @@ def main(argv=None) -> int:
     results = json.loads(results_file.read_text()) if results_file.exists() else {}
     for arm in args.arms:
         name = arm + args.suffix
+        driven = name if args.seed_start == STUDY_SEED_START else f"{name}-w{args.seed_start}"
         spec = arm_settings(arm, extra)
         started = time.perf_counter()
         if spec["run_of"]:  # another arm's net, driven differently
@@ -572,7 +580,7 @@ def main(argv=None) -> int:
             n = args.full_trials if cell.endswith("full") else args.trials
             by_seed = drive(
                 args.out,
-                name,
+                driven,
                 run,
                 cell,
                 n,
@@ -585,11 +593,11 @@ def main(argv=None) -> int:
         entry["seconds"] = round(time.perf_counter() - started, 1)
         # read again: a study running beside this one may have added arms
         results = json.loads(results_file.read_text()) if results_file.exists() else {}
-        results[name] = entry
+        results[driven] = entry
         results_file.write_text(json.dumps(results, indent=1))
         line = ", ".join(f"{c} {sum(v.values())}/{len(v)}" for c, v in entry["cells"].items())
         print(
-            f"{name}: {line} (epochs {entry['epochs_run']}, best {entry['best_epoch']}, {entry['seconds']:.0f} s)",
+            f"{driven}: {line} (epochs {entry['epochs_run']}, best {entry['best_epoch']}, {entry['seconds']:.0f} s)",
             flush=True,
         )
     write_table(args.out, results)
