@@ -407,7 +407,7 @@ def gained_policy(make_policy, gain: float, mirror_average: bool = False) -> Gai
     return (MirrorAveragedPolicy if mirror_average else GainedPolicy)(make_policy(), gain)
 
 
-class SideMeanPolicy:
+class SideMeanPolicy(GainedPolicy):
     """A turn-class net (torch) that turns left, right or not by which holds most probability, then at
     the expected rate of that side's classes, instead of at the single most likely rate."""
 
@@ -417,13 +417,7 @@ class SideMeanPolicy:
         from fusionnav.policy.torch_policy import TorchPolicy
 
         torch.set_num_threads(1)
-        self.policy = TorchPolicy.from_run(run)
-        self.name = self.policy.name
-
-    def __getattr__(self, name):
-        if name == "policy":
-            raise AttributeError(name)
-        return getattr(self.policy, name)
+        super().__init__(TorchPolicy.from_run(run), 1.0)
 
     def __call__(self, color, depth, depth_scale_m: float = 0.001) -> float:
         import torch

@@ -387,7 +387,7 @@ def stage_navigate_demonstrator(study: Study) -> dict:
                     progress=False,
                 )
                 log.info(f"{summary.line()}; {summary.failures_line()}")
-    rows = _run_trial_cells(study, [], cells, "demonstrator trials")  # (collects the rows; nothing left to run)
+    rows = _cell_rows(study, cells)
     return {
         "demonstrator": policy.params.to_json(),
         "cells": [{**row, "worlds": worlds} for row, worlds in zip(rows, worlds_of_cells)],
@@ -428,6 +428,11 @@ def _run_trial_cells(study: Study, tasks: list[tuple], cells: list[tuple], what:
                 bar.write(result["line"])
                 bar.update()
         bar.close()
+    return _cell_rows(study, cells)
+
+
+def _cell_rows(study: Study, cells: list[tuple]) -> list[dict]:
+    """Every cell's row for the report, from its trials.json."""
     rows = []
     for label, run_name, family, modality, out in cells:
         summary = checks.read_json(out / "trials.json", "trial results")
