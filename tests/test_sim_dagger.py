@@ -60,7 +60,7 @@ def test_with_beta_1_the_demonstrator_drives_its_own_labels_to_the_goal(tmp_path
     assert episode.mean_disagreement_radps == pytest.approx(np.mean(np.abs(0.2 - labels)), abs=1e-6)
 
 
-def test_the_labelling_demonstrator_keeps_the_obstacle_shadow_it_is_given(tmp_path):
+def test_the_labelling_demonstrator_keeps_the_settings_it_is_given_without_noise(tmp_path):
     kwargs = dict(world=SHORT, camera=TINY_CAMERA, progress=False, beta=1.0)
     aggregate(
         always_left,
@@ -68,13 +68,13 @@ def test_the_labelling_demonstrator_keeps_the_obstacle_shadow_it_is_given(tmp_pa
         "known",
         1,
         seed_start=500_010,
-        obstacle_shadow_m=0.7,
-        obstacle_berth_m=0.1,
+        expert=DemonstratorParams(obstacle_shadow_m=0.7, obstacle_berth_m=0.1, noise_probability=0.04),
         **kwargs,
     )
     meta = json.loads((tmp_path / "d" / "episodes" / "dagger-known-s500010" / "meta.json").read_text())
     assert meta["extra"]["settings"]["demonstrator"]["obstacle_shadow_m"] == 0.7
     assert meta["extra"]["settings"]["demonstrator"]["obstacle_berth_m"] == 0.1
+    assert meta["extra"]["settings"]["demonstrator"]["noise_probability"] == 0.0  # labels are noise-free
     assert meta["extra"]["outcome"] == "goal"
 
 
@@ -118,3 +118,21 @@ def test_sim_dagger_adds_trainable_episodes_with_a_trained_net(tiny_run, tmp_pat
     [episode] = list_episodes(data)
     assert episode.name == "dagger-known-s500000" and len(episode) > 0
     assert main(["sim", "dagger", str(tmp_path / "missing"), "--episodes", "1", "--out", str(data)]) == 2
+
+
+def test_sim_dagger_labels_with_the_demonstrator_its_data_set_was_recorded_with(tiny_run, tmp_path, capsys):
+    data = tmp_path / "data"
+    tiny = ["--camera-hw", "27", "48", "--world-param", "length_m=4.5", "--no-progress"]
+    record = ["sim", "record", "--episodes", "1", "--out", str(data), "--obstacle-berth-m", "0.1", *tiny]
+    assert main(record) == 0
+    dagger = ["sim", "dagger", str(tiny_run), "--episodes", "1", "--out", str(data), *tiny]
+    assert main(dagger) == 0
+    assert f"labelled by the demonstrator recorded in {data}" in capsys.readouterr().out
+    meta = json.loads((data / "episodes" / "dagger-known-s500000" / "meta.json").read_text())
+    labeller = meta["extra"]["settings"]["demonstrator"]
+    assert labeller["obstacle_berth_m"] == 0.1 and labeller["noise_probability"] == 0.0
+    # a flag overrides what was recorded (new worlds: another policy setting needs new seeds)
+    assert main([*dagger, "--seed-start", "500001", "--obstacle-berth-m", "0.2"]) == 0
+    assert "with obstacle_berth_m 0.2" in capsys.readouterr().out
+    meta = json.loads((data / "episodes" / "dagger-known-s500001" / "meta.json").read_text())
+    assert meta["extra"]["settings"]["demonstrator"]["obstacle_berth_m"] == 0.2

@@ -480,6 +480,7 @@ def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
     """Round k's data: round k-1's (hard links) plus episodes driven by the previous round's net
     (`previous`: label, run) and labelled by the demonstrator; returns their summary line."""
     from fusionnav.sim.dagger import aggregate, summarize
+    from fusionnav.sim.demonstrator import DemonstratorParams
 
     d = study.profile.dagger
     source = study.data_dir if k == 1 else _dagger_round_data(study, k - 1)
@@ -497,8 +498,10 @@ def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
         _camera(study),
         policy_name=f"{d.net} ({previous[0]})",
         progress=study.progress,
-        obstacle_shadow_m=study.profile.record.obstacle_shadow_m,
-        obstacle_berth_m=study.profile.record.obstacle_berth_m,
+        expert=DemonstratorParams(
+            obstacle_shadow_m=study.profile.record.obstacle_shadow_m,
+            obstacle_berth_m=study.profile.record.obstacle_berth_m,
+        ),
     )
     return summarize(episodes)
 

@@ -163,7 +163,12 @@ def register(subparsers, formatter_class) -> None:
         help="time limit = this x the demonstrator route's duration + 10 s",
     )
     dagger.add_argument("--threads", type=int, default=1, help="CPU threads for the net's inference")
-    _add_shadow_flag(dagger, "the labelling demonstrator (give what the data set was recorded with)")
+    _add_shadow_flag(
+        dagger,
+        "the labelling demonstrator",
+        default=None,
+        default_text="by default as the demonstrations in --out were recorded, else those RUN was trained on",
+    )
     _add_world_flags(dagger)
     dagger.add_argument("--no-progress", action="store_true", help="no progress bar")
     dagger.set_defaults(func=run_dagger)
@@ -271,20 +276,23 @@ def register(subparsers, formatter_class) -> None:
     navigate.set_defaults(func=run_navigate)
 
 
-def _add_shadow_flag(parser, who: str) -> None:
+def _add_shadow_flag(parser, who: str, default: float | None = 0.0, default_text: str = "") -> None:
+    """--obstacle-shadow-m and --obstacle-berth-m; `default_text` says what None (no flag) means."""
+    shadow_default = default_text or "0, the default: as soon as the obstacle's cost allows"
+    berth_default = default_text or "0, the default: obstacles and walls alike"
     parser.add_argument(
         "--obstacle-shadow-m",
         type=float,
-        default=0.0,
+        default=default,
         help=f"{who} (route steering) holds its line past a standing obstacle and swings back to the middle only "
-        "once the obstacle lies this far behind (m; 0, the default: as soon as the obstacle's cost allows)",
+        f"once the obstacle lies this far behind (m; {shadow_default})",
     )
     parser.add_argument(
         "--obstacle-berth-m",
         type=float,
-        default=0.0,
+        default=default,
         help=f"{who} (route steering) gives standing obstacles this much more berth than walls: its route's "
-        "cost sees their footprints this much larger (m; 0, the default: obstacles and walls alike). A cone's "
+        f"cost sees their footprints this much larger (m; {berth_default}). A cone's "
         "base plate or a stool's star base reaches further at the floor than a camera sees near it",
     )
 
@@ -374,8 +382,7 @@ def run_dagger(args) -> int:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     checks.number(args.beta, "--beta", low=0, high=1)
     checks.number(args.time_limit_factor, "--time-limit-factor", low=0, low_open=True)
-    checks.number(args.obstacle_shadow_m, "--obstacle-shadow-m", low=0)
-    checks.number(args.obstacle_berth_m, "--obstacle-berth-m", low=0)
+    expert, labeller = _labelling_demonstrator(args)
     checks.output_directory(args.out, inputs=[run])
     policy = load_policy(run, onnx_threads=args.threads)
     set_torch_threads(args.threads)
@@ -392,10 +399,9 @@ def run_dagger(args) -> int:
         time_limit_factor=args.time_limit_factor,
         policy_name=str(run),
         progress=not args.no_progress,
-        obstacle_shadow_m=args.obstacle_shadow_m,
-        obstacle_berth_m=args.obstacle_berth_m,
+        expert=expert,
     )
-    print(f"{summarize(episodes)}; into {args.out}")
+    print(f"{summarize(episodes)}; into {args.out}; labelled by {labeller}")
     return 0
 
 
@@ -477,21 +483,51 @@ def run_navigate(args) -> int:
     return 0
 
 
+def _training_data(run: Path) -> str | None:
+    """The data set a run (or an ONNX file beside its run) was trained on; None where that is not known."""
+    from fusionnav.train.run_config import RunConfig
+
+    try:
+        return RunConfig.read(run if run.is_dir() else run.parent).data.root or None
+    except UserError:  # an ONNX file away from its run, or a run without its config
+        return None
+
+
 def reference_demonstrator(args):
     """The `DemonstratorParams` a failure video compares the policy with: the one that labelled the run's
     training data where its data set is at hand, else (None) the default one."""
     from fusionnav.sim.demonstrator import DemonstratorParams
     from fusionnav.sim.record import recorded_demonstrator
-    from fusionnav.train.run_config import RunConfig
 
     if args.demonstrator:
         return DemonstratorParams(steering=args.steering)
-    run = Path(args.run)
-    try:
-        data_root = RunConfig.read(run if run.is_dir() else run.parent).data.root
-    except UserError:  # an ONNX file away from its run, or a run without its config
-        return None
+    data_root = _training_data(Path(args.run))
     return recorded_demonstrator(data_root) if data_root else None
+
+
+def _labelling_demonstrator(args):
+    """(DemonstratorParams, where they came from) for `sim dagger`'s labels: the demonstrator recorded in
+    --out, else in the data RUN was trained on, else the default one; the shadow and berth flags override."""
+    from dataclasses import replace
+
+    from fusionnav.sim.demonstrator import DemonstratorParams
+    from fusionnav.sim.record import recorded_demonstrator
+
+    for flag in ("obstacle_shadow_m", "obstacle_berth_m"):
+        if getattr(args, flag) is not None:
+            checks.number(getattr(args, flag), "--" + flag.replace("_", "-"), low=0)
+    expert, labeller = None, "the default demonstrator"
+    for root in (args.out, _training_data(Path(args.run))):
+        expert = recorded_demonstrator(root) if root else None
+        if expert is not None:
+            labeller = f"the demonstrator recorded in {root}"
+            break
+    expert = expert or DemonstratorParams()
+    given = {f: getattr(args, f) for f in ("obstacle_shadow_m", "obstacle_berth_m") if getattr(args, f) is not None}
+    if given:
+        expert = replace(expert, **given)
+        labeller += " with " + ", ".join(f"{f} {v:g}" for f, v in given.items())
+    return expert, labeller
 
 
 def _film_failures(args, policy, summary, out_dir: Path, params, camera, sensor) -> None:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,12 +65,13 @@ def aggregate(
     time_limit_factor: float = 1.5,
     policy_name: str = "",
     progress: bool = True,
-    obstacle_shadow_m: float = 0.0,
-    obstacle_berth_m: float = 0.0,
+    expert: DemonstratorParams | None = None,
 ) -> list[DaggerEpisode]:
-    """Drive `policy` in worlds `seed_start`.. of `family` and write the demonstrator-labelled episodes into `out_dir`
-    (label them with the `obstacle_shadow_m` and `obstacle_berth_m` the data set's demonstrations were
-    recorded with)."""
+    """Drive `policy` in worlds `seed_start`.. of `family` and write the demonstrator-labelled episodes into `out_dir`.
+
+    `expert` labels them (give the demonstrator that labelled the data set's demonstrations,
+    `fusionnav.sim.record.recorded_demonstrator`; default: the default one). Its noise injection is
+    switched off: a label is the expert's decision in the state reached."""
     from fusionnav.sim.scene import SceneRenderer
 
     check_family(family)
@@ -80,8 +81,7 @@ def aggregate(
     params = world if isinstance(world, WorldParams) else world_params(family, world)
     camera, sensor, robot = camera or CameraParams(), sensor or SensorParams(), robot or RobotParams()
     params.validate(robot.radius_m)
-    # noise-free: labels are the expert's decision in the state reached
-    expert_params = DemonstratorParams(obstacle_shadow_m=obstacle_shadow_m, obstacle_berth_m=obstacle_berth_m)
+    expert_params = replace(expert or DemonstratorParams(), noise_probability=0.0)
     settings = {
         "family": family,
         "world_params": params.to_json(),
