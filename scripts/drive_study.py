@@ -195,6 +195,14 @@ ARMS = {
     "cls_logit_adjust03": {"run_of": "cls_cjit09", "logit_adjust": 0.3},
     # the profile's recipe on 1.5x the demonstrations (1.5x the training samples)
     "cls90_e10": {**CLASSES, "episodes": 90, "max_epochs": 10, "color_jitter": 0.9},
+    # the mix of demonstrations, at about the recipe's training samples: walkers (the most failures in full-length
+    # known worlds) 2.5x as often in the recorded worlds; or 30 demonstrations in full-length worlds (8-12 m,
+    # 0-2 corners, about twice a short world's frames) in place of 60 short ones
+    "cls_walk05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_worlds": "short-walkers"},
+    "cls_full30": {**CLASSES, "episodes": 30, "max_epochs": 10, "color_jitter": 0.9, "record_worlds": "full"},
+    # the demonstrator passes standing people 0.5 m wider (its route sees their footprints larger), as it must
+    # pass walkers: one frame shows a standing person and a walking one alike, and walkers cause the most failures
+    "cls_pberth05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"person_berth_m": 0.5}},
     # the profile's recipe with twice the width (half the reference's channels, 256-unit embeddings): capacity
     "cls_wide": {
         **CLASSES,
@@ -276,6 +284,7 @@ def record(out: Path, spec: dict) -> Path:
             "short": SHORT_WORLDS["known"],
             "full": None,
             "short-corners": {"length_m": [6.4, 7.0], "turns": [1, 1]},
+            "short-walkers": {**SHORT_WORLDS["known"], "walker_fraction": 0.5},
         }[spec["record_worlds"]]
         record_dataset(
             data,

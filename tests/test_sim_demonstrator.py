@@ -162,3 +162,22 @@ def test_an_obstacle_berth_passes_obstacles_wider_and_blocks_nothing():
     _assert_reaches_every_goal(params, 4, obstacle_berth_m=0.1)
     with pytest.raises(UserError, match="obstacle_berth_m"):
         DemonstratorParams(obstacle_berth_m=float("nan"))
+
+
+def test_a_person_berth_passes_standing_people_wider_and_other_obstacles_as_before():
+    empty = _straight_corridor(length_m="7")
+    plans = {}
+    for kind in ("person", "box"):
+        world, box = _with_box_ahead(empty, 0.4)
+        world = dataclasses.replace(world, obstacles=[Obstacle(kind, [box], [])], _plans={})
+        plain, wide = world.plan(ROBOT.radius_m), world.plan(ROBOT.radius_m, person_berth_m=0.3)
+        np.testing.assert_array_equal(plain.clearance, wide.clearance)  # what is passable does not change
+        beside = np.argmin(np.abs(plain.route[:, 0] - box.cx)), np.argmin(np.abs(wide.route[:, 0] - box.cx))
+        plans[kind] = [world.start.y_m - r.route[i, 1] for r, i in zip((plain, wide), beside)]
+    assert plans["person"][0] == plans["box"][0] > 0.2  # without the berth a person is passed like a box
+    assert plans["person"][1] > plans["person"][0] + 0.03 and plans["box"][1] == plans["box"][0]
+    params = DemonstratorParams(person_berth_m=0.3)
+    assert params.to_json()["person_berth_m"] == 0.3 and "person_berth_m" not in DemonstratorParams().to_json()
+    _assert_reaches_every_goal(params, 4, person_berth_m=0.3)
+    with pytest.raises(UserError, match="person_berth_m"):
+        DemonstratorParams(person_berth_m=-0.1)

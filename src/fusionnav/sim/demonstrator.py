@@ -58,6 +58,7 @@ class DemonstratorParams:
     steer_gain_radps_per_rad: float = 3.0  # turn rate per radian of bearing to the weighted mean ray
     obstacle_shadow_m: float = 0.0  # route: swing back only once an obstacle is this far behind (sim.planning)
     obstacle_berth_m: float = 0.0  # route: pass obstacles as if their footprints were this much larger (sim.planning)
+    person_berth_m: float = 0.0  # route: and standing people as if theirs were this much larger again (sim.planning)
 
     def __post_init__(self):
         if not self.turn_rates_radps or 0.0 not in self.turn_rates_radps:
@@ -80,6 +81,8 @@ class DemonstratorParams:
             raise UserError(f"obstacle_shadow_m must be >= 0, got {self.obstacle_shadow_m}")
         if not self.obstacle_berth_m >= 0:
             raise UserError(f"obstacle_berth_m must be >= 0, got {self.obstacle_berth_m}")
+        if not self.person_berth_m >= 0:
+            raise UserError(f"person_berth_m must be >= 0, got {self.person_berth_m}")
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
             raise UserError("lookahead_m must be > 0 and reaction_delay_s >= 0")
         if not 0 <= self.noise_probability <= 1:
@@ -116,6 +119,8 @@ class DemonstratorParams:
             raw["obstacle_shadow_m"] = self.obstacle_shadow_m
         if self.obstacle_berth_m:
             raw["obstacle_berth_m"] = self.obstacle_berth_m
+        if self.person_berth_m:
+            raw["person_berth_m"] = self.person_berth_m
         if self.steering == "route":  # (the view settings do not matter; datasets from before them stay comparable)
             return raw
         return {
@@ -140,7 +145,7 @@ class Demonstrator:
         self.world = world
         self.params = params
         self.robot = robot
-        self.plan = world.plan(robot.radius_m, params.obstacle_shadow_m, params.obstacle_berth_m)
+        self.plan = world.plan(robot.radius_m, params.obstacle_shadow_m, params.obstacle_berth_m, params.person_berth_m)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self._rates = np.array(sorted(params.turn_rates_radps), dtype=np.float64)
         self._delay_steps = int(round(params.reaction_delay_s * robot.control_hz))

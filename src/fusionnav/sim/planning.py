@@ -18,6 +18,8 @@ radius r can stand on a cell whose clearance is at least r plus a small margin.
   With `obstacle_berth_m` > 0 the cost sees every standing obstacle's footprint that much larger
   (walls and walkers as they are), so the route gives obstacles a wider berth where the corridor
   has room, passing nearer the wall on the other side; what is passable does not change.
+  With `person_berth_m` > 0 the cost sees standing people's footprints that much larger: a person
+  may step aside at any moment, and one frame does not tell a standing person from a walking one.
 """
 
 from __future__ import annotations
@@ -141,9 +143,10 @@ def plan_world(
     resolution_m: float = RESOLUTION_M,
     obstacle_shadow_m: float = 0.0,
     obstacle_berth_m: float = 0.0,
+    person_berth_m: float = 0.0,
 ) -> Plan:
     """Rasterize `world`, check that it is passable and compute the cost-to-go field (see the module's
-    docstring for `obstacle_shadow_m` and `obstacle_berth_m`)."""
+    docstring for `obstacle_shadow_m`, `obstacle_berth_m` and `person_berth_m`)."""
     xmin, ymin, xmax, ymax = world.bounds(margin_m=0.0)
     nx = int(math.ceil((xmax - xmin) / resolution_m)) + 1
     ny = int(math.ceil((ymax - ymin) / resolution_m)) + 1
@@ -166,6 +169,12 @@ def plan_world(
         felt = felt.copy()
         footprints = ShapeSet([s for o in world.obstacles for s in o.footprint])
         felt[inside] = np.minimum(felt[inside], footprints.distance(points[inside]) - robot_radius_m - obstacle_berth_m)
+    people = [s for o in world.obstacles if o.kind == "person" for s in o.footprint]
+    if person_berth_m > 0 and people:
+        felt = felt.copy()
+        felt[inside] = np.minimum(
+            felt[inside], ShapeSet(people).distance(points[inside]) - robot_radius_m - obstacle_berth_m - person_berth_m
+        )
     shortfall = np.clip((PREFERRED_CLEARANCE_M - felt) / PREFERRED_CLEARANCE_M, 0, 1)
     step_cost = 1.0 + CLEARANCE_WEIGHT * shortfall**2 + np.where(roomy, 0.0, TIGHT_PENALTY)
 

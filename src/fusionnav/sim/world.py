@@ -151,15 +151,24 @@ class World:
         }
 
     def plan(
-        self, robot_radius_m: float = ROBOT_RADIUS_M, obstacle_shadow_m: float = 0.0, obstacle_berth_m: float = 0.0
+        self,
+        robot_radius_m: float = ROBOT_RADIUS_M,
+        obstacle_shadow_m: float = 0.0,
+        obstacle_berth_m: float = 0.0,
+        person_berth_m: float = 0.0,
     ):
         """The route planner's view of this world for a robot disc (computed once per radius, shadow and
-        berth; `fusionnav.sim.planning` says what the shadow and the berth do)."""
+        berths; `fusionnav.sim.planning` says what the shadow and the berths do)."""
         from fusionnav.sim.planning import plan_world
 
-        key = tuple(round(float(v), 6) for v in (robot_radius_m, obstacle_shadow_m, obstacle_berth_m))
+        settings = (robot_radius_m, obstacle_shadow_m, obstacle_berth_m, person_berth_m)
+        key = tuple(round(float(v), 6) for v in settings)
         if key not in self._plans:
             self._plans[key] = plan_world(
-                self, robot_radius_m, obstacle_shadow_m=obstacle_shadow_m, obstacle_berth_m=obstacle_berth_m
+                self,
+                robot_radius_m,
+                obstacle_shadow_m=obstacle_shadow_m,
+                obstacle_berth_m=obstacle_berth_m,
+                person_berth_m=person_berth_m,
             )
         return self._plans[key]
