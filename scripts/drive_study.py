@@ -203,6 +203,15 @@ ARMS = {
     # the demonstrator passes standing people 0.5 m wider (its route sees their footprints larger), as it must
     # pass walkers: one frame shows a standing person and a walking one alike, and walkers cause the most failures
     "cls_pberth05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"person_berth_m": 0.5}},
+    # the demonstrator plans around walkers where they are now (replanned every step), giving people 0.15 m more
+    # room: its decision depends on what a frame can show, not on the strip a walker will sweep
+    "cls_seen15": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "demo": {"walkers": "seen", "person_berth_m": 0.15},
+    },
     # the profile's recipe with twice the width (half the reference's channels, 256-unit embeddings): capacity
     "cls_wide": {
         **CLASSES,

@@ -472,6 +472,8 @@ RECORD_OPTIONS = {
     "family_bogus": (["--episodes", "1", "--family", "moon"], "family"),
     "steering_bogus": (["--episodes", "1", "--steering", "wild"], "--steering"),
     "shadow_negative": (["--episodes", "1", "--obstacle-shadow-m", "-1"], "--obstacle-shadow-m"),
+    "person_berth_nan": (["--episodes", "1", "--person-berth-m", "nan"], "--person-berth-m"),
+    "walkers_bogus": (["--episodes", "1", "--walkers", "blind"], "--walkers"),
     "shadow_nan": (["--episodes", "1", "--obstacle-shadow-m", "nan"], "--obstacle-shadow-m"),
     "berth_negative": (["--episodes", "1", "--obstacle-berth-m", "-0.1"], "--obstacle-berth-m"),
 }
@@ -568,6 +570,7 @@ DAGGER_OPTIONS = {
     "episodes_0": (["--episodes", "0"], "--episodes"),
     "shadow_negative": (["--obstacle-shadow-m", "-0.1"], "--obstacle-shadow-m"),
     "berth_nan": (["--obstacle-berth-m", "nan"], "--obstacle-berth-m"),
+    "person_berth_negative": (["--person-berth-m", "-0.1"], "--person-berth-m"),
 }
 
 
@@ -867,6 +870,8 @@ PROFILE_SETTINGS = {
     "noise_nan": ("record.noise_injection=nan", "noise_injection"),
     "shadow_negative": ("record.obstacle_shadow_m=-1", "obstacle_shadow_m"),
     "berth_negative": ("record.obstacle_berth_m=-1", "obstacle_berth_m"),
+    "person_berth_negative": ("record.person_berth_m=-1", "person_berth_m"),
+    "walkers_bogus": ("record.walkers=blind", "record.walkers"),
     "record_workers_0": ("record.workers=0", "record.workers"),
     "trial_workers_0": ("trials.workers=0", "trials.workers"),
     "families_bogus": ("trials.families=moon", "family"),

@@ -123,7 +123,8 @@ def test_sim_dagger_adds_trainable_episodes_with_a_trained_net(tiny_run, tmp_pat
 def test_sim_dagger_labels_with_the_demonstrator_its_data_set_was_recorded_with(tiny_run, tmp_path, capsys):
     data = tmp_path / "data"
     tiny = ["--camera-hw", "27", "48", "--world-param", "length_m=4.5", "--no-progress"]
-    record = ["sim", "record", "--episodes", "1", "--out", str(data), "--obstacle-berth-m", "0.1", *tiny]
+    record = ["sim", "record", "--episodes", "1", "--out", str(data), "--obstacle-berth-m", "0.1", "--walkers", "seen"]
+    record += tiny
     assert main(record) == 0
     dagger = ["sim", "dagger", str(tiny_run), "--episodes", "1", "--out", str(data), *tiny]
     assert main(dagger) == 0
@@ -131,8 +132,10 @@ def test_sim_dagger_labels_with_the_demonstrator_its_data_set_was_recorded_with(
     meta = json.loads((data / "episodes" / "dagger-known-s500000" / "meta.json").read_text())
     labeller = meta["extra"]["settings"]["demonstrator"]
     assert labeller["obstacle_berth_m"] == 0.1 and labeller["noise_probability"] == 0.0
+    assert labeller["walkers"] == "seen"
     # a flag overrides what was recorded (new worlds: another policy setting needs new seeds)
-    assert main([*dagger, "--seed-start", "500001", "--obstacle-berth-m", "0.2"]) == 0
-    assert "with obstacle_berth_m 0.2" in capsys.readouterr().out
+    assert main([*dagger, "--seed-start", "500001", "--obstacle-berth-m", "0.2", "--person-berth-m", "0.15"]) == 0
+    assert "with obstacle_berth_m 0.2, person_berth_m 0.15" in capsys.readouterr().out
     meta = json.loads((data / "episodes" / "dagger-known-s500001" / "meta.json").read_text())
-    assert meta["extra"]["settings"]["demonstrator"]["obstacle_berth_m"] == 0.2
+    labeller = meta["extra"]["settings"]["demonstrator"]
+    assert labeller["obstacle_berth_m"] == 0.2 and labeller["person_berth_m"] == 0.15 and labeller["walkers"] == "seen"

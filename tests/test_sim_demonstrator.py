@@ -181,3 +181,26 @@ def test_a_person_berth_passes_standing_people_wider_and_other_obstacles_as_befo
     _assert_reaches_every_goal(params, 4, person_berth_m=0.3)
     with pytest.raises(UserError, match="person_berth_m"):
         DemonstratorParams(person_berth_m=-0.1)
+
+
+def test_a_demonstrator_that_sees_walkers_where_they_are_now_replans_and_reaches_the_goal():
+    world = generate_world("known", 1_000_041, world_params("known", {"length_m": "5,6", "turns": "0,0"}))
+    [walker] = world.walkers
+    seen = DemonstratorParams(walkers="seen", person_berth_m=0.15)
+    assert seen.to_json()["walkers"] == "seen" and "walkers" not in DemonstratorParams().to_json()
+    demonstrator = Demonstrator(world, seen, ROBOT)
+    robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
+    plans = set()
+    while robot.status == RUNNING:
+        robot.step(demonstrator.step(robot.pose, robot.time_s)[1])
+        plans.add(id(demonstrator.plan))
+    assert robot.status == GOAL
+    assert len(plans) > 10  # replanned as the walker moved
+    # the plan sees the walker as a person standing where it is now, not the strip it sweeps
+    now = walker.position(0.0)
+    far_end = max((walker.a, walker.b), key=lambda end: np.hypot(end[0] - now[0], end[1] - now[1]))
+    plan_now, plan_strip = demonstrator._plan_seen(0.0), world.plan(ROBOT.radius_m)
+    assert plan_now.clearance_at(*now) < 0 and plan_strip.clearance_at(*now) < 0
+    assert plan_strip.clearance_at(*far_end) < 0 < plan_now.clearance_at(*far_end)
+    with pytest.raises(UserError, match="walker mode"):
+        DemonstratorParams(walkers="blind")

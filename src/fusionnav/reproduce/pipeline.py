@@ -150,7 +150,6 @@ def _finished(run_dir: Path) -> bool:
 
 
 def stage_record(study: Study) -> dict:
-    from fusionnav.sim.demonstrator import DemonstratorParams
     from fusionnav.sim.record import record_dataset
 
     p = study.profile.record
@@ -162,11 +161,7 @@ def stage_record(study: Study) -> dict:
         workers=p.workers,
         world=study.profile.worlds.get("known"),
         camera=_camera(study),
-        demonstrator=DemonstratorParams(
-            noise_probability=p.noise_injection,
-            obstacle_shadow_m=p.obstacle_shadow_m,
-            obstacle_berth_m=p.obstacle_berth_m,
-        ),
+        demonstrator=p.demonstrator(),
         progress=study.progress,
     )
     return {
@@ -480,7 +475,6 @@ def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
     """Round k's data: round k-1's (hard links) plus episodes driven by the previous round's net
     (`previous`: label, run) and labelled by the demonstrator; returns their summary line."""
     from fusionnav.sim.dagger import aggregate, summarize
-    from fusionnav.sim.demonstrator import DemonstratorParams
 
     d = study.profile.dagger
     source = study.data_dir if k == 1 else _dagger_round_data(study, k - 1)
@@ -498,10 +492,7 @@ def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
         _camera(study),
         policy_name=f"{d.net} ({previous[0]})",
         progress=study.progress,
-        expert=DemonstratorParams(
-            obstacle_shadow_m=study.profile.record.obstacle_shadow_m,
-            obstacle_berth_m=study.profile.record.obstacle_berth_m,
-        ),
+        expert=study.profile.record.demonstrator(),  # (its noise injection off)
     )
     return summarize(episodes)
 

@@ -16,6 +16,7 @@ from fusionnav.errors import UserError
 from fusionnav.export.trial_policy import BACKENDS
 from fusionnav.modalities import MODALITIES, check_modality
 from fusionnav.models.registry import MODEL_NAMES as NETS
+from fusionnav.sim.demonstrator import WALKER_MODES, DemonstratorParams
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
 from fusionnav.sim.world_params import FAMILIES, check_family, world_params
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES
@@ -29,7 +30,19 @@ class RecordSettings:
     noise_injection: float = 0.04  # chance per step that the demonstrator starts a perturbation (recovery data)
     obstacle_shadow_m: float = 0.0  # the demonstrator swings back only once an obstacle is this far behind
     obstacle_berth_m: float = 0.0  # the demonstrator's route sees obstacle footprints this much larger
+    person_berth_m: float = 0.0  # and people's this much larger again
+    walkers: str = "strip"  # how the demonstrator sees walkers: "strip" (their whole sweep) or "seen" (where they are)
     workers: int = 2
+
+    def demonstrator(self) -> DemonstratorParams:
+        """The demonstrator that records the study's data (and, noise off, labels its DAgger rounds)."""
+        return DemonstratorParams(
+            noise_probability=self.noise_injection,
+            obstacle_shadow_m=self.obstacle_shadow_m,
+            obstacle_berth_m=self.obstacle_berth_m,
+            person_berth_m=self.person_berth_m,
+            walkers=self.walkers,
+        )
 
 
 @dataclass(frozen=True)
@@ -134,6 +147,8 @@ class Profile:
         checks.number(self.record.noise_injection, "record.noise_injection", low=0, high=1)
         checks.number(self.record.obstacle_shadow_m, "record.obstacle_shadow_m", low=0)
         checks.number(self.record.obstacle_berth_m, "record.obstacle_berth_m", low=0)
+        checks.number(self.record.person_berth_m, "record.person_berth_m", low=0)
+        checks.choice(self.record.walkers, "record.walkers", WALKER_MODES)
         checks.count(self.record.workers, "record.workers")
         checks.count(self.record.seed_start, "record.seed_start", minimum=0)
         checks.sizes(self.nets.input_hw, "nets.input_hw", length=2)

@@ -120,7 +120,7 @@ def register(subparsers, formatter_class) -> None:
         "(labels stay clean); 0 switches noise injection off",
     )
     _add_steering_flag(record)
-    _add_shadow_flag(record, "the demonstrator")
+    _add_route_flags(record, "the demonstrator")
     _add_world_flags(record)
     record.add_argument("--no-progress", action="store_true", help="no progress bar")
     record.set_defaults(func=run_record)
@@ -163,7 +163,7 @@ def register(subparsers, formatter_class) -> None:
         help="time limit = this x the demonstrator route's duration + 10 s",
     )
     dagger.add_argument("--threads", type=int, default=1, help="CPU threads for the net's inference")
-    _add_shadow_flag(
+    _add_route_flags(
         dagger,
         "the labelling demonstrator",
         default=None,
@@ -276,10 +276,18 @@ def register(subparsers, formatter_class) -> None:
     navigate.set_defaults(func=run_navigate)
 
 
-def _add_shadow_flag(parser, who: str, default: float | None = 0.0, default_text: str = "") -> None:
-    """--obstacle-shadow-m and --obstacle-berth-m; `default_text` says what None (no flag) means."""
+ROUTE_DISTANCE_FLAGS = ("obstacle_shadow_m", "obstacle_berth_m", "person_berth_m")  # DemonstratorParams fields, m
+ROUTE_FLAGS = (*ROUTE_DISTANCE_FLAGS, "walkers")
+
+
+def _add_route_flags(parser, who: str, default: float | None = 0.0, default_text: str = "") -> None:
+    """The demonstrator's route settings (ROUTE_FLAGS); `default_text` says what None (no flag) means."""
+    from fusionnav.sim.demonstrator import WALKER_MODES
+
     shadow_default = default_text or "0, the default: as soon as the obstacle's cost allows"
     berth_default = default_text or "0, the default: obstacles and walls alike"
+    person_default = default_text or "0, the default: people as other obstacles"
+    walkers_default = default_text or "strip, the default"
     parser.add_argument(
         "--obstacle-shadow-m",
         type=float,
@@ -294,6 +302,20 @@ def _add_shadow_flag(parser, who: str, default: float | None = 0.0, default_text
         help=f"{who} (route steering) gives standing obstacles this much more berth than walls: its route's "
         f"cost sees their footprints this much larger (m; {berth_default}). A cone's "
         "base plate or a stool's star base reaches further at the floor than a camera sees near it",
+    )
+    parser.add_argument(
+        "--person-berth-m",
+        type=float,
+        default=default,
+        help=f"{who} (route steering) gives people this much more berth again (m; {person_default}): a person "
+        "may step aside at any moment",
+    )
+    parser.add_argument(
+        "--walkers",
+        choices=list(WALKER_MODES),
+        default=None if default is None else "strip",
+        help=f"how {who} (route steering) sees walking people ({walkers_default}): "
+        + "; ".join(f"{k}: {v}" for k, v in WALKER_MODES.items()),
     )
 
 
@@ -314,14 +336,12 @@ def run_record(args) -> int:
 
     params, camera, sensor = _settings(args)
     checks.number(args.noise_probability, "--noise-probability", low=0, high=1)
-    checks.number(args.obstacle_shadow_m, "--obstacle-shadow-m", low=0)
-    checks.number(args.obstacle_berth_m, "--obstacle-berth-m", low=0)
+    _check_route_flags(args)
     checks.output_directory(args.out)
     demonstrator = DemonstratorParams(
         noise_probability=args.noise_probability,
         steering=args.steering,
-        obstacle_shadow_m=args.obstacle_shadow_m,
-        obstacle_berth_m=args.obstacle_berth_m,
+        **{flag: getattr(args, flag) for flag in ROUTE_FLAGS},
     )
     summary = record_dataset(
         args.out,
@@ -505,6 +525,12 @@ def reference_demonstrator(args):
     return recorded_demonstrator(data_root) if data_root else None
 
 
+def _check_route_flags(args) -> None:
+    for flag in ROUTE_DISTANCE_FLAGS:
+        if getattr(args, flag) is not None:
+            checks.number(getattr(args, flag), "--" + flag.replace("_", "-"), low=0)
+
+
 def _labelling_demonstrator(args):
     """(DemonstratorParams, where they came from) for `sim dagger`'s labels: the demonstrator recorded in
     --out, else in the data RUN was trained on, else the default one; the shadow and berth flags override."""
@@ -513,9 +539,7 @@ def _labelling_demonstrator(args):
     from fusionnav.sim.demonstrator import DemonstratorParams
     from fusionnav.sim.record import recorded_demonstrator
 
-    for flag in ("obstacle_shadow_m", "obstacle_berth_m"):
-        if getattr(args, flag) is not None:
-            checks.number(getattr(args, flag), "--" + flag.replace("_", "-"), low=0)
+    _check_route_flags(args)
     expert, labeller = None, "the default demonstrator"
     for root in (args.out, _training_data(Path(args.run))):
         expert = recorded_demonstrator(root) if root else None
@@ -523,10 +547,10 @@ def _labelling_demonstrator(args):
             labeller = f"the demonstrator recorded in {root}"
             break
     expert = expert or DemonstratorParams()
-    given = {f: getattr(args, f) for f in ("obstacle_shadow_m", "obstacle_berth_m") if getattr(args, f) is not None}
+    given = {f: getattr(args, f) for f in ROUTE_FLAGS if getattr(args, f) is not None}
     if given:
         expert = replace(expert, **given)
-        labeller += " with " + ", ".join(f"{f} {v:g}" for f, v in given.items())
+        labeller += " with " + ", ".join(f"{f} {v:g}" if f != "walkers" else f"walkers {v}" for f, v in given.items())
     return expert, labeller
 
 

@@ -12,6 +12,11 @@ Three ways to steer (`DemonstratorParams.steering`, see STEERING_MODES):
 - `progress`: as `free_space`, with each ray weighted by the route cost its free length saves, so
   that it never turns into the dead end of a corner.
 
+Walkers (`DemonstratorParams.walkers`): by default (`strip`) the route keeps off the whole strip each
+walker sweeps, which no single frame shows; `seen` plans around them as people standing where they are
+now, again at every step, so its decision depends on what a frame can show (give them room with
+`person_berth_m`).
+
 Like a person on a keyboard or joystick it commands only a few discrete turn rates and reacts
 late: the command in effect at a frame was decided `reaction_delay_s` earlier.
 
@@ -23,6 +28,7 @@ perturbation stops early when the robot gets close to anything.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
 
@@ -30,12 +36,20 @@ import numpy as np
 
 from fusionnav.errors import UserError
 from fusionnav.robot.kinematics import Pose, wrap_angle
+from fusionnav.sim.geometry import Circle
+from fusionnav.sim.obstacles import Obstacle
 from fusionnav.sim.robot import RobotParams
 
 STEERING_MODES = {
     "route": "pure pursuit of the planner's route lookahead_m ahead (the default)",
     "free_space": "toward the mean ray in view, each weighted by how far the disc could drive along it",
     "progress": "as free_space, each ray weighted by the route cost its free length saves",
+}
+SEEN_REPLAN_NEAR_M = 4.0  # `seen` walkers: replan every step while one is this near (its strip's end a)
+SEEN_REPLAN_EVERY = 10  # and every this many steps otherwise
+WALKER_MODES = {
+    "strip": "keep off the whole strip each walker sweeps (the default; no single frame shows it)",
+    "seen": "plan around walkers as people standing where they are now, again at every step (what a frame shows)",
 }
 
 
@@ -59,6 +73,7 @@ class DemonstratorParams:
     obstacle_shadow_m: float = 0.0  # route: swing back only once an obstacle is this far behind (sim.planning)
     obstacle_berth_m: float = 0.0  # route: pass obstacles as if their footprints were this much larger (sim.planning)
     person_berth_m: float = 0.0  # route: and standing people as if theirs were this much larger again (sim.planning)
+    walkers: str = "strip"  # see WALKER_MODES
 
     def __post_init__(self):
         if not self.turn_rates_radps or 0.0 not in self.turn_rates_radps:
@@ -81,6 +96,8 @@ class DemonstratorParams:
             raise UserError(f"obstacle_shadow_m must be >= 0, got {self.obstacle_shadow_m}")
         if not self.obstacle_berth_m >= 0:
             raise UserError(f"obstacle_berth_m must be >= 0, got {self.obstacle_berth_m}")
+        if self.walkers not in WALKER_MODES:
+            raise UserError(f"unknown demonstrator walker mode {self.walkers!r}; choose from {', '.join(WALKER_MODES)}")
         if not self.person_berth_m >= 0:
             raise UserError(f"person_berth_m must be >= 0, got {self.person_berth_m}")
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
@@ -121,6 +138,8 @@ class DemonstratorParams:
             raw["obstacle_berth_m"] = self.obstacle_berth_m
         if self.person_berth_m:
             raw["person_berth_m"] = self.person_berth_m
+        if self.walkers != "strip":
+            raw["walkers"] = self.walkers
         if self.steering == "route":  # (the view settings do not matter; datasets from before them stay comparable)
             return raw
         return {
@@ -152,6 +171,7 @@ class Demonstrator:
         self._pending = [0.0] * self._delay_steps
         self._noise_steps_left = 0
         self._noise_rate = 0.0
+        self._steps_since_seen = SEEN_REPLAN_EVERY  # `seen` walkers: plan at the first step
         self._noise_rates = self._rates[
             (self._rates != 0) & (np.abs(self._rates) <= params.noise_max_rate_radps + 1e-9)
         ]
@@ -227,8 +247,27 @@ class Demonstrator:
         total = float(weights.sum())
         return float((weights * bearings).sum() / total) if total > 0 else 0.0
 
+    def _replan_seen(self, pose: Pose) -> bool:
+        """Every step while a walker is within SEEN_REPLAN_NEAR_M, else every SEEN_REPLAN_EVERY steps (a plan
+        takes some 20-40 ms; far walkers hardly move the route ahead)."""
+        near = any(math.dist(w.a, (pose.x_m, pose.y_m)) < SEEN_REPLAN_NEAR_M for w in self.world.walkers)
+        self._steps_since_seen += 1
+        if near or self._steps_since_seen >= SEEN_REPLAN_EVERY:
+            self._steps_since_seen = 0
+            return True
+        return False
+
+    def _plan_seen(self, time_s: float):
+        """The plan of the world with its walkers standing, as people, where they are at `time_s`."""
+        standing = [Obstacle("person", [Circle(*w.position(time_s), w.radius_m)], []) for w in self.world.walkers]
+        seen = dataclasses.replace(self.world, obstacles=[*self.world.obstacles, *standing], walkers=[], _plans={})
+        p = self.params
+        return seen.plan(self.robot.radius_m, p.obstacle_shadow_m, p.obstacle_berth_m, p.person_berth_m)
+
     def step(self, pose: Pose, time_s: float) -> tuple[float, float]:
         """(label, executed): the demonstrator's command in effect now, and what the robot is sent."""
+        if self.params.walkers == "seen" and self.world.walkers and self._replan_seen(pose):
+            self.plan = self._plan_seen(time_s)
         self._pending.append(self.decide(pose))
         label = self._pending.pop(0)
         executed = label
