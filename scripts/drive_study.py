@@ -205,6 +205,9 @@ ARMS = {
     "cls_pberth05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"person_berth_m": 0.5}},
     # the demonstrator plans around walkers where they are now (replanned every step), giving people 0.15 m more
     # room: its decision depends on what a frame can show, not on the strip a walker will sweep
+    # the demonstrator reaches the line it passes each obstacle and walker on 1 m before it (an upstream shadow in
+    # its route's cost), while the camera still shows it: no late swerve for something out of view
+    "cls_appr10": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"approach_m": 1.0}},
     "cls_seen15": {
         **CLASSES,
         "episodes": 60,

@@ -474,6 +474,7 @@ RECORD_OPTIONS = {
     "shadow_negative": (["--episodes", "1", "--obstacle-shadow-m", "-1"], "--obstacle-shadow-m"),
     "person_berth_nan": (["--episodes", "1", "--person-berth-m", "nan"], "--person-berth-m"),
     "walkers_bogus": (["--episodes", "1", "--walkers", "blind"], "--walkers"),
+    "approach_negative": (["--episodes", "1", "--approach-m", "-1"], "--approach-m"),
     "shadow_nan": (["--episodes", "1", "--obstacle-shadow-m", "nan"], "--obstacle-shadow-m"),
     "berth_negative": (["--episodes", "1", "--obstacle-berth-m", "-0.1"], "--obstacle-berth-m"),
 }
@@ -872,6 +873,7 @@ PROFILE_SETTINGS = {
     "berth_negative": ("record.obstacle_berth_m=-1", "obstacle_berth_m"),
     "person_berth_negative": ("record.person_berth_m=-1", "person_berth_m"),
     "walkers_bogus": ("record.walkers=blind", "record.walkers"),
+    "approach_nan": ("record.approach_m=nan", "record.approach_m"),
     "record_workers_0": ("record.workers=0", "record.workers"),
     "trial_workers_0": ("trials.workers=0", "trials.workers"),
     "families_bogus": ("trials.families=moon", "family"),

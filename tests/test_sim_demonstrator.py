@@ -204,3 +204,17 @@ def test_a_demonstrator_that_sees_walkers_where_they_are_now_replans_and_reaches
     assert plan_strip.clearance_at(*far_end) < 0 < plan_now.clearance_at(*far_end)
     with pytest.raises(UserError, match="walker mode"):
         DemonstratorParams(walkers="blind")
+
+
+def test_an_approach_puts_the_route_on_its_passing_line_earlier_and_blocks_nothing():
+    world, box = _with_box_ahead(_straight_corridor(length_m="7"), 0.4)  # on the left half, 1.5 m ahead
+    plain, early = world.plan(ROBOT.radius_m), world.plan(ROBOT.radius_m, approach_m=1.0)
+    np.testing.assert_array_equal(plain.clearance, early.clearance)
+    before = [np.argmin(np.abs(r.route[:, 0] - (box.cx - 0.9))) for r in (plain, early)]
+    plain_offset, early_offset = (world.start.y_m - r.route[i, 1] for r, i in zip((plain, early), before))
+    assert early_offset > plain_offset + 0.1  # 0.9 m before the box the route is further right already
+    params = DemonstratorParams(approach_m=1.0)
+    assert params.to_json()["approach_m"] == 1.0 and "approach_m" not in DemonstratorParams().to_json()
+    _assert_reaches_every_goal(params, 4, approach_m=1.0)
+    with pytest.raises(UserError, match="approach_m"):
+        DemonstratorParams(approach_m=-1.0)

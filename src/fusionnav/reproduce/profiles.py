@@ -31,6 +31,7 @@ class RecordSettings:
     obstacle_shadow_m: float = 0.0  # the demonstrator swings back only once an obstacle is this far behind
     obstacle_berth_m: float = 0.0  # the demonstrator's route sees obstacle footprints this much larger
     person_berth_m: float = 0.0  # and people's this much larger again
+    approach_m: float = 0.0  # the demonstrator is on its passing line this far before each obstacle and walker
     walkers: str = "strip"  # how the demonstrator sees walkers: "strip" (their whole sweep) or "seen" (where they are)
     workers: int = 2
 
@@ -42,6 +43,7 @@ class RecordSettings:
             obstacle_berth_m=self.obstacle_berth_m,
             person_berth_m=self.person_berth_m,
             walkers=self.walkers,
+            approach_m=self.approach_m,
         )
 
 
@@ -148,6 +150,7 @@ class Profile:
         checks.number(self.record.obstacle_shadow_m, "record.obstacle_shadow_m", low=0)
         checks.number(self.record.obstacle_berth_m, "record.obstacle_berth_m", low=0)
         checks.number(self.record.person_berth_m, "record.person_berth_m", low=0)
+        checks.number(self.record.approach_m, "record.approach_m", low=0)
         checks.choice(self.record.walkers, "record.walkers", WALKER_MODES)
         checks.count(self.record.workers, "record.workers")
         checks.count(self.record.seed_start, "record.seed_start", minimum=0)

@@ -276,7 +276,12 @@ def register(subparsers, formatter_class) -> None:
     navigate.set_defaults(func=run_navigate)
 
 
-ROUTE_DISTANCE_FLAGS = ("obstacle_shadow_m", "obstacle_berth_m", "person_berth_m")  # DemonstratorParams fields, m
+ROUTE_DISTANCE_FLAGS = (
+    "obstacle_shadow_m",
+    "obstacle_berth_m",
+    "person_berth_m",
+    "approach_m",
+)  # DemonstratorParams fields, m
 ROUTE_FLAGS = (*ROUTE_DISTANCE_FLAGS, "walkers")
 
 
@@ -287,6 +292,7 @@ def _add_route_flags(parser, who: str, default: float | None = 0.0, default_text
     shadow_default = default_text or "0, the default: as soon as the obstacle's cost allows"
     berth_default = default_text or "0, the default: obstacles and walls alike"
     person_default = default_text or "0, the default: people as other obstacles"
+    approach_default = default_text or "0, the default: as the route's cost allows"
     walkers_default = default_text or "strip, the default"
     parser.add_argument(
         "--obstacle-shadow-m",
@@ -309,6 +315,13 @@ def _add_route_flags(parser, who: str, default: float | None = 0.0, default_text
         default=default,
         help=f"{who} (route steering) gives people this much more berth again (m; {person_default}): a person "
         "may step aside at any moment",
+    )
+    parser.add_argument(
+        "--approach-m",
+        type=float,
+        default=default,
+        help=f"{who} (route steering) is on the line it passes each obstacle and walker on this far before it, "
+        f"while the camera still shows it (m; {approach_default})",
     )
     parser.add_argument(
         "--walkers",

@@ -74,6 +74,7 @@ class DemonstratorParams:
     obstacle_berth_m: float = 0.0  # route: pass obstacles as if their footprints were this much larger (sim.planning)
     person_berth_m: float = 0.0  # route: and standing people as if theirs were this much larger again (sim.planning)
     walkers: str = "strip"  # see WALKER_MODES
+    approach_m: float = 0.0  # route: on its passing line this far before each obstacle and walker (sim.planning)
 
     def __post_init__(self):
         if not self.turn_rates_radps or 0.0 not in self.turn_rates_radps:
@@ -98,6 +99,8 @@ class DemonstratorParams:
             raise UserError(f"obstacle_berth_m must be >= 0, got {self.obstacle_berth_m}")
         if self.walkers not in WALKER_MODES:
             raise UserError(f"unknown demonstrator walker mode {self.walkers!r}; choose from {', '.join(WALKER_MODES)}")
+        if not self.approach_m >= 0:
+            raise UserError(f"approach_m must be >= 0, got {self.approach_m}")
         if not self.person_berth_m >= 0:
             raise UserError(f"person_berth_m must be >= 0, got {self.person_berth_m}")
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
@@ -140,6 +143,8 @@ class DemonstratorParams:
             raw["person_berth_m"] = self.person_berth_m
         if self.walkers != "strip":
             raw["walkers"] = self.walkers
+        if self.approach_m:
+            raw["approach_m"] = self.approach_m
         if self.steering == "route":  # (the view settings do not matter; datasets from before them stay comparable)
             return raw
         return {
@@ -164,7 +169,7 @@ class Demonstrator:
         self.world = world
         self.params = params
         self.robot = robot
-        self.plan = world.plan(robot.radius_m, params.obstacle_shadow_m, params.obstacle_berth_m, params.person_berth_m)
+        self.plan = world.plan(*self._route_settings(robot))
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self._rates = np.array(sorted(params.turn_rates_radps), dtype=np.float64)
         self._delay_steps = int(round(params.reaction_delay_s * robot.control_hz))
@@ -261,8 +266,11 @@ class Demonstrator:
         """The plan of the world with its walkers standing, as people, where they are at `time_s`."""
         standing = [Obstacle("person", [Circle(*w.position(time_s), w.radius_m)], []) for w in self.world.walkers]
         seen = dataclasses.replace(self.world, obstacles=[*self.world.obstacles, *standing], walkers=[], _plans={})
+        return seen.plan(*self._route_settings(self.robot))
+
+    def _route_settings(self, robot: RobotParams) -> tuple[float, ...]:
         p = self.params
-        return seen.plan(self.robot.radius_m, p.obstacle_shadow_m, p.obstacle_berth_m, p.person_berth_m)
+        return robot.radius_m, p.obstacle_shadow_m, p.obstacle_berth_m, p.person_berth_m, p.approach_m
 
     def step(self, pose: Pose, time_s: float) -> tuple[float, float]:
         """(label, executed): the demonstrator's command in effect now, and what the robot is sent."""

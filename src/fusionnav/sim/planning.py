@@ -20,6 +20,9 @@ radius r can stand on a cell whose clearance is at least r plus a small margin.
   has room, passing nearer the wall on the other side; what is passable does not change.
   With `person_berth_m` > 0 the cost sees standing people's footprints that much larger: a person
   may step aside at any moment, and one frame does not tell a standing person from a walking one.
+  With `approach_m` > 0 each standing obstacle and each walker's strip also casts a shadow that far
+  upstream: the route reaches the line it passes them on that far before them, while they are still
+  in the camera's view (one frame cannot show why a robot swerves past what it no longer sees).
 """
 
 from __future__ import annotations
@@ -122,16 +125,31 @@ def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
     return _distance_to_segments(points, line).min(axis=1)
 
 
+def _corridor_direction(line: np.ndarray, point: np.ndarray) -> np.ndarray:
+    segment = int(np.argmin(_distance_to_segments(point[None], line)[0]))
+    return (line[segment + 1] - line[segment]) / np.linalg.norm(line[segment + 1] - line[segment])
+
+
+def _walker_approaches(world, length_m: float, step_m: float = 0.1) -> list[Capsule]:
+    """Each walker's strip swept `length_m` upstream along the corridor, as copies `step_m` apart."""
+    approaches = []
+    for w in world.walkers:
+        a, b = np.array(w.a), np.array(w.b)
+        back = -_corridor_direction(world.centerline, (a + b) / 2)
+        for k in range(1, int(round(length_m / step_m)) + 1):
+            p, q = a + k * step_m * back, b + k * step_m * back
+            approaches.append(Capsule(float(p[0]), float(p[1]), float(q[0]), float(q[1]), w.radius_m))
+    return approaches
+
+
 def _shadows(world, length_m: float) -> list[Capsule]:
     """Each obstacle footprint's shadow: a capsule of its circumradius from its centre `length_m`
-    along the corridor's direction there."""
+    along the corridor's direction there (upstream where `length_m` < 0)."""
     line = world.centerline
     shadows = []
     for shape in (s for o in world.obstacles for s in o.footprint):
         centre = np.array([shape.cx, shape.cy])
-        segment = int(np.argmin(_distance_to_segments(centre[None], line)[0]))
-        direction = (line[segment + 1] - line[segment]) / np.linalg.norm(line[segment + 1] - line[segment])
-        end = centre + length_m * direction
+        end = centre + length_m * _corridor_direction(line, centre)
         radius = math.hypot(shape.half_x, shape.half_y) if isinstance(shape, Box) else shape.radius
         shadows.append(Capsule(float(centre[0]), float(centre[1]), float(end[0]), float(end[1]), radius))
     return shadows
@@ -144,9 +162,10 @@ def plan_world(
     obstacle_shadow_m: float = 0.0,
     obstacle_berth_m: float = 0.0,
     person_berth_m: float = 0.0,
+    approach_m: float = 0.0,
 ) -> Plan:
     """Rasterize `world`, check that it is passable and compute the cost-to-go field (see the module's
-    docstring for `obstacle_shadow_m`, `obstacle_berth_m` and `person_berth_m`)."""
+    docstring for `obstacle_shadow_m`, `obstacle_berth_m`, `person_berth_m` and `approach_m`)."""
     xmin, ymin, xmax, ymax = world.bounds(margin_m=0.0)
     nx = int(math.ceil((xmax - xmin) / resolution_m)) + 1
     ny = int(math.ceil((ymax - ymin) / resolution_m)) + 1
@@ -175,6 +194,10 @@ def plan_world(
         felt[inside] = np.minimum(
             felt[inside], ShapeSet(people).distance(points[inside]) - robot_radius_m - obstacle_berth_m - person_berth_m
         )
+    if approach_m > 0 and (world.obstacles or world.walkers):
+        felt = felt.copy()
+        ahead = _shadows(world, -approach_m) + _walker_approaches(world, approach_m)
+        felt[inside] = np.minimum(felt[inside], ShapeSet(ahead).distance(points[inside]) - robot_radius_m)
     shortfall = np.clip((PREFERRED_CLEARANCE_M - felt) / PREFERRED_CLEARANCE_M, 0, 1)
     step_cost = 1.0 + CLEARANCE_WEIGHT * shortfall**2 + np.where(roomy, 0.0, TIGHT_PENALTY)
 
