@@ -241,6 +241,15 @@ def test_profile_differences_name_each_setting_but_the_speed_ones():
     assert profile_differences([], asked) == ["profile.json: not a settings object"]
 
 
+def test_a_setting_added_since_a_study_began_differs_only_off_its_default():
+    asked = resolve_profile("quick").to_json()
+    stored = json.loads(json.dumps(asked))
+    del stored["record"]["walkers"], stored["record"]["approach_m"]  # a study from before they existed
+    assert profile_differences(stored, asked) == []
+    asked_seen = resolve_profile("quick", ["record.walkers=seen"]).to_json()
+    assert profile_differences(stored, asked_seen) == ["record.walkers: None -> 'seen'"]
+
+
 @pytest.mark.parametrize(
     "parallel,runs,processes", [(2, 3, 3), (2, 5, 3), (2, 6, 2), (2, 2, 2), (2, 1, 2), (1, 3, 1), (3, 4, 4)]
 )

@@ -20,7 +20,7 @@ import logging
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -689,11 +689,23 @@ def _flat(settings: dict, prefix: str = "") -> dict:
     return flat
 
 
+def _setting_defaults() -> dict:
+    """{'section.key': default} of every profile section's settings (a setting added later defaults to what
+    studies did before it existed)."""
+    sections = {f.name: f.default for f in fields(Profile) if is_dataclass(f.default)}
+    return _flat(json.loads(json.dumps({name: asdict(type(value)()) for name, value in sections.items()})))
+
+
 def profile_differences(stored: dict, asked: dict) -> list[str]:
-    """'key: stored -> asked' for every setting but those in HOW_FAST in which two profiles differ."""
+    """'key: stored -> asked' for every setting but those in HOW_FAST in which two profiles differ; a
+    setting the stored profile does not hold (one added since) differs only where it is asked off its default."""
     if not isinstance(stored, dict):
         return ["profile.json: not a settings object"]
     before, after = _flat(stored), _flat(json.loads(json.dumps(asked)))
+    defaults = _setting_defaults()
+    for key in after.keys() - before.keys():
+        if key in defaults and after[key] == defaults[key]:
+            before[key] = after[key]
     return [
         f"{key}: {before.get(key)!r} -> {after.get(key)!r}"
         for key in sorted(before.keys() | after.keys(), key=lambda k: (k != "name", k))
