@@ -208,6 +208,13 @@ ARMS = {
     # the demonstrator reaches the line it passes each obstacle and walker on 1 m before it (an upstream shadow in
     # its route's cost), while the camera still shows it: no late swerve for something out of view
     "cls_appr10": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"approach_m": 1.0}},
+    "cls_wappr10": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "demo": {"walker_approach_m": 1.0},
+    },
     "cls_seen15": {
         **CLASSES,
         "episodes": 60,

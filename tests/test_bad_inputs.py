@@ -874,6 +874,7 @@ PROFILE_SETTINGS = {
     "person_berth_negative": ("record.person_berth_m=-1", "person_berth_m"),
     "walkers_bogus": ("record.walkers=blind", "record.walkers"),
     "approach_nan": ("record.approach_m=nan", "record.approach_m"),
+    "walker_approach_negative": ("record.walker_approach_m=-1", "record.walker_approach_m"),
     "record_workers_0": ("record.workers=0", "record.workers"),
     "trial_workers_0": ("trials.workers=0", "trials.workers"),
     "families_bogus": ("trials.families=moon", "family"),

@@ -218,3 +218,21 @@ def test_an_approach_puts_the_route_on_its_passing_line_earlier_and_blocks_nothi
     _assert_reaches_every_goal(params, 4, approach_m=1.0)
     with pytest.raises(UserError, match="approach_m"):
         DemonstratorParams(approach_m=-1.0)
+    with pytest.raises(UserError, match="walker_approach_m"):
+        DemonstratorParams(walker_approach_m=float("nan"))
+
+
+def test_a_walker_approach_moves_the_route_before_walkers_and_not_before_obstacles():
+    world = generate_world("known", 1_000_041, world_params("known", {"length_m": "5,6", "turns": "0,0"}))
+    [walker] = world.walkers
+    plain, early = world.plan(ROBOT.radius_m), world.plan(ROBOT.radius_m, walker_approach_m=1.0)
+    np.testing.assert_array_equal(plain.clearance, early.clearance)
+    x_before = walker.a[0] - 0.9  # (this corridor runs along x)
+    before = [np.argmin(np.abs(r.route[:, 0] - x_before)) for r in (plain, early)]
+    shift = [abs(r.route[i, 1] - world.start.y_m) for r, i in zip((plain, early), before)]
+    assert shift[1] > shift[0] + 0.1
+    box_world, box = _with_box_ahead(_straight_corridor(length_m="7"), 0.4)
+    np.testing.assert_array_equal(
+        box_world.plan(ROBOT.radius_m).route, box_world.plan(ROBOT.radius_m, walker_approach_m=1.0).route
+    )
+    assert DemonstratorParams(walker_approach_m=1.0).to_json()["walker_approach_m"] == 1.0

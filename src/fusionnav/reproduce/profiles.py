@@ -32,6 +32,7 @@ class RecordSettings:
     obstacle_berth_m: float = 0.0  # the demonstrator's route sees obstacle footprints this much larger
     person_berth_m: float = 0.0  # and people's this much larger again
     approach_m: float = 0.0  # the demonstrator is on its passing line this far before each obstacle and walker
+    walker_approach_m: float = 0.0  # and at least this far before each walker
     walkers: str = "strip"  # how the demonstrator sees walkers: "strip" (their whole sweep) or "seen" (where they are)
     workers: int = 2
 
@@ -44,6 +45,7 @@ class RecordSettings:
             person_berth_m=self.person_berth_m,
             walkers=self.walkers,
             approach_m=self.approach_m,
+            walker_approach_m=self.walker_approach_m,
         )
 
 
@@ -151,6 +153,7 @@ class Profile:
         checks.number(self.record.obstacle_berth_m, "record.obstacle_berth_m", low=0)
         checks.number(self.record.person_berth_m, "record.person_berth_m", low=0)
         checks.number(self.record.approach_m, "record.approach_m", low=0)
+        checks.number(self.record.walker_approach_m, "record.walker_approach_m", low=0)
         checks.choice(self.record.walkers, "record.walkers", WALKER_MODES)
         checks.count(self.record.workers, "record.workers")
         checks.count(self.record.seed_start, "record.seed_start", minimum=0)

@@ -281,6 +281,7 @@ ROUTE_DISTANCE_FLAGS = (
     "obstacle_berth_m",
     "person_berth_m",
     "approach_m",
+    "walker_approach_m",
 )  # DemonstratorParams fields, m
 ROUTE_FLAGS = (*ROUTE_DISTANCE_FLAGS, "walkers")
 
@@ -322,6 +323,13 @@ def _add_route_flags(parser, who: str, default: float | None = 0.0, default_text
         default=default,
         help=f"{who} (route steering) is on the line it passes each obstacle and walker on this far before it, "
         f"while the camera still shows it (m; {approach_default})",
+    )
+    parser.add_argument(
+        "--walker-approach-m",
+        type=float,
+        default=default,
+        help=f"{who} (route steering) is on its passing line at least this far before each walker's strip "
+        f"(m; {approach_default})",
     )
     parser.add_argument(
         "--walkers",

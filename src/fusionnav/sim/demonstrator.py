@@ -75,6 +75,7 @@ class DemonstratorParams:
     person_berth_m: float = 0.0  # route: and standing people as if theirs were this much larger again (sim.planning)
     walkers: str = "strip"  # see WALKER_MODES
     approach_m: float = 0.0  # route: on its passing line this far before each obstacle and walker (sim.planning)
+    walker_approach_m: float = 0.0  # and at least this far before each walker
 
     def __post_init__(self):
         if not self.turn_rates_radps or 0.0 not in self.turn_rates_radps:
@@ -99,8 +100,10 @@ class DemonstratorParams:
             raise UserError(f"obstacle_berth_m must be >= 0, got {self.obstacle_berth_m}")
         if self.walkers not in WALKER_MODES:
             raise UserError(f"unknown demonstrator walker mode {self.walkers!r}; choose from {', '.join(WALKER_MODES)}")
-        if not self.approach_m >= 0:
-            raise UserError(f"approach_m must be >= 0, got {self.approach_m}")
+        if not (self.approach_m >= 0 and self.walker_approach_m >= 0):
+            raise UserError(
+                f"approach_m and walker_approach_m must be >= 0, got {self.approach_m}, {self.walker_approach_m}"
+            )
         if not self.person_berth_m >= 0:
             raise UserError(f"person_berth_m must be >= 0, got {self.person_berth_m}")
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
@@ -145,6 +148,8 @@ class DemonstratorParams:
             raw["walkers"] = self.walkers
         if self.approach_m:
             raw["approach_m"] = self.approach_m
+        if self.walker_approach_m:
+            raw["walker_approach_m"] = self.walker_approach_m
         if self.steering == "route":  # (the view settings do not matter; datasets from before them stay comparable)
             return raw
         return {
@@ -270,7 +275,14 @@ class Demonstrator:
 
     def _route_settings(self, robot: RobotParams) -> tuple[float, ...]:
         p = self.params
-        return robot.radius_m, p.obstacle_shadow_m, p.obstacle_berth_m, p.person_berth_m, p.approach_m
+        return (
+            robot.radius_m,
+            p.obstacle_shadow_m,
+            p.obstacle_berth_m,
+            p.person_berth_m,
+            p.approach_m,
+            p.walker_approach_m,
+        )
 
     def step(self, pose: Pose, time_s: float) -> tuple[float, float]:
         """(label, executed): the demonstrator's command in effect now, and what the robot is sent."""

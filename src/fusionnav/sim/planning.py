@@ -23,6 +23,7 @@ radius r can stand on a cell whose clearance is at least r plus a small margin.
   With `approach_m` > 0 each standing obstacle and each walker's strip also casts a shadow that far
   upstream: the route reaches the line it passes them on that far before them, while they are still
   in the camera's view (one frame cannot show why a robot swerves past what it no longer sees).
+  `walker_approach_m` casts the walkers' shadows at least that far (the longer of the two).
 """
 
 from __future__ import annotations
@@ -163,9 +164,10 @@ def plan_world(
     obstacle_berth_m: float = 0.0,
     person_berth_m: float = 0.0,
     approach_m: float = 0.0,
+    walker_approach_m: float = 0.0,
 ) -> Plan:
     """Rasterize `world`, check that it is passable and compute the cost-to-go field (see the module's
-    docstring for `obstacle_shadow_m`, `obstacle_berth_m`, `person_berth_m` and `approach_m`)."""
+    docstring for the route settings `obstacle_shadow_m` to `walker_approach_m`)."""
     xmin, ymin, xmax, ymax = world.bounds(margin_m=0.0)
     nx = int(math.ceil((xmax - xmin) / resolution_m)) + 1
     ny = int(math.ceil((ymax - ymin) / resolution_m)) + 1
@@ -194,9 +196,10 @@ def plan_world(
         felt[inside] = np.minimum(
             felt[inside], ShapeSet(people).distance(points[inside]) - robot_radius_m - obstacle_berth_m - person_berth_m
         )
-    if approach_m > 0 and (world.obstacles or world.walkers):
+    walker_approach_m = max(approach_m, walker_approach_m)
+    if (approach_m > 0 and world.obstacles) or (walker_approach_m > 0 and world.walkers):
         felt = felt.copy()
-        ahead = _shadows(world, -approach_m) + _walker_approaches(world, approach_m)
+        ahead = (_shadows(world, -approach_m) if approach_m > 0 else []) + _walker_approaches(world, walker_approach_m)
         felt[inside] = np.minimum(felt[inside], ShapeSet(ahead).distance(points[inside]) - robot_radius_m)
     shortfall = np.clip((PREFERRED_CLEARANCE_M - felt) / PREFERRED_CLEARANCE_M, 0, 1)
     step_cost = 1.0 + CLEARANCE_WEIGHT * shortfall**2 + np.where(roomy, 0.0, TIGHT_PENALTY)

@@ -157,12 +157,13 @@ class World:
         obstacle_berth_m: float = 0.0,
         person_berth_m: float = 0.0,
         approach_m: float = 0.0,
+        walker_approach_m: float = 0.0,
     ):
         """The route planner's view of this world for a robot disc (computed once per radius, shadow and
         berths; `fusionnav.sim.planning` says what the shadow and the berths do)."""
         from fusionnav.sim.planning import plan_world
 
-        settings = (robot_radius_m, obstacle_shadow_m, obstacle_berth_m, person_berth_m, approach_m)
+        settings = (robot_radius_m, obstacle_shadow_m, obstacle_berth_m, person_berth_m, approach_m, walker_approach_m)
         key = tuple(round(float(v), 6) for v in settings)
         if key not in self._plans:
             self._plans[key] = plan_world(
@@ -172,5 +173,6 @@ class World:
                 obstacle_berth_m=obstacle_berth_m,
                 person_berth_m=person_berth_m,
                 approach_m=approach_m,
+                walker_approach_m=walker_approach_m,
             )
         return self._plans[key]
