@@ -601,6 +601,8 @@ NAVIGATE_OPTIONS = {
     "threads_0": (["--threads", "0"], "--threads"),
     "workers_0": (["--workers", "0"], "--workers"),
     "video_negative": (["--video", "-1"], "--video"),
+    "route_flag_without_demonstrator": (["--walkers", "seen"], "with --demonstrator"),
+    "person_berth_negative": (["--person-berth-m", "-1"], "--person-berth-m"),
     "failure_filter_without_video": (["--failure-filter", "obstacle"], "--video"),
     "time_limit_nan": (["--time-limit-factor", "nan"], "--time-limit-factor"),
     "time_limit_negative": (["--time-limit-factor", "-1"], "--time-limit-factor"),

@@ -166,3 +166,30 @@ def test_failure_videos_compare_a_run_with_the_demonstrator_that_labelled_its_da
     assert reference_demonstrator(args).obstacle_berth_m == 0.2
     args.run = str(tiny_run)  # trained on synthetic frames: no demonstrator to read, so the default one
     assert reference_demonstrator(args) is None
+
+
+def test_navigate_drives_the_demonstrator_with_the_route_settings_given(tmp_path, capsys, monkeypatch):
+    import fusionnav.sim.demonstrator as demonstrator
+
+    driven = []
+    monkeypatch.setattr(demonstrator.DemonstratorPolicy, "sim_reset", _recording_reset(driven))
+    out = tmp_path / "nav"
+    flags = ["--walkers", "seen", "--person-berth-m", "0.15", "--walker-approach-m", "0.5"]
+    argv = ["navigate", "--demonstrator", "--trials", "1", "--out", str(out), "--no-progress", *flags, *SMALL]
+    assert main(argv) == 0
+    assert "1/1 succeeded" in capsys.readouterr().out
+    [params] = driven
+    assert (params.walkers, params.person_berth_m, params.walker_approach_m) == ("seen", 0.15, 0.5)
+    assert params.obstacle_berth_m == 0.0  # not given: the default
+
+
+def _recording_reset(driven: list):
+    import fusionnav.sim.demonstrator as demonstrator
+
+    original = demonstrator.DemonstratorPolicy.sim_reset
+
+    def sim_reset(self, world, robot):
+        driven.append(self.params)
+        original(self, world, robot)
+
+    return sim_reset

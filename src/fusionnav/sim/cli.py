@@ -216,6 +216,12 @@ def register(subparsers, formatter_class) -> None:
         "worlds and the harness",
     )
     _add_steering_flag(navigate)
+    _add_route_flags(
+        navigate,
+        "the demonstrator (with --demonstrator)",
+        default=None,
+        default_text="the default demonstrator's by default",
+    )
     navigate.add_argument("--trials", type=int, default=10, help="how many trials (one world each)")
     navigate.add_argument(
         "--modality",
@@ -471,11 +477,17 @@ def run_navigate(args) -> int:
         check_failure_class(args.failure_filter)
     if args.video:
         check_mp4_writer()
+    _check_route_flags(args)
+    if not args.demonstrator and _route_flags_given(args):
+        flags = ", ".join("--" + f.replace("_", "-") for f in _route_flags_given(args))
+        raise UserError(f"{flags} set the demonstrator's route: give them with --demonstrator")
     if args.demonstrator:
         if not args.out:
             raise UserError("--demonstrator needs --out DIR for its results")
         make_policy, out = (
-            functools.partial(DemonstratorPolicy, DemonstratorParams(steering=args.steering)),
+            functools.partial(
+                DemonstratorPolicy, DemonstratorParams(steering=args.steering, **_route_flags_given(args))
+            ),
             Path(args.out),
         )
     else:
@@ -541,9 +553,14 @@ def reference_demonstrator(args):
     from fusionnav.sim.record import recorded_demonstrator
 
     if args.demonstrator:
-        return DemonstratorParams(steering=args.steering)
+        return DemonstratorParams(steering=args.steering, **_route_flags_given(args))
     data_root = _training_data(Path(args.run))
     return recorded_demonstrator(data_root) if data_root else None
+
+
+def _route_flags_given(args) -> dict:
+    """{DemonstratorParams field: value} of the route flags given (those not None)."""
+    return {flag: getattr(args, flag) for flag in ROUTE_FLAGS if getattr(args, flag) is not None}
 
 
 def _check_route_flags(args) -> None:
@@ -568,7 +585,7 @@ def _labelling_demonstrator(args):
             labeller = f"the demonstrator recorded in {root}"
             break
     expert = expert or DemonstratorParams()
-    given = {f: getattr(args, f) for f in ROUTE_FLAGS if getattr(args, f) is not None}
+    given = _route_flags_given(args)
     if given:
         expert = replace(expert, **given)
         labeller += " with " + ", ".join(f"{f} {v:g}" if f != "walkers" else f"walkers {v}" for f, v in given.items())
