@@ -203,8 +203,6 @@ ARMS = {
     # the demonstrator passes standing people 0.5 m wider (its route sees their footprints larger), as it must
     # pass walkers: one frame shows a standing person and a walking one alike, and walkers cause the most failures
     "cls_pberth05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"person_berth_m": 0.5}},
-    # the demonstrator plans around walkers where they are now (replanned every step), giving people 0.15 m more
-    # room: its decision depends on what a frame can show, not on the strip a walker will sweep
     # the demonstrator reaches the line it passes each obstacle and walker on 1 m before it (an upstream shadow in
     # its route's cost), while the camera still shows it: no late swerve for something out of view
     "cls_appr10": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"approach_m": 1.0}},
@@ -215,6 +213,8 @@ ARMS = {
         "color_jitter": 0.9,
         "demo": {"walker_approach_m": 1.0},
     },
+    # the demonstrator plans around walkers where they are now (replanned as they move), giving people 0.15 m more
+    # room: its decision depends on what a frame can show, not on the strip a walker will sweep
     "cls_seen15": {
         **CLASSES,
         "episodes": 60,
@@ -346,6 +346,7 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
                 SHORT_WORLDS["known"],
                 CameraParams(width=160, height=90),
                 progress=False,
+                expert=demonstrator_params(spec),
             )
             if spec["dagger_worlds"] == "mixed":  # as many again in the family's full-length worlds
                 aggregate(
@@ -358,6 +359,7 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
                     None,
                     CameraParams(width=160, height=90),
                     progress=False,
+                    expert=demonstrator_params(spec),
                 )
             (round_data / "complete").write_text("")
         data = round_data

@@ -36,6 +36,13 @@ def test_sim_record_keeps_the_demonstrators_obstacle_shadow_and_berth_in_the_met
     assert (labeller.obstacle_shadow_m, labeller.obstacle_berth_m, labeller.noise_probability) == (0.6, 0.15, 0.0)
     assert labeller.reaction_delay_s == DemonstratorParams.recording().reaction_delay_s
     assert recorded_demonstrator(tmp_path / "no-such-data") is None
+    # a DAgger episode, whose name sorts first and whose labeller was set apart, is not read for it
+    dagger = data / "episodes" / "dagger-known-s500000"
+    dagger.mkdir()
+    meta = json.loads((data / "episodes" / "known-s000000" / "meta.json").read_text())
+    meta["source"], meta["extra"]["settings"]["demonstrator"]["obstacle_berth_m"] = "sim-dagger", 0.4
+    (dagger / "meta.json").write_text(json.dumps(meta))
+    assert recorded_demonstrator(data).obstacle_berth_m == 0.15
 
 
 def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
@@ -174,12 +181,12 @@ def test_navigate_drives_the_demonstrator_with_the_route_settings_given(tmp_path
     driven = []
     monkeypatch.setattr(demonstrator.DemonstratorPolicy, "sim_reset", _recording_reset(driven))
     out = tmp_path / "nav"
-    flags = ["--walkers", "seen", "--person-berth-m", "0.15", "--walker-approach-m", "0.5"]
+    flags = ["--walkers", "seen", "--person-berth-m", "0.15", "--approach-m", "0.5"]
     argv = ["navigate", "--demonstrator", "--trials", "1", "--out", str(out), "--no-progress", *flags, *SMALL]
     assert main(argv) == 0
     assert "1/1 succeeded" in capsys.readouterr().out
     [params] = driven
-    assert (params.walkers, params.person_berth_m, params.walker_approach_m) == ("seen", 0.15, 0.5)
+    assert (params.walkers, params.person_berth_m, params.approach_m) == ("seen", 0.15, 0.5)
     assert params.obstacle_berth_m == 0.0  # not given: the default
 
 

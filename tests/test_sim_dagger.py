@@ -139,3 +139,15 @@ def test_sim_dagger_labels_with_the_demonstrator_its_data_set_was_recorded_with(
     meta = json.loads((data / "episodes" / "dagger-known-s500001" / "meta.json").read_text())
     labeller = meta["extra"]["settings"]["demonstrator"]
     assert labeller["obstacle_berth_m"] == 0.2 and labeller["person_berth_m"] == 0.15 and labeller["walkers"] == "seen"
+
+
+def test_a_demonstrator_that_sees_walkers_labels_dagger_states_from_where_they_are(tmp_path, monkeypatch):
+    from fusionnav.sim.demonstrator import Demonstrator
+
+    observed = []
+    observe = Demonstrator.observe
+    monkeypatch.setattr(Demonstrator, "observe", lambda self, pose, t: observed.append(t) or observe(self, pose, t))
+    kwargs = dict(world={"length_m": "5,6", "turns": "0,0"}, camera=TINY_CAMERA, progress=False, beta=0.0)
+    expert = DemonstratorParams(walkers="seen")
+    [episode] = aggregate(always_left, tmp_path / "d", "known", 1, seed_start=500_009, expert=expert, **kwargs)
+    assert len(observed) >= episode.policy_steps > 0  # each label came after the walkers were looked at again

@@ -189,13 +189,14 @@ def test_a_demonstrator_that_sees_walkers_where_they_are_now_replans_and_reaches
     seen = DemonstratorParams(walkers="seen", person_berth_m=0.15)
     assert seen.to_json()["walkers"] == "seen" and "walkers" not in DemonstratorParams().to_json()
     demonstrator = Demonstrator(world, seen, ROBOT)
+    plans = []
+    plan_seen = demonstrator._plan_seen
+    demonstrator._plan_seen = lambda time_s: plans.append(time_s) or plan_seen(time_s)
     robot = SimulatedRobot(world, ROBOT, time_limit_s(world, ROBOT))
-    plans = set()
     while robot.status == RUNNING:
         robot.step(demonstrator.step(robot.pose, robot.time_s)[1])
-        plans.add(id(demonstrator.plan))
     assert robot.status == GOAL
-    assert len(plans) > 10  # replanned as the walker moved
+    assert len(plans) > 10 and len(set(plans)) == len(plans)  # replanned as the walker moved, once a step at most
     # the plan sees the walker as a person standing where it is now, not the strip it sweeps
     now = walker.position(0.0)
     far_end = max((walker.a, walker.b), key=lambda end: np.hypot(end[0] - now[0], end[1] - now[1]))
@@ -204,6 +205,8 @@ def test_a_demonstrator_that_sees_walkers_where_they_are_now_replans_and_reaches
     assert plan_strip.clearance_at(*far_end) < 0 < plan_now.clearance_at(*far_end)
     with pytest.raises(UserError, match="walker mode"):
         DemonstratorParams(walkers="blind")
+    with pytest.raises(UserError, match="walker_approach_m casts from walkers' strips"):
+        DemonstratorParams(walkers="seen", walker_approach_m=1.0)
 
 
 def test_an_approach_puts_the_route_on_its_passing_line_earlier_and_blocks_nothing():

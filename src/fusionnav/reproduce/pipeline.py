@@ -692,8 +692,8 @@ def _flat(settings: dict, prefix: str = "") -> dict:
 def _setting_defaults() -> dict:
     """{'section.key': default} of every profile section's settings (a setting added later defaults to what
     studies did before it existed)."""
-    sections = {f.name: f.default for f in fields(Profile) if is_dataclass(f.default)}
-    return _flat(json.loads(json.dumps({name: asdict(type(value)()) for name, value in sections.items()})))
+    sections = {f.name: asdict(f.default) for f in fields(Profile) if is_dataclass(f.default)}
+    return _flat(json.loads(json.dumps(sections)))
 
 
 def profile_differences(stored: dict, asked: dict) -> list[str]:

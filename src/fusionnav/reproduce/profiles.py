@@ -16,7 +16,7 @@ from fusionnav.errors import UserError
 from fusionnav.export.trial_policy import BACKENDS
 from fusionnav.modalities import MODALITIES, check_modality
 from fusionnav.models.registry import MODEL_NAMES as NETS
-from fusionnav.sim.demonstrator import WALKER_MODES, DemonstratorParams
+from fusionnav.sim.demonstrator import ROUTE_SETTINGS, WALKER_MODES, DemonstratorParams
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
 from fusionnav.sim.world_params import FAMILIES, check_family, world_params
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES
@@ -38,15 +38,8 @@ class RecordSettings:
 
     def demonstrator(self) -> DemonstratorParams:
         """The demonstrator that records the study's data (and, noise off, labels its DAgger rounds)."""
-        return DemonstratorParams(
-            noise_probability=self.noise_injection,
-            obstacle_shadow_m=self.obstacle_shadow_m,
-            obstacle_berth_m=self.obstacle_berth_m,
-            person_berth_m=self.person_berth_m,
-            walkers=self.walkers,
-            approach_m=self.approach_m,
-            walker_approach_m=self.walker_approach_m,
-        )
+        route = {name: getattr(self, name) for name in ROUTE_SETTINGS}
+        return DemonstratorParams(noise_probability=self.noise_injection, walkers=self.walkers, **route)
 
 
 @dataclass(frozen=True)

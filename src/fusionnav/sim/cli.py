@@ -282,18 +282,15 @@ def register(subparsers, formatter_class) -> None:
     navigate.set_defaults(func=run_navigate)
 
 
-ROUTE_DISTANCE_FLAGS = (
-    "obstacle_shadow_m",
-    "obstacle_berth_m",
-    "person_berth_m",
-    "approach_m",
-    "walker_approach_m",
-)  # DemonstratorParams fields, m
-ROUTE_FLAGS = (*ROUTE_DISTANCE_FLAGS, "walkers")
+def _route_flags() -> tuple[str, ...]:
+    """The DemonstratorParams fields the route flags set: its route's cost settings (m), then `walkers`."""
+    from fusionnav.sim.demonstrator import ROUTE_SETTINGS
+
+    return (*ROUTE_SETTINGS, "walkers")
 
 
 def _add_route_flags(parser, who: str, default: float | None = 0.0, default_text: str = "") -> None:
-    """The demonstrator's route settings (ROUTE_FLAGS); `default_text` says what None (no flag) means."""
+    """The demonstrator's route flags (`_route_flags`); `default_text` says what None (no flag) means."""
     from fusionnav.sim.demonstrator import WALKER_MODES
 
     shadow_default = default_text or "0, the default: as soon as the obstacle's cost allows"
@@ -320,8 +317,8 @@ def _add_route_flags(parser, who: str, default: float | None = 0.0, default_text
         "--person-berth-m",
         type=float,
         default=default,
-        help=f"{who} (route steering) gives people this much more berth again (m; {person_default}): a person "
-        "may step aside at any moment",
+        help=f"{who} (route steering) gives standing people this much more berth again, and walkers too with "
+        f"--walkers seen (m; {person_default}): a person may step aside at any moment",
     )
     parser.add_argument(
         "--approach-m",
@@ -368,7 +365,7 @@ def run_record(args) -> int:
     demonstrator = DemonstratorParams(
         noise_probability=args.noise_probability,
         steering=args.steering,
-        **{flag: getattr(args, flag) for flag in ROUTE_FLAGS},
+        **{flag: getattr(args, flag) for flag in _route_flags()},
     )
     summary = record_dataset(
         args.out,
@@ -560,18 +557,20 @@ def reference_demonstrator(args):
 
 def _route_flags_given(args) -> dict:
     """{DemonstratorParams field: value} of the route flags given (those not None)."""
-    return {flag: getattr(args, flag) for flag in ROUTE_FLAGS if getattr(args, flag) is not None}
+    return {flag: getattr(args, flag) for flag in _route_flags() if getattr(args, flag) is not None}
 
 
 def _check_route_flags(args) -> None:
-    for flag in ROUTE_DISTANCE_FLAGS:
+    from fusionnav.sim.demonstrator import ROUTE_SETTINGS
+
+    for flag in ROUTE_SETTINGS:  # (distances; `walkers` is a choice argparse checks)
         if getattr(args, flag) is not None:
             checks.number(getattr(args, flag), "--" + flag.replace("_", "-"), low=0)
 
 
 def _labelling_demonstrator(args):
     """(DemonstratorParams, where they came from) for `sim dagger`'s labels: the demonstrator recorded in
-    --out, else in the data RUN was trained on, else the default one; the shadow and berth flags override."""
+    --out, else in the data RUN was trained on, else the default one; the route flags given override."""
     from dataclasses import replace
 
     from fusionnav.sim.demonstrator import DemonstratorParams

@@ -185,6 +185,7 @@ class _LabelledMixture:
         self.disagreement: list[float] = []
 
     def __call__(self, color, depth, depth_scale_m) -> float:
+        self.expert.observe(self.camera.pose, self.camera.time_s)
         self.label = self.expert.decide(self.camera.pose)
         command = float(self.policy(color, depth, depth_scale_m))
         self.disagreement.append(abs((command if math.isfinite(command) else 0.0) - self.label))

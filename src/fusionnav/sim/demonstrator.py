@@ -45,11 +45,14 @@ STEERING_MODES = {
     "free_space": "toward the mean ray in view, each weighted by how far the disc could drive along it",
     "progress": "as free_space, each ray weighted by the route cost its free length saves",
 }
+# the fields of DemonstratorParams that shape the route's cost (`fusionnav.sim.planning`), in metres
+ROUTE_SETTINGS = ("obstacle_shadow_m", "obstacle_berth_m", "person_berth_m", "approach_m", "walker_approach_m")
 SEEN_REPLAN_NEAR_M = 4.0  # `seen` walkers: replan every step while one is this near (its strip's end a)
 SEEN_REPLAN_EVERY = 10  # and every this many steps otherwise
 WALKER_MODES = {
     "strip": "keep off the whole strip each walker sweeps (the default; no single frame shows it)",
-    "seen": "plan around walkers as people standing where they are now, again at every step (what a frame shows)",
+    "seen": "plan around walkers as people standing where they are now, again at every step while one is within "
+    "4 m (what a frame shows)",
 }
 
 
@@ -104,6 +107,11 @@ class DemonstratorParams:
             raise UserError(
                 f"approach_m and walker_approach_m must be >= 0, got {self.approach_m}, {self.walker_approach_m}"
             )
+        if self.walker_approach_m and self.walkers == "seen":
+            raise UserError(
+                "walker_approach_m casts from walkers' strips, which walkers 'seen' does not plan with; "
+                "use approach_m, which casts from where they are"
+            )
         if not self.person_berth_m >= 0:
             raise UserError(f"person_berth_m must be >= 0, got {self.person_berth_m}")
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
@@ -113,6 +121,10 @@ class DemonstratorParams:
         low, high = self.noise_duration_s
         if not 0 < low <= high:
             raise UserError(f"noise_duration_s must be 0 < low <= high, got {low},{high}")
+
+    def route_settings(self) -> dict[str, float]:
+        """The settings of the route's cost (ROUTE_SETTINGS), as `World.plan` takes them."""
+        return {name: getattr(self, name) for name in ROUTE_SETTINGS}
 
     @classmethod
     def recording(cls) -> DemonstratorParams:
@@ -167,6 +179,13 @@ class DemonstratorParams:
 _RAY_STEP_M = 0.04  # rays are sampled this often on the planner's clearance map
 
 
+def _to_segment_m(point: np.ndarray, a, b) -> float:
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    ab = b - a
+    t = float(np.clip(np.dot(point - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(point - (a + t * ab)))
+
+
 class Demonstrator:
     """One demonstrator in one world. Call `step(pose, time_s)` once per control step."""
 
@@ -174,7 +193,7 @@ class Demonstrator:
         self.world = world
         self.params = params
         self.robot = robot
-        self.plan = world.plan(*self._route_settings(robot))
+        self.plan = world.plan(robot.radius_m, **params.route_settings())
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self._rates = np.array(sorted(params.turn_rates_radps), dtype=np.float64)
         self._delay_steps = int(round(params.reaction_delay_s * robot.control_hz))
@@ -257,10 +276,17 @@ class Demonstrator:
         total = float(weights.sum())
         return float((weights * bearings).sum() / total) if total > 0 else 0.0
 
+    def observe(self, pose: Pose, time_s: float) -> None:
+        """Bring the demonstrator's view of the world to `time_s`: with `seen` walkers, the route is planned
+        again around where they are now. `step` calls it; call it before `decide` where `step` is not used."""
+        if self.params.walkers == "seen" and self.world.walkers and self._replan_seen(pose):
+            self.plan = self._plan_seen(time_s)
+
     def _replan_seen(self, pose: Pose) -> bool:
-        """Every step while a walker is within SEEN_REPLAN_NEAR_M, else every SEEN_REPLAN_EVERY steps (a plan
-        takes some 20-40 ms; far walkers hardly move the route ahead)."""
-        near = any(math.dist(w.a, (pose.x_m, pose.y_m)) < SEEN_REPLAN_NEAR_M for w in self.world.walkers)
+        """Every call while a walker's strip is within SEEN_REPLAN_NEAR_M, else every SEEN_REPLAN_EVERY calls
+        (a plan takes some 20-40 ms; far walkers hardly move the route ahead)."""
+        here = np.array([pose.x_m, pose.y_m])
+        near = any(_to_segment_m(here, w.a, w.b) < SEEN_REPLAN_NEAR_M for w in self.world.walkers)
         self._steps_since_seen += 1
         if near or self._steps_since_seen >= SEEN_REPLAN_EVERY:
             self._steps_since_seen = 0
@@ -271,23 +297,11 @@ class Demonstrator:
         """The plan of the world with its walkers standing, as people, where they are at `time_s`."""
         standing = [Obstacle("person", [Circle(*w.position(time_s), w.radius_m)], []) for w in self.world.walkers]
         seen = dataclasses.replace(self.world, obstacles=[*self.world.obstacles, *standing], walkers=[], _plans={})
-        return seen.plan(*self._route_settings(self.robot))
-
-    def _route_settings(self, robot: RobotParams) -> tuple[float, ...]:
-        p = self.params
-        return (
-            robot.radius_m,
-            p.obstacle_shadow_m,
-            p.obstacle_berth_m,
-            p.person_berth_m,
-            p.approach_m,
-            p.walker_approach_m,
-        )
+        return seen.plan(self.robot.radius_m, **self.params.route_settings())
 
     def step(self, pose: Pose, time_s: float) -> tuple[float, float]:
         """(label, executed): the demonstrator's command in effect now, and what the robot is sent."""
-        if self.params.walkers == "seen" and self.world.walkers and self._replan_seen(pose):
-            self.plan = self._plan_seen(time_s)
+        self.observe(pose, time_s)
         self._pending.append(self.decide(pose))
         label = self._pending.pop(0)
         executed = label

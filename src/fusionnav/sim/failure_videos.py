@@ -239,6 +239,7 @@ class _FailureFrames:
         """`drive_trial`'s on_step: keep this step, send the one before."""
         if self._pending is not None:
             self._send(*self._pending, end_xy=None)
+        self.demonstrator.observe(pose, time_s)
         self._pending = (pose, time_s, color.copy(), depth.copy(), command, self.demonstrator.decide(pose))
 
     def finish(self, replayed: TrialResult) -> None:

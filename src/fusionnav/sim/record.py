@@ -109,16 +109,17 @@ def recorded_demonstrator(dataset_root: str | Path) -> DemonstratorParams | None
     with its noise injection off: what its labels mean at any pose (the route's obstacle shadow and
     berth, lookahead, rates). None where the data holds no simulator recording to read it from."""
     episodes = Path(dataset_root) / "episodes"
-    first = (
-        min((p for p in episodes.iterdir() if (p / "meta.json").is_file()), default=None) if episodes.is_dir() else None
-    )
-    if first is None:
-        return None
-    try:
-        raw = json.loads((first / "meta.json").read_text())["extra"]["settings"]["demonstrator"]
-        return replace(DemonstratorParams.from_json(raw), noise_probability=0.0)
-    except (OSError, ValueError, KeyError, TypeError, UserError):  # (UserError: values it would refuse)
-        return None
+    recorded = sorted(p for p in episodes.iterdir() if (p / "meta.json").is_file()) if episodes.is_dir() else []
+    for path in recorded:  # the first demonstration, not a DAgger episode (whose labeller may have been set apart)
+        try:
+            meta = json.loads((path / "meta.json").read_text())
+            if meta.get("source") != "sim":
+                continue
+            raw = meta["extra"]["settings"]["demonstrator"]
+            return replace(DemonstratorParams.from_json(raw), noise_probability=0.0)
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, UserError):  # (UserError: values refused)
+            return None
+    return None
 
 
 def drive_demonstrator(world, settings: RecordSettings, seed: int) -> Demonstration:
