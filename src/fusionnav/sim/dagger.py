@@ -116,7 +116,7 @@ def aggregate(
             shutil.rmtree(path)  # cut short: the same seed records it again identically
         w = generate_world(family, seed, params, robot.radius_m)
         sim = SimulatedRobot(w, robot, time_limit_s(w, robot, time_limit_factor))
-        expert = Demonstrator(w, expert_params, robot)
+        labeller = Demonstrator(w, expert_params, robot)
         sensor_model = SensorModel(
             sensor, camera.width, camera.height, np.random.default_rng([seed, FAMILIES.index(family), 1])
         )
@@ -147,7 +147,7 @@ def aggregate(
                 return sensor_model.color(rgb), sensor_model.depth(depth_m)
 
             loop = simulated_loop(sim, policy, images)
-            loop.policy = mixture = _LabelledMixture(policy, expert, loop.source, mix, beta)
+            loop.policy = mixture = _LabelledMixture(policy, labeller, loop.source, mix, beta)
 
             def store(tick) -> None:  # every frame the loop took, with the expert's label in that state
                 frame = loop.source.latest()
