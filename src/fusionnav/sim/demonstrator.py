@@ -14,8 +14,8 @@ Three ways to steer (`DemonstratorParams.steering`, see STEERING_MODES):
 
 Walkers (`DemonstratorParams.walkers`): by default (`strip`) the route keeps off the whole strip each
 walker sweeps, which no single frame shows; `seen` plans around them as people standing where they are
-now, again at every step, so its decision depends on what a frame can show (give them room with
-`person_berth_m`).
+now, again at every step while one is near, so its decision depends on what a frame can show (give
+them room with `person_berth_m`).
 
 Like a person on a keyboard or joystick it commands only a few discrete turn rates and reacts
 late: the command in effect at a frame was decided `reaction_delay_s` earlier.
@@ -36,8 +36,9 @@ import numpy as np
 
 from fusionnav.errors import UserError
 from fusionnav.robot.kinematics import Pose, wrap_angle
-from fusionnav.sim.geometry import Circle
+from fusionnav.sim.geometry import Capsule, Circle, ShapeSet
 from fusionnav.sim.obstacles import Obstacle
+from fusionnav.sim.planning import ROUTE_SETTINGS
 from fusionnav.sim.robot import RobotParams
 
 STEERING_MODES = {
@@ -45,9 +46,7 @@ STEERING_MODES = {
     "free_space": "toward the mean ray in view, each weighted by how far the disc could drive along it",
     "progress": "as free_space, each ray weighted by the route cost its free length saves",
 }
-# the fields of DemonstratorParams that shape the route's cost (`fusionnav.sim.planning`), in metres
-ROUTE_SETTINGS = ("obstacle_shadow_m", "obstacle_berth_m", "person_berth_m", "approach_m", "walker_approach_m")
-SEEN_REPLAN_NEAR_M = 4.0  # `seen` walkers: replan every step while one is this near (its strip's end a)
+SEEN_REPLAN_NEAR_M = 4.0  # `seen` walkers: replan every step while a walker's strip is this near
 SEEN_REPLAN_EVERY = 10  # and every this many steps otherwise
 WALKER_MODES = {
     "strip": "keep off the whole strip each walker sweeps (the default; no single frame shows it)",
@@ -123,7 +122,7 @@ class DemonstratorParams:
             raise UserError(f"noise_duration_s must be 0 < low <= high, got {low},{high}")
 
     def route_settings(self) -> dict[str, float]:
-        """The settings of the route's cost (ROUTE_SETTINGS), as `World.plan` takes them."""
+        """The settings of the route's cost (`fusionnav.sim.planning.ROUTE_SETTINGS`), as `World.plan` takes them."""
         return {name: getattr(self, name) for name in ROUTE_SETTINGS}
 
     @classmethod
@@ -179,13 +178,6 @@ class DemonstratorParams:
 _RAY_STEP_M = 0.04  # rays are sampled this often on the planner's clearance map
 
 
-def _to_segment_m(point: np.ndarray, a, b) -> float:
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    ab = b - a
-    t = float(np.clip(np.dot(point - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
-    return float(np.linalg.norm(point - (a + t * ab)))
-
-
 class Demonstrator:
     """One demonstrator in one world. Call `step(pose, time_s)` once per control step."""
 
@@ -201,6 +193,7 @@ class Demonstrator:
         self._noise_steps_left = 0
         self._noise_rate = 0.0
         self._steps_since_seen = SEEN_REPLAN_EVERY  # `seen` walkers: plan at the first step
+        self._walker_strips = ShapeSet([Capsule(*w.a, *w.b, 0.0) for w in world.walkers])  # (their centres' paths)
         self._noise_rates = self._rates[
             (self._rates != 0) & (np.abs(self._rates) <= params.noise_max_rate_radps + 1e-9)
         ]
@@ -285,8 +278,7 @@ class Demonstrator:
     def _replan_seen(self, pose: Pose) -> bool:
         """Every call while a walker's strip is within SEEN_REPLAN_NEAR_M, else every SEEN_REPLAN_EVERY calls
         (a plan takes some 20-40 ms; far walkers hardly move the route ahead)."""
-        here = np.array([pose.x_m, pose.y_m])
-        near = any(_to_segment_m(here, w.a, w.b) < SEEN_REPLAN_NEAR_M for w in self.world.walkers)
+        near = self._walker_strips.distance(np.array([pose.x_m, pose.y_m]))[0] < SEEN_REPLAN_NEAR_M
         self._steps_since_seen += 1
         if near or self._steps_since_seen >= SEEN_REPLAN_EVERY:
             self._steps_since_seen = 0

@@ -105,7 +105,7 @@ class Demonstration:
 
 
 def recorded_demonstrator(dataset_root: str | Path) -> DemonstratorParams | None:
-    """The demonstrator that labelled a simulator data set, read from its first episode's settings,
+    """The demonstrator that labelled a simulator data set, read from its first recorded demonstration's settings,
     with its noise injection off: what its labels mean at any pose (the route's obstacle shadow and
     berth, lookahead, rates). None where the data holds no simulator recording to read it from."""
     episodes = Path(dataset_root) / "episodes"

@@ -150,29 +150,12 @@ class World:
             "attempts": self.attempts,
         }
 
-    def plan(
-        self,
-        robot_radius_m: float = ROBOT_RADIUS_M,
-        obstacle_shadow_m: float = 0.0,
-        obstacle_berth_m: float = 0.0,
-        person_berth_m: float = 0.0,
-        approach_m: float = 0.0,
-        walker_approach_m: float = 0.0,
-    ):
-        """The route planner's view of this world for a robot disc (computed once per radius, shadow and
-        berths; `fusionnav.sim.planning` says what the shadow and the berths do)."""
-        from fusionnav.sim.planning import plan_world
+    def plan(self, robot_radius_m: float = ROBOT_RADIUS_M, **route: float):
+        """The route planner's view of this world for a robot disc, computed once per radius and route
+        settings (`fusionnav.sim.planning.ROUTE_SETTINGS`, by name; the planning module says what each does)."""
+        from fusionnav.sim.planning import ROUTE_SETTINGS, plan_world
 
-        settings = (robot_radius_m, obstacle_shadow_m, obstacle_berth_m, person_berth_m, approach_m, walker_approach_m)
-        key = tuple(round(float(v), 6) for v in settings)
+        key = tuple(round(float(v), 6) for v in (robot_radius_m, *(route.get(n, 0.0) for n in ROUTE_SETTINGS)))
         if key not in self._plans:
-            self._plans[key] = plan_world(
-                self,
-                robot_radius_m,
-                obstacle_shadow_m=obstacle_shadow_m,
-                obstacle_berth_m=obstacle_berth_m,
-                person_berth_m=person_berth_m,
-                approach_m=approach_m,
-                walker_approach_m=walker_approach_m,
-            )
+            self._plans[key] = plan_world(self, robot_radius_m, **route)
         return self._plans[key]
