@@ -17,8 +17,8 @@ from fusionnav.export.trial_policy import BACKENDS
 from fusionnav.modalities import MODALITIES, check_modality
 from fusionnav.models.registry import MODEL_NAMES as NETS
 from fusionnav.sim.demonstrator import WALKER_MODES, DemonstratorParams
-from fusionnav.sim.planning import ROUTE_SETTINGS
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
+from fusionnav.sim.world import ROUTE_SETTINGS
 from fusionnav.sim.world_params import FAMILIES, check_family, world_params
 from fusionnav.train.config import KEEP_WEIGHTS_CHOICES
 

@@ -284,7 +284,7 @@ def register(subparsers, formatter_class) -> None:
 
 def _route_flags() -> tuple[str, ...]:
     """The DemonstratorParams fields the route flags set: its route's cost settings (m), then `walkers`."""
-    from fusionnav.sim.planning import ROUTE_SETTINGS
+    from fusionnav.sim.world import ROUTE_SETTINGS
 
     return (*ROUTE_SETTINGS, "walkers")
 
@@ -561,7 +561,7 @@ def _route_flags_given(args) -> dict:
 
 
 def _check_route_flags(args) -> None:
-    from fusionnav.sim.planning import ROUTE_SETTINGS
+    from fusionnav.sim.world import ROUTE_SETTINGS
 
     for flag in ROUTE_SETTINGS:  # (distances; `walkers` is a choice argparse checks)
         if getattr(args, flag) is not None:

@@ -38,8 +38,8 @@ from fusionnav.errors import UserError
 from fusionnav.robot.kinematics import Pose, wrap_angle
 from fusionnav.sim.geometry import Capsule, Circle, ShapeSet
 from fusionnav.sim.obstacles import Obstacle
-from fusionnav.sim.planning import ROUTE_SETTINGS
 from fusionnav.sim.robot import RobotParams
+from fusionnav.sim.world import ROUTE_SETTINGS
 
 STEERING_MODES = {
     "route": "pure pursuit of the planner's route lookahead_m ahead (the default)",
@@ -122,7 +122,7 @@ class DemonstratorParams:
             raise UserError(f"noise_duration_s must be 0 < low <= high, got {low},{high}")
 
     def route_settings(self) -> dict[str, float]:
-        """The settings of the route's cost (`fusionnav.sim.planning.ROUTE_SETTINGS`), as `World.plan` takes them."""
+        """The settings of the route's cost (`fusionnav.sim.world.ROUTE_SETTINGS`), as `World.plan` takes them."""
         return {name: getattr(self, name) for name in ROUTE_SETTINGS}
 
     @classmethod

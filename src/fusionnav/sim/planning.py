@@ -38,8 +38,6 @@ from scipy.sparse.csgraph import dijkstra
 
 from fusionnav.sim.geometry import Box, Capsule, ShapeSet
 
-# plan_world's settings of the route's cost (m), all 0 by default; the module's docstring says what each does
-ROUTE_SETTINGS = ("obstacle_shadow_m", "obstacle_berth_m", "person_berth_m", "approach_m", "walker_approach_m")
 RESOLUTION_M = 0.04
 PASS_MARGIN_M = 0.03  # a passage must leave this much free on each side of the disc
 PREFERRED_CLEARANCE_M = 0.8  # free space beside the disc below which steps cost more: routes keep to the middle

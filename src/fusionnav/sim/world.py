@@ -20,6 +20,10 @@ from fusionnav.sim.geometry import Box, Capsule, ShapeSet
 from fusionnav.sim.obstacles import Geom, Obstacle
 from fusionnav.sim.world_params import GOAL_OFFSET_M, LAB_BENCH_DEPTH_M, ROBOT_RADIUS_M, WALL_THICKNESS_M, WorldParams
 
+# the settings of the route's cost that `World.plan` takes by name (m, all 0 by default); what each does:
+# `fusionnav.sim.planning` (here, not there, so that reading them needs no scipy)
+ROUTE_SETTINGS = ("obstacle_shadow_m", "obstacle_berth_m", "person_berth_m", "approach_m", "walker_approach_m")
+
 
 @dataclass
 class Walker:
@@ -152,8 +156,8 @@ class World:
 
     def plan(self, robot_radius_m: float = ROBOT_RADIUS_M, **route: float):
         """The route planner's view of this world for a robot disc, computed once per radius and route
-        settings (`fusionnav.sim.planning.ROUTE_SETTINGS`, by name; the planning module says what each does)."""
-        from fusionnav.sim.planning import ROUTE_SETTINGS, plan_world
+        settings (ROUTE_SETTINGS, by name; `fusionnav.sim.planning` says what each does)."""
+        from fusionnav.sim.planning import plan_world
 
         key = tuple(round(float(v), 6) for v in (robot_radius_m, *(route.get(n, 0.0) for n in ROUTE_SETTINGS)))
         if key not in self._plans:
