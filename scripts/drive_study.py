@@ -61,6 +61,7 @@ BASE = dict(
     turn_decode="argmax",  # turn classes: "side_mean" picks a side by probability mass, then its expected rate
     logit_adjust=0.0,  # turn classes: the output bias lowered by this x log(the training labels' class prior)
     run_of=None,
+    ensemble_of=None,  # arms whose nets (the same training seed suffix) drive as one: their mean turn-class probabilities
     lr_schedule="plateau",
     weight_decay=0.0,
     color_jitter=0.0,
@@ -161,6 +162,12 @@ ARMS = {
     "cls_cjit09": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9},
     # does the jittered recipe use more epochs? (1.2x the training time of the profile)
     "cls_cjit09_e12": {**CLASSES, "episodes": 60, "max_epochs": 12, "color_jitter": 0.9},
+    # the profile's recipe with the rate annealed to 0 along half a cosine over its 10 epochs (train --lr-schedule
+    # cosine): one run's last epochs differ as much as training seeds do at a constant rate (cls_keep4)
+    "cls_cjit09_cos": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "lr_schedule": "cosine"},
+    # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
+    # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
+    "cls_inv": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_encoding": "inverse"},
     # the profile's recipe keeping an exponential moving average of its weights (train --weight-ema; about
     # 170 steps an epoch, so 0.998 averages over the last 3 epochs or so)
     # the profile's recipe with the color channels in a random order for half the samples (train --color-shuffle)
@@ -193,6 +200,9 @@ ARMS = {
     # better turning as much as the labels do?
     "cls_side_mean": {"run_of": "cls_cjit09", "turn_decode": "side_mean"},
     "cls_logit_adjust03": {"run_of": "cls_cjit09", "logit_adjust": 0.3},
+    # the three training seeds' nets of the profile's recipe driven as one policy (no retraining): are the failures
+    # the spread between runs, which an ensemble (or a net distilled from one) would average away?
+    "cls_cjit09_ens3": {"ensemble_of": ["cls_cjit09", "cls_cjit09-s1", "cls_cjit09-s2"]},
     # the profile's recipe on 1.5x the demonstrations (1.5x the training samples)
     "cls90_e10": {**CLASSES, "episodes": 90, "max_epochs": 10, "color_jitter": 0.9},
     # the mix of demonstrations, at about the recipe's training samples: walkers (the most failures in full-length
@@ -467,6 +477,29 @@ class SideMeanPolicy(GainedPolicy):
         return float((p[chosen] * rates[chosen]).sum() / p[chosen].sum())
 
 
+class EnsemblePolicy(GainedPolicy):
+    """Turn-class nets (torch) driven as one: the most likely rate of their mean class probabilities."""
+
+    def __init__(self, runs: list[Path]):
+        import torch
+
+        from fusionnav.policy.torch_policy import TorchPolicy
+
+        torch.set_num_threads(1)
+        self.members = [TorchPolicy.from_run(run) for run in runs]
+        super().__init__(self.members[0], 1.0)
+
+    def __call__(self, color, depth, depth_scale_m: float = 0.001) -> float:
+        import torch
+
+        from fusionnav.data.transforms import preprocess
+
+        color_t, depth_t = preprocess(color, depth, depth_scale_m, self.policy.input_config, self.policy.modality)
+        with torch.no_grad():
+            p = sum(torch.softmax(m.model.outputs(color_t[None], depth_t[None])[0], dim=0) for m in self.members)
+        return float(self.policy.model.turn_rates_radps[p.argmax()])
+
+
 def logit_adjusted_run(out: Path, run: Path, tau: float) -> Path:
     """A copy of a turn-class run whose output bias is lowered by tau x log(prior): the prior of the turn
     classes among its training labels, mirrored as its training mirrored them (post-hoc logit adjustment)."""
@@ -511,6 +544,7 @@ def drive(
     gain: float = 1.0,
     mirror_average: bool = False,
     turn_decode: str = "argmax",
+    ensemble: list[Path] | None = None,
 ) -> dict[int, bool]:
     from fusionnav.export.trial_policy import trial_policy_maker
     from fusionnav.sim.camera import CameraParams
@@ -523,6 +557,8 @@ def drive(
         make_policy = trial_policy_maker(run, (90, 160))  # ONNX Runtime when installed, as navigate
         if turn_decode == "side_mean":
             make_policy = partial(SideMeanPolicy, run)  # the logits, on torch
+        if ensemble:
+            make_policy = partial(EnsemblePolicy, ensemble)
         if gain != 1.0 or mirror_average:
             make_policy = partial(gained_policy, make_policy, gain, mirror_average)
         run_trials_in_processes(
@@ -584,7 +620,13 @@ def main(argv=None) -> int:
         driven = name if args.seed_start == STUDY_SEED_START else f"{name}-w{args.seed_start}"
         spec = arm_settings(arm, extra)
         started = time.perf_counter()
-        if spec["run_of"]:  # another arm's net, driven differently
+        ensemble = [args.out / f"run-{member}" for member in spec["ensemble_of"] or ()]
+        missing = [run.name for run in ensemble if not (run / "config.json").exists()]
+        if missing:
+            parser.error(f"arm {arm} drives the nets {', '.join(missing)} together; train them first")
+        if ensemble:
+            run = ensemble[0]
+        elif spec["run_of"]:  # another arm's net, driven differently
             run = args.out / f"run-{spec['run_of']}{args.suffix}"
             if not (run / "config.json").exists():
                 parser.error(f"arm {arm} drives the net of arm {spec['run_of']}{args.suffix}; run that arm first")
@@ -612,6 +654,7 @@ def main(argv=None) -> int:
                 spec["command_gain"],
                 spec["mirror_average"],
                 spec["turn_decode"],
+                ensemble,
             )
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)

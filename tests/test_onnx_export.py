@@ -7,6 +7,7 @@ import torch
 
 from fusionnav.cli import main
 from fusionnav.data.episodes import list_episodes
+from fusionnav.data.inputs import DEPTH_ENCODINGS
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.data.transforms import InputConfig, preprocess
 from fusionnav.errors import UserError
@@ -73,7 +74,7 @@ def graph_of(path):
 
 
 @pytest.mark.parametrize("resize", ["nearest", "closest"])
-@pytest.mark.parametrize("encoding", ["depth", "nearness"])
+@pytest.mark.parametrize("encoding", DEPTH_ENCODINGS)
 @pytest.mark.parametrize("frame_hw, input_hw", [((45, 80), (45, 80)), ((45, 80), (15, 20)), ((360, 640), (90, 160))])
 def test_in_graph_preprocessing_equals_the_shared_preprocess(frame_hw, input_hw, encoding, resize):
     rng = np.random.default_rng(0)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fusionnav.data.inputs import preprocess_numpy
+from fusionnav.data.inputs import DEPTH_ENCODINGS, preprocess_numpy
 from fusionnav.data.transforms import InputConfig, preprocess
 from fusionnav.errors import UserError
 
@@ -18,6 +18,16 @@ def test_nearness_makes_near_large_and_no_reading_far():
     config = InputConfig(input_hw=(1, 5), max_depth_m=6.0, depth_encoding="nearness")
     _, encoded = preprocess(color, depth, 0.001, config)
     np.testing.assert_allclose(encoded[0, 0].numpy(), [0.0, 0.95, 0.75, 0.0, 0.0], atol=1e-6)
+
+
+def test_inverse_depth_spends_its_range_near_the_lens_and_reads_no_reading_as_far():
+    color, depth = _frames([0, 300, 480, 1000, 6000, 9000])
+    config = InputConfig(input_hw=(1, 6), max_depth_m=6.0, depth_encoding="inverse")
+    _, encoded = preprocess(color, depth, 0.001, config)
+    # 0.08 / (metres / 6 + 0.08): 0.48 m reads 0.5; beyond the maximum reads as the maximum
+    np.testing.assert_allclose(
+        encoded[0, 0].numpy(), [0.0, 0.08 / 0.13, 0.5, 0.08 / (1 / 6 + 0.08), 0.08 / 1.08, 0.08 / 1.08], atol=1e-6
+    )
 
 
 def test_depth_encoding_is_metres_over_the_maximum():
@@ -62,7 +72,7 @@ def test_an_unknown_encoding_is_refused():
 
 
 @pytest.mark.parametrize("resize", ["nearest", "closest"])
-@pytest.mark.parametrize("encoding", ["depth", "nearness"])
+@pytest.mark.parametrize("encoding", DEPTH_ENCODINGS)
 @pytest.mark.parametrize(
     "frame_hw, input_hw",
     [

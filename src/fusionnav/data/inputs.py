@@ -10,13 +10,17 @@ Depth: (H, W) uint16 in sensor units -> (1, h, w) float in [0, 1], resized so th
 - "closest": the closest reading in each block (0 only where the whole block has none), so that a
   thin chair leg or stool leg narrower than a block is not dropped, and a hole never hides a reading.
 
-Two encodings (`depth_encoding`):
+Three encodings (`depth_encoding`):
 
 - "depth" (the default, and the encoding of runs made before `depth_encoding` existed):
   metres / max_depth_m, 0 for none, so that no reading looks like a wall at the lens.
 - "nearness": 1 - metres / max_depth_m for a reading, 0 for none. Near things are large, and
   "no reading" (beyond the sensor's range, or a hole beside an edge) reads like "far away", which
   is what it almost always means. (In the quick lever study it drove within noise of "depth".)
+- "inverse": k / (metres / max_depth_m + k) for a reading, 0 for none, with k = INVERSE_DEPTH_HALF
+  (0.08: 0.48 m at the default 6 m reads 0.5). Like a stereo camera's disparity it spends its range
+  near the lens (0.3 m reads 0.62, 1 m 0.32, 3 m 0.14, 6 m 0.07), where a robot passing a wall or
+  a walker has centimetres to spare; "no reading" reads as far away, as with "nearness".
 
 Training and the torch policy preprocess with torch (`fusionnav.data.transforms.preprocess`);
 `preprocess_numpy` does the same for one frame in NumPy, and a test holds the two equal.
@@ -31,7 +35,8 @@ import numpy as np
 from fusionnav import checks
 from fusionnav.errors import UserError
 
-DEPTH_ENCODINGS = ("nearness", "depth")
+DEPTH_ENCODINGS = ("nearness", "depth", "inverse")
+INVERSE_DEPTH_HALF = 0.08  # "inverse": the depth, as a share of max_depth_m, that reads 0.5
 DEPTH_RESIZES = ("nearest", "closest")
 
 
@@ -81,6 +86,8 @@ def encode_depth(depth_over_max, encoding: str):
     depth_over_max = depth_over_max.clip(0.0, 1.0)
     if encoding == "nearness":
         return (depth_over_max > 0) * (1.0 - depth_over_max)
+    if encoding == "inverse":
+        return (depth_over_max > 0) * (INVERSE_DEPTH_HALF / (depth_over_max + INVERSE_DEPTH_HALF))
     return depth_over_max
 
 

@@ -44,7 +44,7 @@ class TrainConfig:
     input_hw: tuple[int, int] = (90, 160)
     max_depth_m: float = 6.0
     depth_encoding: str = (
-        "depth"  # "depth" (depth / max, no reading = 0) or "nearness" (1 - depth / max); see data.transforms
+        "depth"  # "depth" (depth / max, no reading = 0), "nearness" (1 - depth / max) or "inverse"; see data.inputs
     )
     depth_resize: str = "nearest"  # "nearest" (one pixel per block) or "closest" (each block's closest reading)
     modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
