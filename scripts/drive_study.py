@@ -167,6 +167,9 @@ ARMS = {
     "cls_cjit09_cos": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "lr_schedule": "cosine"},
     # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
     # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
+    # the profile's recipe on 60 other demonstrations (world seeds 100,000-100,059): the recipe was chosen with
+    # seeds 0-59 recorded, so how much of its score belongs to those 60 worlds rather than to the recipe?
+    "cls_cjit09_rec2": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 100000},
     "cls_inv": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_encoding": "inverse"},
     # the profile's recipe keeping an exponential moving average of its weights (train --weight-ema; about
     # 170 steps an epoch, so 0.998 averages over the last 3 epochs or so)

@@ -20,7 +20,8 @@ Three encodings (`depth_encoding`):
 - "inverse": k / (metres / max_depth_m + k) for a reading, 0 for none, with k = INVERSE_DEPTH_HALF
   (0.08: 0.48 m at the default 6 m reads 0.5). Like a stereo camera's disparity it spends its range
   near the lens (0.3 m reads 0.62, 1 m 0.32, 3 m 0.14, 6 m 0.07), where a robot passing a wall or
-  a walker has centimetres to spare; "no reading" reads as far away, as with "nearness".
+  a walker has centimetres to spare; "no reading" reads as far away, as with "nearness". (In the
+  quick lever study it drove within noise of "nearness".)
 
 Training and the torch policy preprocess with torch (`fusionnav.data.transforms.preprocess`);
 `preprocess_numpy` does the same for one frame in NumPy, and a test holds the two equal.

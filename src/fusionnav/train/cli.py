@@ -8,7 +8,7 @@ from pathlib import Path
 
 from fusionnav import checks, paper
 from fusionnav.cli_options import deprecated_alias
-from fusionnav.data.inputs import DEPTH_ENCODINGS, DEPTH_RESIZES
+from fusionnav.data.inputs import DEPTH_ENCODINGS, DEPTH_RESIZES, INVERSE_DEPTH_HALF
 from fusionnav.modalities import MODALITIES
 from fusionnav.models.registry import MODEL_NAMES
 from fusionnav.train.config import (
@@ -106,7 +106,8 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         default=DEFAULTS.depth_encoding,
         help="depth input: 'depth' = depth / max, no reading = 0 (default); "
         "'nearness' = 1 - depth / max, no reading = 0, so that it reads as far away; "
-        "'inverse' = 0.08 / (depth / max + 0.08), no reading = 0, most of its range near the lens like a disparity",
+        f"'inverse' = {INVERSE_DEPTH_HALF:g} / (depth / max + {INVERSE_DEPTH_HALF:g}), no reading = 0, most of its "
+        "range near the lens like a disparity",
     )
     parser.add_argument(
         "--depth-resize",
