@@ -170,6 +170,15 @@ ARMS = {
     # the profile's recipe on 60 other demonstrations (world seeds 100,000-100,059): the recipe was chosen with
     # seeds 0-59 recorded, so how much of its score belongs to those 60 worlds rather than to the recipe?
     "cls_cjit09_rec2": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 100000},
+    # ... on a third set (world seeds 200,000-200,059), and the recipe without color jitter on the second set: does
+    # the one lever that held over training seeds hold over recordings?
+    "cls_cjit09_rec3": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 200000},
+    "cls60_e10_rec2": {**CLASSES, "episodes": 60, "max_epochs": 10, "record_seed_start": 100000},
+    # twice the demonstrations for half the epochs (the recipe's training samples) on the second and third sets:
+    # over recordings, rather than on the set the recipe was chosen with, do more worlds help?
+    "cls120_e5": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9},
+    "cls120_e5_rec2": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9, "record_seed_start": 100000},
+    "cls120_e5_rec3": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9, "record_seed_start": 200000},
     "cls_inv": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_encoding": "inverse"},
     # the profile's recipe keeping an exponential moving average of its weights (train --weight-ema; about
     # 170 steps an epoch, so 0.998 averages over the last 3 epochs or so)
