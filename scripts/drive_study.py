@@ -61,7 +61,9 @@ BASE = dict(
     turn_decode="argmax",  # turn classes: "side_mean" picks a side by probability mass, then its expected rate
     logit_adjust=0.0,  # turn classes: the output bias lowered by this x log(the training labels' class prior)
     run_of=None,
-    ensemble_of=None,  # arms whose nets (the same training seed suffix) drive as one: their mean turn-class probabilities
+    # runs (arm names with their suffixes, as trained) driven as one: the most likely rate of their mean
+    # turn-class probabilities; no --suffix, and nothing else about how a net is driven
+    ensemble_of=None,
     lr_schedule="plateau",
     weight_decay=0.0,
     color_jitter=0.0,
@@ -165,20 +167,21 @@ ARMS = {
     # the profile's recipe with the rate annealed to 0 along half a cosine over its 10 epochs (train --lr-schedule
     # cosine): one run's last epochs differ as much as training seeds do at a constant rate (cls_keep4)
     "cls_cjit09_cos": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "lr_schedule": "cosine"},
-    # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
-    # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
     # the profile's recipe on 60 other demonstrations (world seeds 100,000-100,059): the recipe was chosen with
     # seeds 0-59 recorded, so how much of its score belongs to those 60 worlds rather than to the recipe?
     "cls_cjit09_rec2": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 100000},
     # ... on a third set (world seeds 200,000-200,059), and the recipe without color jitter on the second set: does
     # the one lever that held over training seeds hold over recordings?
     "cls_cjit09_rec3": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 200000},
+    "cls_cjit09_rec4": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 300000},
     "cls60_e10_rec2": {**CLASSES, "episodes": 60, "max_epochs": 10, "record_seed_start": 100000},
-    # twice the demonstrations for half the epochs (the recipe's training samples) on the second and third sets:
-    # over recordings, rather than on the set the recipe was chosen with, do more worlds help?
+    # twice the demonstrations for half the epochs (the recipe's training samples) on each of the three sets:
+    # over recordings, rather than on the one the recipe was chosen with, do more worlds help?
     "cls120_e5": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9},
     "cls120_e5_rec2": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9, "record_seed_start": 100000},
     "cls120_e5_rec3": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9, "record_seed_start": 200000},
+    # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
+    # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
     "cls_inv": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_encoding": "inverse"},
     # the profile's recipe keeping an exponential moving average of its weights (train --weight-ema; about
     # 170 steps an epoch, so 0.998 averages over the last 3 epochs or so)
@@ -499,7 +502,13 @@ class EnsemblePolicy(GainedPolicy):
 
         torch.set_num_threads(1)
         self.members = [TorchPolicy.from_run(run) for run in runs]
-        super().__init__(self.members[0], 1.0)
+        first = self.members[0]
+        for member in self.members[1:]:  # one preprocessing and one set of rates serve them all
+            if (member.input_config, member.modality) != (first.input_config, first.modality) or not torch.equal(
+                member.model.turn_rates_radps, first.model.turn_rates_radps
+            ):
+                raise ValueError(f"{member.name} does not take the inputs or give the rates of {first.name}")
+        super().__init__(first, 1.0)
 
     def __call__(self, color, depth, depth_scale_m: float = 0.001) -> float:
         import torch
@@ -636,8 +645,17 @@ def main(argv=None) -> int:
         missing = [run.name for run in ensemble if not (run / "config.json").exists()]
         if missing:
             parser.error(f"arm {arm} drives the nets {', '.join(missing)} together; train them first")
+        if ensemble and (args.suffix or spec["run_of"] or spec["logit_adjust"] or spec["turn_decode"] != "argmax"):
+            parser.error(
+                f"arm {arm} drives the runs it names as they are: no --suffix, run_of, logit_adjust or turn_decode"
+            )
+        members_file = args.out / f"trials-{driven}" / "members.json"
+        if ensemble and members_file.exists() and json.loads(members_file.read_text()) != spec["ensemble_of"]:
+            parser.error(f"{members_file.parent} holds trials of other runs; remove it to drive {arm} anew")
         if ensemble:
             run = ensemble[0]
+            members_file.parent.mkdir(parents=True, exist_ok=True)
+            members_file.write_text(json.dumps(spec["ensemble_of"]))
         elif spec["run_of"]:  # another arm's net, driven differently
             run = args.out / f"run-{spec['run_of']}{args.suffix}"
             if not (run / "config.json").exists():
@@ -649,6 +667,7 @@ def main(argv=None) -> int:
         config = json.loads((run / "config.json").read_text())
         entry = {
             "spec": spec,
+            **({"members": spec["ensemble_of"]} if ensemble else {}),  # the epochs below are the first member's
             "epochs_run": config["epochs_run"],
             "best_epoch": config["best_epoch"],
             "best_val_loss": config["best_val_loss"],

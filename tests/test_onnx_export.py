@@ -11,9 +11,9 @@ from fusionnav.data.inputs import DEPTH_ENCODINGS
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.data.transforms import InputConfig, preprocess
 from fusionnav.errors import UserError
-from fusionnav.export.onnx_export import RawFrameNet, export_onnx
+from fusionnav.export.onnx_export import RawFrameNet, export_onnx, quiet_exporter
 from fusionnav.policy import Policy, load_policy
-from fusionnav.policy.onnx_policy import OnnxPolicy, frame_step
+from fusionnav.policy.onnx_policy import RAW_FRAME_INPUTS, OnnxPolicy, frame_step, inference_session
 from fusionnav.policy.torch_policy import TorchPolicy
 from fusionnav.train.trainer import train_model
 
@@ -89,6 +89,29 @@ def test_in_graph_preprocessing_equals_the_shared_preprocess(frame_hw, input_hw,
     assert torch.allclose(color_t[0], expected_color, atol=1e-6) and torch.allclose(
         depth_t[0], expected_depth, atol=1e-6
     )
+
+
+class _DepthInput(torch.nn.Module):
+    """A stand-in net whose output is the depth input it is given."""
+
+    def forward(self, color, depth):
+        return depth
+
+
+@pytest.mark.parametrize("encoding", DEPTH_ENCODINGS)
+def test_the_exported_graph_encodes_depth_as_the_shared_preprocess(encoding, tmp_path):
+    frame_hw, config = (45, 80), InputConfig(input_hw=(15, 20), depth_encoding=encoding)
+    rng = np.random.default_rng(2)
+    color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)
+    depth = rng.integers(0, 9000, frame_hw, dtype=np.uint16)
+    depth[::5] = 0  # no readings
+    net = RawFrameNet(_DepthInput(), config, frame_hw).eval()
+    with quiet_exporter():
+        program = torch.onnx.export(net, net.example_inputs(), input_names=list(RAW_FRAME_INPUTS), dynamo=True)
+    session = inference_session(program.model_proto.SerializeToString())
+    row_sums, picked = frame_step(color, depth, net.factors, config.depth_resize)
+    (encoded,) = session.run(None, dict(zip(RAW_FRAME_INPUTS, (row_sums, picked, np.array([0.001], np.float32)))))
+    np.testing.assert_allclose(encoded[0], preprocess(color, depth, 0.001, config)[1].numpy(), atol=1e-6)
 
 
 def test_export_writes_an_onnx_file_matching_torch_on_dataset_frames(run_at_frame_size, exported, onnx_data):

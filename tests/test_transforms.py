@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fusionnav.data.inputs import DEPTH_ENCODINGS, preprocess_numpy
+from fusionnav.data.inputs import DEPTH_ENCODINGS, INVERSE_DEPTH_HALF, preprocess_numpy
 from fusionnav.data.transforms import InputConfig, preprocess
 from fusionnav.errors import UserError
 
@@ -24,10 +24,10 @@ def test_inverse_depth_spends_its_range_near_the_lens_and_reads_no_reading_as_fa
     color, depth = _frames([0, 300, 480, 1000, 6000, 9000])
     config = InputConfig(input_hw=(1, 6), max_depth_m=6.0, depth_encoding="inverse")
     _, encoded = preprocess(color, depth, 0.001, config)
-    # 0.08 / (metres / 6 + 0.08): 0.48 m reads 0.5; beyond the maximum reads as the maximum
-    np.testing.assert_allclose(
-        encoded[0, 0].numpy(), [0.0, 0.08 / 0.13, 0.5, 0.08 / (1 / 6 + 0.08), 0.08 / 1.08, 0.08 / 1.08], atol=1e-6
-    )
+    k = INVERSE_DEPTH_HALF  # k / (metres / 6 + k); beyond the maximum reads as the maximum
+    expected = [0.0, *(k / (m / 6 + k) for m in (0.3, 0.48, 1.0, 6.0, 6.0))]
+    np.testing.assert_allclose(encoded[0, 0].numpy(), expected, atol=1e-6)
+    assert abs(k / (0.48 / 6 + k) - 0.5) < 1e-6  # with k = 0.08, 0.48 m reads 0.5 (as the docs say)
 
 
 def test_depth_encoding_is_metres_over_the_maximum():
