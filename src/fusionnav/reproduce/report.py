@@ -398,7 +398,10 @@ def write_report(study) -> Path:
         f"Scale: {profile.description}. Model input {profile.nets.input_hw[0]}×{profile.nets.input_hw[1]}; "
         f"trainable parameters {sizes} (the paper's reference nets have 21,040,049 / 28,229,233 / ≈20.2 M at "
         f"90×160). Data: {record.get('episodes', '?')} demonstrations, {record.get('frames', '?')} frames at "
-        f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]}, known family.",
+        f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]}, known family, recorded in world seeds "
+        f"{profile.record.seed_start:,}–{profile.record.seed_start + profile.record.episodes - 1:,}. One recording "
+        "is one draw: another (`--set record.seed_start=N`) can move every closed-loop cell by several worlds, "
+        "more than training seeds do.",
         "",
         f"Trial worlds: seeds from {profile.trials.seed_start:,}, the **{profile.trials.seed_block}** block "
         + (
