@@ -99,7 +99,7 @@ class _DepthInput(torch.nn.Module):
 
 
 @pytest.mark.parametrize("encoding", DEPTH_ENCODINGS)
-def test_the_exported_graph_encodes_depth_as_the_shared_preprocess(encoding, tmp_path):
+def test_the_exported_graph_encodes_depth_as_the_shared_preprocess(encoding):
     frame_hw, config = (45, 80), InputConfig(input_hw=(15, 20), depth_encoding=encoding)
     rng = np.random.default_rng(2)
     color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)

@@ -27,7 +27,7 @@ def test_inverse_depth_spends_its_range_near_the_lens_and_reads_no_reading_as_fa
     k = INVERSE_DEPTH_HALF  # k / (metres / 6 + k); beyond the maximum reads as the maximum
     expected = [0.0, *(k / (m / 6 + k) for m in (0.3, 0.48, 1.0, 6.0, 6.0))]
     np.testing.assert_allclose(encoded[0, 0].numpy(), expected, atol=1e-6)
-    assert abs(k / (0.48 / 6 + k) - 0.5) < 1e-6  # with k = 0.08, 0.48 m reads 0.5 (as the docs say)
+    assert encoded[0, 0, 2] == pytest.approx(0.5, abs=1e-6)  # 0.48 m (k x 6 m) reads 0.5, as the docs say
 
 
 def test_depth_encoding_is_metres_over_the_maximum():

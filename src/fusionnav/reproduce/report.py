@@ -400,8 +400,8 @@ def write_report(study) -> Path:
         f"90×160). Data: {record.get('episodes', '?')} demonstrations, {record.get('frames', '?')} frames at "
         f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]}, known family, recorded in world seeds "
         f"{profile.record.seed_start:,}–{profile.record.seed_start + profile.record.episodes - 1:,}. One recording "
-        "is one draw: another (`--set record.seed_start=N`) can move every closed-loop cell by several worlds, "
-        "more than training seeds do.",
+        "is one draw: at the quick scale another (`--set record.seed_start=N`) moved closed-loop success more "
+        "than training seeds did.",
         "",
         f"Trial worlds: seeds from {profile.trials.seed_start:,}, the **{profile.trials.seed_block}** block "
         + (

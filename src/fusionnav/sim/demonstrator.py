@@ -51,7 +51,7 @@ SEEN_REPLAN_EVERY = 10  # and every this many steps otherwise
 WALKER_MODES = {
     "strip": "keep off the whole strip each walker sweeps (the default; no single frame shows it)",
     "seen": "plan around walkers as people standing where they are now, again at every step while one is within "
-    "4 m (what a frame shows)",
+    f"{SEEN_REPLAN_NEAR_M:g} m (what a frame shows)",
 }
 
 
