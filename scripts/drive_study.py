@@ -72,6 +72,7 @@ BASE = dict(
     turn_label_sigma=0.0,
     depth_resize="nearest",
     keep_epochs=0,
+    camera_pitch_deg=None,  # the camera's tilt below the horizon, recording and trials alike; None: CameraParams'
 )
 STUDY_SEED_START = 1_100_000  # the study's trial worlds, in the tuning block
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
@@ -180,6 +181,27 @@ ARMS = {
     "cls120_e5": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9},
     "cls120_e5_rec2": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9, "record_seed_start": 100000},
     "cls120_e5_rec3": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9, "record_seed_start": 200000},
+    # the camera tilted further down (10° in CameraParams): it sees the floor from closer ahead, so an obstacle's
+    # base stays in view for longer as the robot passes it; recorded and driven with that camera
+    "cls_pitch20": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 20.0},
+    "cls_pitch30": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 30.0},
+    "cls_pitch25": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 25.0},
+    "cls_pitch20_rec2": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "camera_pitch_deg": 20.0,
+        "record_seed_start": 100000,
+    },
+    "cls_pitch30_rec2": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "camera_pitch_deg": 30.0,
+        "record_seed_start": 100000,
+    },
     # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
     # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
     "cls_inv": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_encoding": "inverse"},
@@ -293,8 +315,18 @@ def data_key(spec: dict) -> str:
         keys += ("centring_weight",)
     if spec["demo"]:
         keys += ("demo",)
+    if spec["camera_pitch_deg"] is not None:
+        keys += ("camera_pitch_deg",)
     text = "-".join(str(spec[k]).replace(" ", "").replace(",", "_").replace("(", "").replace(")", "") for k in keys)
     return f"data-{text[:80]}-{hashlib.sha1(text.encode()).hexdigest()[:8]}"  # readable, and unique when cut
+
+
+def study_camera(spec: dict):
+    """The simulated D415 at 160x90, tilted as the arm says."""
+    from fusionnav.sim.camera import CameraParams
+
+    pitch = spec["camera_pitch_deg"]
+    return CameraParams(width=160, height=90, **({} if pitch is None else {"pitch_down_deg": pitch}))
 
 
 def demonstrator_params(spec: dict):
@@ -313,7 +345,6 @@ def demonstrator_params(spec: dict):
 
 
 def record(out: Path, spec: dict) -> Path:
-    from fusionnav.sim.camera import CameraParams
     from fusionnav.sim.record import record_dataset
 
     data = out / data_key(spec)
@@ -337,7 +368,7 @@ def record(out: Path, spec: dict) -> Path:
             spec["record_seed_start"],
             workers=workers,
             world=world,
-            camera=CameraParams(width=160, height=90),
+            camera=study_camera(spec),
             demonstrator=demonstrator_params(spec),
             progress=False,
         )
@@ -351,7 +382,6 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
     import shutil
 
     from fusionnav.export.trial_policy import trial_policy_maker
-    from fusionnav.sim.camera import CameraParams
     from fusionnav.sim.dagger import aggregate
 
     run = _train_one(out / f"run-{arm}" if not spec["dagger_rounds"] else out / f"run-{arm}-round0", spec, data)
@@ -369,7 +399,7 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
                 500_000 + (k - 1) * n,
                 0.3,
                 SHORT_WORLDS["known"],
-                CameraParams(width=160, height=90),
+                study_camera(spec),
                 progress=False,
                 expert=demonstrator_params(spec),
             )
@@ -382,7 +412,7 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
                     700_000 + (k - 1) * n,
                     0.3,
                     None,
-                    CameraParams(width=160, height=90),
+                    study_camera(spec),
                     progress=False,
                     expert=demonstrator_params(spec),
                 )
@@ -566,9 +596,9 @@ def drive(
     mirror_average: bool = False,
     turn_decode: str = "argmax",
     ensemble: list[Path] | None = None,
+    camera=None,
 ) -> dict[int, bool]:
     from fusionnav.export.trial_policy import trial_policy_maker
-    from fusionnav.sim.camera import CameraParams
     from fusionnav.sim.trials import run_trials_in_processes, successes_by_seed
 
     family, worlds = cell.split("-")
@@ -590,7 +620,7 @@ def drive(
             seed_start,
             out_dir=target,
             world=world,
-            camera=CameraParams(width=160, height=90),
+            camera=camera or study_camera(BASE),
             progress=False,
         )
     return successes_by_seed(json.loads((target / "trials.json").read_text()))
@@ -686,6 +716,7 @@ def main(argv=None) -> int:
                 spec["mirror_average"],
                 spec["turn_decode"],
                 ensemble,
+                study_camera(spec),
             )
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)

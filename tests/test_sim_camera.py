@@ -117,3 +117,20 @@ def test_camera_geometry_is_d415_like_and_checked():
         CameraParams(width=4, height=3)
     with pytest.raises(UserError, match="depth range"):
         SensorParams(min_range_m=2.0, max_range_m=1.0)
+
+
+@pytest.mark.parametrize("pitch_down_deg", [10.0, 30.0])
+def test_the_floor_is_seen_from_as_far_ahead_as_the_tilt_says(pitch_down_deg):
+    world = generate_world("known", 1, world_params("known", EMPTY_CORRIDOR))
+    camera = CameraParams(width=64, height=36, pitch_down_deg=pitch_down_deg)
+    with SceneRenderer(world, camera) as renderer:
+        _, depth = renderer.render(world.start, 0.0)
+    # the bottom row's centre pixel: its ray's angle below the optical axis, then below the horizon
+    fy = 0.5 * camera.height / math.tan(math.radians(camera.vertical_fov_deg) / 2)
+    off_axis = math.atan(((camera.height - 1) - (camera.height - 1) / 2) / fy)
+    ray_m = depth[-1, camera.width // 2] / math.cos(off_axis)  # z-depth to distance along the ray
+    ahead_m = ray_m * math.cos(math.radians(pitch_down_deg) + off_axis)
+    # the pixel centre looks half a pixel above the image's lower edge, so a little further ahead
+    assert camera.floor_seen_from_m() == pytest.approx(ahead_m, rel=0.05)
+    assert camera.floor_seen_from_m() < ahead_m
+    assert CameraParams(pitch_down_deg=-30).floor_seen_from_m() == math.inf

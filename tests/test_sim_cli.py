@@ -11,7 +11,7 @@ from fusionnav.cli import main
 from fusionnav.data.episodes import Episode
 from fusionnav.sim.cli import reference_demonstrator
 from fusionnav.sim.demonstrator import DemonstratorParams
-from fusionnav.sim.record import recorded_demonstrator
+from fusionnav.sim.record import recorded_camera, recorded_demonstrator
 
 SMALL = ["--camera-hw", "27", "48", "--world-param", "length_m=5"]
 
@@ -43,6 +43,33 @@ def test_sim_record_keeps_the_demonstrators_obstacle_shadow_and_berth_in_the_met
     meta["source"], meta["extra"]["settings"]["demonstrator"]["obstacle_berth_m"] = "sim-dagger", 0.4
     (dagger / "meta.json").write_text(json.dumps(meta))
     assert recorded_demonstrator(data).obstacle_berth_m == 0.15
+
+
+def test_a_net_driven_with_another_camera_tilt_than_its_data_gets_a_warning(tmp_path, tiny_run, capsys):
+    data = tmp_path / "data"
+    argv = ["sim", "record", "--episodes", "1", "--camera-pitch-deg", "25", "--out", str(data), "--no-progress"]
+    assert main([*argv, *SMALL]) == 0
+    assert Episode(data / "episodes" / "known-s000000").meta.extra["settings"]["camera"]["pitch_down_deg"] == 25
+    assert recorded_camera(data).pitch_down_deg == 25
+    assert recorded_camera(tmp_path / "no-such-data") is None
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    config = json.loads((run / "config.json").read_text())
+    config["data"]["root"] = str(data)
+    (run / "config.json").write_text(json.dumps(config))
+    capsys.readouterr()
+
+    def navigate(out, *flags):
+        return main(
+            ["navigate", str(run), "--trials", "1", "--out", str(tmp_path / out), "--no-progress", *SMALL, *flags]
+        )
+
+    assert navigate("nav") == 0
+    assert "trained on frames from a camera pitched 25° down and --camera-pitch-deg is 10" in capsys.readouterr().err
+    assert navigate("nav-25", "--camera-pitch-deg", "25") == 0
+    assert "warning" not in capsys.readouterr().err
+    (out,) = json.loads((tmp_path / "nav-25" / "trials.json").read_text())["results"]
+    assert out["outcome"] in ("goal", "collision", "timeout", "stuck")
 
 
 def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
@@ -91,6 +118,8 @@ def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
         (["navigate", "--trials", "1", "--out", "{tmp}/n"], "either a RUN directory or --demonstrator"),
         (["navigate", "--demonstrator", "--trials", "1", "--out", "{tmp}/n", "--seed-start", "3"], "1,000,000"),
         (["navigate", "--demonstrator", "--out", "{tmp}/n", "--workers", "0"], "--workers must be >= 1"),
+        (["navigate", "--demonstrator", "--out", "{tmp}/n", "--camera-pitch-deg", "75"], "in [-45, 60], got 75"),
+        (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--camera-pitch-deg", "nan"], "--camera-pitch-deg"),
     ],
 )
 def test_bad_input_gets_one_clear_line_and_exit_code_2(argv, message, tmp_path, capsys):

@@ -176,7 +176,7 @@ def _camera(study: Study):
     from fusionnav.sim.camera import CameraParams
 
     height, width = study.profile.record.camera_hw
-    return CameraParams(width=width, height=height)
+    return CameraParams(width=width, height=height, pitch_down_deg=study.profile.record.camera_pitch_deg)
 
 
 def stage_lr_search(study: Study) -> dict:

@@ -25,6 +25,7 @@ from fusionnav.data.episodes import CameraIntrinsics
 from fusionnav.errors import UserError
 
 DEPTH_SCALE_M = 0.001  # depth units are millimetres, as the D415 reports
+PITCH_DOWN_RANGE_DEG = (-45.0, 60.0)  # the camera tilts the simulator accepts (below the horizon)
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,14 @@ class CameraParams:
             raise UserError(f"vertical field of view {self.vertical_fov_deg}° is outside 10–120°")
         if not 0.05 <= self.height_m <= 2.0:
             raise UserError(f"camera height {self.height_m} m is outside 0.05–2 m")
-        if not -45 <= self.pitch_down_deg <= 60:
-            raise UserError(f"camera pitch {self.pitch_down_deg}° is outside -45–60°")
+        low, high = PITCH_DOWN_RANGE_DEG
+        if not low <= self.pitch_down_deg <= high:
+            raise UserError(f"camera pitch {self.pitch_down_deg}° is outside {low:g}–{high:g}°")
+
+    def floor_seen_from_m(self) -> float:
+        """How far ahead of the lens the lowest row of pixels meets a flat floor (inf if it looks above it)."""
+        lowest_ray_deg = self.pitch_down_deg + self.vertical_fov_deg / 2
+        return self.height_m / math.tan(math.radians(lowest_ray_deg)) if lowest_ray_deg > 0 else math.inf
 
     @property
     def horizontal_fov_deg(self) -> float:

@@ -10,6 +10,7 @@ from fusionnav import checks
 from fusionnav.cli_options import add_camera_hw, deprecated_alias
 from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES
+from fusionnav.sim.camera import PITCH_DOWN_RANGE_DEG, CameraParams
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START
 from fusionnav.sim.world_params import FAMILIES
 
@@ -58,6 +59,16 @@ def _add_world_flags(parser) -> None:
     deprecated_alias(parser, "--width", "--camera-hw H W", dest="camera_hw", type=int, update=_with_width)
     deprecated_alias(parser, "--height", "--camera-hw H W", dest="camera_hw", type=int, update=_with_height)
     parser.add_argument(
+        "--camera-pitch-deg",
+        type=float,
+        default=CameraParams.pitch_down_deg,
+        metavar="DEG",
+        help="the camera's tilt below the horizon, degrees: at %(default)s it sees the floor from "
+        f"{CameraParams().floor_seen_from_m():.2f} m ahead of the lens, at 30 from "
+        f"{CameraParams(pitch_down_deg=30).floor_seen_from_m():.2f} m; drive a net with the tilt its "
+        "demonstrations were recorded with",
+    )
+    parser.add_argument(
         "--ideal-sensor",
         action="store_true",
         help="switch off every sensor trait (range limits, noise, edge holes, exposure)",
@@ -73,12 +84,13 @@ def _with_height(camera_hw, height: int) -> tuple[int, int]:
 
 
 def _settings(args):
-    from fusionnav.sim.camera import CameraParams, SensorParams
+    from fusionnav.sim.camera import SensorParams
     from fusionnav.sim.world_params import parse_overrides, world_params
 
     params = world_params(args.family, parse_overrides(args.world_param))
     height, width = checks.sizes(args.camera_hw, "--camera-hw H W", length=2)
-    camera = CameraParams(width=width, height=height)
+    checks.number(args.camera_pitch_deg, "--camera-pitch-deg", *PITCH_DOWN_RANGE_DEG)
+    camera = CameraParams(width=width, height=height, pitch_down_deg=args.camera_pitch_deg)
     sensor = SensorParams.ideal() if args.ideal_sensor else SensorParams()
     return params, camera, sensor
 
@@ -428,6 +440,7 @@ def run_dagger(args) -> int:
     checks.number(args.time_limit_factor, "--time-limit-factor", low=0, low_open=True)
     expert, labeller = _labelling_demonstrator(args)
     checks.output_directory(args.out, inputs=[run])
+    _warn_if_camera_differs(run, camera)
     policy = load_policy(run, onnx_threads=args.threads)
     set_torch_threads(args.threads)
     episodes = aggregate(
@@ -447,6 +460,24 @@ def run_dagger(args) -> int:
     )
     print(f"{summarize(episodes)}; into {args.out}; labelled by {labeller}")
     return 0
+
+
+def _warn_if_camera_differs(run: Path, camera: CameraParams) -> None:
+    """One warning line on stderr when RUN's training demonstrations were recorded with the camera tilted
+    otherwise than `camera`: the net then sees frames unlike those it learnt from. Silent when the run's
+    data set is not at hand or holds no simulator recording."""
+    import sys
+
+    from fusionnav.sim.record import recorded_camera
+
+    data_root = _training_data(run)
+    recorded = recorded_camera(data_root) if data_root else None
+    if recorded is not None and recorded.pitch_down_deg != camera.pitch_down_deg:
+        print(
+            f"fusionnav: warning: {run} was trained on frames from a camera pitched {recorded.pitch_down_deg:g}° "
+            f"down and --camera-pitch-deg is {camera.pitch_down_deg:g}: it will see frames unlike those it learnt from",
+            file=sys.stderr,
+        )
 
 
 def run_navigate(args) -> int:
@@ -499,6 +530,7 @@ def run_navigate(args) -> int:
     checks.output_directory(out)
     if not args.demonstrator:  # exports the run first when trials run on ONNX Runtime and no export is current
         make_policy = trial_policy_maker(run, (camera.height, camera.width), args.modality, args.backend, args.threads)
+        _warn_if_camera_differs(run, camera)
     policy = make_policy()  # also in the parent with --workers: a bad run fails here, in one line
     common = dict(
         family=args.family,

@@ -108,15 +108,28 @@ def recorded_demonstrator(dataset_root: str | Path) -> DemonstratorParams | None
     """The demonstrator that labelled a simulator data set, read from its first recorded demonstration's settings,
     with its noise injection off: what its labels mean at any pose (the route's obstacle shadow and
     berth, lookahead, rates). None where the data holds no simulator recording to read it from."""
+    return _from_recorded_settings(
+        dataset_root, lambda s: replace(DemonstratorParams.from_json(s["demonstrator"]), noise_probability=0.0)
+    )
+
+
+def recorded_camera(dataset_root: str | Path) -> CameraParams | None:
+    """The camera a simulator data set's first demonstration was recorded with (its size and pose on the
+    robot); None where the data holds no simulator recording to read it from."""
+    return _from_recorded_settings(dataset_root, lambda s: CameraParams(**s["camera"]))
+
+
+def _from_recorded_settings(dataset_root: str | Path, read):
+    """`read(settings)` of a data set's first recorded demonstration (not a DAgger episode, whose labeller
+    may have been set apart); None where there is none, or its settings do not read."""
     episodes = Path(dataset_root) / "episodes"
     recorded = sorted(p for p in episodes.iterdir() if (p / "meta.json").is_file()) if episodes.is_dir() else []
-    for path in recorded:  # the first demonstration, not a DAgger episode (whose labeller may have been set apart)
+    for path in recorded:
         try:
             meta = json.loads((path / "meta.json").read_text())
             if meta.get("source") != "sim":
                 continue
-            raw = meta["extra"]["settings"]["demonstrator"]
-            return replace(DemonstratorParams.from_json(raw), noise_probability=0.0)
+            return read(meta["extra"]["settings"])
         except (OSError, ValueError, KeyError, TypeError, AttributeError, UserError):  # (UserError: values refused)
             return None
     return None
