@@ -73,6 +73,7 @@ BASE = dict(
     depth_resize="nearest",
     keep_epochs=0,
     camera_pitch_deg=None,  # the camera's tilt below the horizon, recording and trials alike; None: CameraParams'
+    camera_height_m=None,  # the lens's height above the floor, likewise
 )
 STUDY_SEED_START = 1_100_000  # the study's trial worlds, in the tuning block
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
@@ -186,6 +187,9 @@ ARMS = {
     "cls_pitch20": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 20.0},
     "cls_pitch30": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 30.0},
     "cls_pitch25": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 25.0},
+    # the lens 0.25 m above the floor instead of 0.4, tilted 10° as before: the floor from 0.42 m ahead
+    # (0.67 m before, 0.32 m at 30° tilt) and the same view above the horizon
+    "cls_low25": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_height_m": 0.25},
     "cls_pitch20_rec2": {
         **CLASSES,
         "episodes": 60,
@@ -193,6 +197,14 @@ ARMS = {
         "color_jitter": 0.9,
         "camera_pitch_deg": 20.0,
         "record_seed_start": 100000,
+    },
+    "cls_pitch20_rec3": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "camera_pitch_deg": 20.0,
+        "record_seed_start": 200000,
     },
     "cls_pitch30_rec2": {
         **CLASSES,
@@ -317,6 +329,8 @@ def data_key(spec: dict) -> str:
         keys += ("demo",)
     if spec["camera_pitch_deg"] is not None:
         keys += ("camera_pitch_deg",)
+    if spec["camera_height_m"] is not None:
+        keys += ("camera_height_m",)
     text = "-".join(str(spec[k]).replace(" ", "").replace(",", "_").replace("(", "").replace(")", "") for k in keys)
     return f"data-{text[:80]}-{hashlib.sha1(text.encode()).hexdigest()[:8]}"  # readable, and unique when cut
 
@@ -325,8 +339,8 @@ def study_camera(spec: dict):
     """The simulated D415 at 160x90, tilted as the arm says."""
     from fusionnav.sim.camera import CameraParams
 
-    pitch = spec["camera_pitch_deg"]
-    return CameraParams(width=160, height=90, **({} if pitch is None else {"pitch_down_deg": pitch}))
+    pose = {"pitch_down_deg": spec["camera_pitch_deg"], "height_m": spec["camera_height_m"]}
+    return CameraParams(width=160, height=90, **{k: v for k, v in pose.items() if v is not None})
 
 
 def demonstrator_params(spec: dict):

@@ -265,10 +265,12 @@ def test_runs_that_do_not_share_out_evenly_get_one_more_process(parallel, runs, 
     assert study.processes(runs) == processes
 
 
-def test_a_studys_camera_takes_the_tilt_set_for_it(tmp_path):  # (one camera: recording, trials and DAgger)
+def test_a_studys_camera_takes_the_tilt_and_height_set_for_it(tmp_path):  # (one camera: recording, trials and DAgger)
     assert _camera(Study(resolve_profile("quick"), tmp_path)).pitch_down_deg == CameraParams().pitch_down_deg
-    tilted = _camera(Study(resolve_profile("quick", ["record.camera_pitch_deg=25"]), tmp_path))
-    assert (tilted.pitch_down_deg, tilted.height, tilted.width) == (25.0, 90, 160)
+    tilted = _camera(
+        Study(resolve_profile("quick", ["record.camera_pitch_deg=25", "record.camera_height_m=0.3"]), tmp_path)
+    )
+    assert (tilted.pitch_down_deg, tilted.height_m, tilted.height, tilted.width) == (25.0, 0.3, 90, 160)
 
 
 def test_profile_overrides_are_typed_and_checked():
@@ -361,6 +363,7 @@ def test_bad_study_settings_are_refused_before_anything_runs(tmp_path, capsys):
         "trials.modalities=sonar",
         "train.lr_schedule=linear",
         "record.camera_pitch_deg=90",
+        "record.camera_height_m=0",
     ):
         assert main(["reproduce", "--profile", "tiny", "--out", str(tmp_path / "x"), "--set", setting]) == 2
         assert capsys.readouterr().err.startswith("fusionnav: error:")

@@ -65,7 +65,10 @@ def test_a_net_driven_with_another_camera_tilt_than_its_data_gets_a_warning(tmp_
         )
 
     assert navigate("nav") == 0
-    assert "trained on frames from a camera pitched 25° down and --camera-pitch-deg is 10" in capsys.readouterr().err
+    warning = capsys.readouterr().err
+    assert (
+        "trained on frames from a camera 0.4 m up, pitched 25° down; this one is 0.4 m up, pitched 10° down" in warning
+    )
     assert navigate("nav-25", "--camera-pitch-deg", "25") == 0
     assert "warning" not in capsys.readouterr().err
     (out,) = json.loads((tmp_path / "nav-25" / "trials.json").read_text())["results"]
@@ -120,6 +123,7 @@ def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):
         (["navigate", "--demonstrator", "--out", "{tmp}/n", "--workers", "0"], "--workers must be >= 1"),
         (["navigate", "--demonstrator", "--out", "{tmp}/n", "--camera-pitch-deg", "75"], "in [-45, 60], got 75"),
         (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--camera-pitch-deg", "nan"], "--camera-pitch-deg"),
+        (["sim", "record", "--episodes", "1", "--out", "{tmp}/d", "--camera-height-m", "3"], "--camera-height-m"),
     ],
 )
 def test_bad_input_gets_one_clear_line_and_exit_code_2(argv, message, tmp_path, capsys):

@@ -175,8 +175,11 @@ def stage_record(study: Study) -> dict:
 def _camera(study: Study):
     from fusionnav.sim.camera import CameraParams
 
-    height, width = study.profile.record.camera_hw
-    return CameraParams(width=width, height=height, pitch_down_deg=study.profile.record.camera_pitch_deg)
+    record = study.profile.record
+    height, width = record.camera_hw
+    return CameraParams(
+        width=width, height=height, pitch_down_deg=record.camera_pitch_deg, height_m=record.camera_height_m
+    )
 
 
 def stage_lr_search(study: Study) -> dict:

@@ -16,7 +16,7 @@ from fusionnav.errors import UserError
 from fusionnav.export.trial_policy import BACKENDS
 from fusionnav.modalities import MODALITIES, check_modality
 from fusionnav.models.registry import MODEL_NAMES as NETS
-from fusionnav.sim.camera import PITCH_DOWN_RANGE_DEG, CameraParams
+from fusionnav.sim.camera import HEIGHT_RANGE_M, PITCH_DOWN_RANGE_DEG, CameraParams
 from fusionnav.sim.demonstrator import WALKER_MODES, DemonstratorParams
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, check_trial_seeds, seed_block
 from fusionnav.sim.world import ROUTE_SETTINGS
@@ -30,6 +30,7 @@ class RecordSettings:
     seed_start: int = 0  # world seeds seed_start .. seed_start + episodes - 1
     camera_hw: tuple[int, int] = (90, 160)  # rendered color + depth resolution (16:9 like a D415 mode)
     camera_pitch_deg: float = CameraParams.pitch_down_deg  # the camera's tilt below the horizon, recording and trials
+    camera_height_m: float = CameraParams.height_m  # the lens's height above the floor, likewise
     noise_injection: float = 0.04  # chance per step that the demonstrator starts a perturbation (recovery data)
     obstacle_shadow_m: float = 0.0  # the demonstrator swings back only once an obstacle is this far behind
     obstacle_berth_m: float = 0.0  # the demonstrator's route sees obstacle footprints this much larger
@@ -145,6 +146,7 @@ class Profile:
         self.trials.validate()
         checks.sizes(self.record.camera_hw, "record.camera_hw", length=2)
         checks.number(self.record.camera_pitch_deg, "record.camera_pitch_deg", *PITCH_DOWN_RANGE_DEG)
+        checks.number(self.record.camera_height_m, "record.camera_height_m", *HEIGHT_RANGE_M)
         checks.number(self.record.noise_injection, "record.noise_injection", low=0, high=1)
         checks.number(self.record.obstacle_shadow_m, "record.obstacle_shadow_m", low=0)
         checks.number(self.record.obstacle_berth_m, "record.obstacle_berth_m", low=0)

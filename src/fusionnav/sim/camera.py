@@ -26,6 +26,7 @@ from fusionnav.errors import UserError
 
 DEPTH_SCALE_M = 0.001  # depth units are millimetres, as the D415 reports
 PITCH_DOWN_RANGE_DEG = (-45.0, 60.0)  # the camera tilts the simulator accepts (below the horizon)
+HEIGHT_RANGE_M = (0.05, 2.0)  # and the lens heights above the floor
 
 
 @dataclass(frozen=True)
@@ -49,8 +50,8 @@ class CameraParams:
             raise UserError(f"camera resolution {self.width}x{self.height} is not usable; use e.g. 424x240 or 160x90")
         if not 10 <= self.vertical_fov_deg <= 120:
             raise UserError(f"vertical field of view {self.vertical_fov_deg}° is outside 10–120°")
-        if not 0.05 <= self.height_m <= 2.0:
-            raise UserError(f"camera height {self.height_m} m is outside 0.05–2 m")
+        if not HEIGHT_RANGE_M[0] <= self.height_m <= HEIGHT_RANGE_M[1]:
+            raise UserError(f"camera height {self.height_m} m is outside {HEIGHT_RANGE_M[0]:g}–{HEIGHT_RANGE_M[1]:g} m")
         low, high = PITCH_DOWN_RANGE_DEG
         if not low <= self.pitch_down_deg <= high:
             raise UserError(f"camera pitch {self.pitch_down_deg}° is outside {low:g}–{high:g}°")

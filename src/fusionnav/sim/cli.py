@@ -10,7 +10,7 @@ from fusionnav import checks
 from fusionnav.cli_options import add_camera_hw, deprecated_alias
 from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES
-from fusionnav.sim.camera import PITCH_DOWN_RANGE_DEG, CameraParams
+from fusionnav.sim.camera import HEIGHT_RANGE_M, PITCH_DOWN_RANGE_DEG, CameraParams
 from fusionnav.sim.seeds import DAGGER_SEED_START, HEADLINE_SEED_START, TRIAL_SEED_START, TUNING_SEED_START
 from fusionnav.sim.world_params import FAMILIES
 
@@ -69,6 +69,14 @@ def _add_world_flags(parser) -> None:
         "demonstrations were recorded with",
     )
     parser.add_argument(
+        "--camera-height-m",
+        type=float,
+        default=CameraParams.height_m,
+        metavar="M",
+        help="the lens's height above the floor, metres (default: %(default)s); like the tilt, drive a net with "
+        "the height its demonstrations were recorded with",
+    )
+    parser.add_argument(
         "--ideal-sensor",
         action="store_true",
         help="switch off every sensor trait (range limits, noise, edge holes, exposure)",
@@ -90,7 +98,10 @@ def _settings(args):
     params = world_params(args.family, parse_overrides(args.world_param))
     height, width = checks.sizes(args.camera_hw, "--camera-hw H W", length=2)
     checks.number(args.camera_pitch_deg, "--camera-pitch-deg", *PITCH_DOWN_RANGE_DEG)
-    camera = CameraParams(width=width, height=height, pitch_down_deg=args.camera_pitch_deg)
+    checks.number(args.camera_height_m, "--camera-height-m", *HEIGHT_RANGE_M)
+    camera = CameraParams(
+        width=width, height=height, pitch_down_deg=args.camera_pitch_deg, height_m=args.camera_height_m
+    )
     sensor = SensorParams.ideal() if args.ideal_sensor else SensorParams()
     return params, camera, sensor
 
@@ -463,19 +474,22 @@ def run_dagger(args) -> int:
 
 
 def _warn_if_camera_differs(run: Path, camera: CameraParams) -> None:
-    """One warning line on stderr when RUN's training demonstrations were recorded with the camera tilted
-    otherwise than `camera`: the net then sees frames unlike those it learnt from. Silent when the run's
-    data set is not at hand or holds no simulator recording."""
+    """One warning line on stderr when RUN's training demonstrations were recorded with the camera mounted
+    otherwise (tilt or height) than `camera`: the net then sees frames unlike those it learnt from. Silent
+    when the run's data set is not at hand or holds no simulator recording."""
     import sys
 
     from fusionnav.sim.record import recorded_camera
 
+    def pose(c: CameraParams) -> str:
+        return f"{c.height_m:g} m up, pitched {c.pitch_down_deg:g}° down"
+
     data_root = _training_data(run)
     recorded = recorded_camera(data_root) if data_root else None
-    if recorded is not None and recorded.pitch_down_deg != camera.pitch_down_deg:
+    if recorded is not None and pose(recorded) != pose(camera):
         print(
-            f"fusionnav: warning: {run} was trained on frames from a camera pitched {recorded.pitch_down_deg:g}° "
-            f"down and --camera-pitch-deg is {camera.pitch_down_deg:g}: it will see frames unlike those it learnt from",
+            f"fusionnav: warning: {run} was trained on frames from a camera {pose(recorded)}; this one is "
+            f"{pose(camera)} (--camera-height-m, --camera-pitch-deg), so the net sees frames unlike those it learnt from",
             file=sys.stderr,
         )
 
