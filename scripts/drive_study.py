@@ -190,6 +190,32 @@ ARMS = {
     # the lens 0.25 m above the floor instead of 0.4, tilted 10° as before: the floor from 0.42 m ahead
     # (0.67 m before, 0.32 m at 30° tilt) and the same view above the horizon
     "cls_low25": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_height_m": 0.25},
+    # 0.25 m up and tilted 15°: the floor from 0.34 m (as at 30° from 0.4 m), the view's top edge 6° above the horizon
+    "cls_low25_p15": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "camera_height_m": 0.25,
+        "camera_pitch_deg": 15.0,
+    },
+    "cls_low25_p15_rec2": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "camera_height_m": 0.25,
+        "camera_pitch_deg": 15.0,
+        "record_seed_start": 100000,
+    },
+    "cls_low25_rec2": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "camera_height_m": 0.25,
+        "record_seed_start": 100000,
+    },
     "cls_pitch20_rec2": {
         **CLASSES,
         "episodes": 60,

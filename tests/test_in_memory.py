@@ -1,5 +1,6 @@
 """Training from memory serves the streaming path's samples, augmented with the same rates and semantics."""
 
+import errno
 import os
 
 import pytest
@@ -152,6 +153,29 @@ def test_a_damaged_cached_file_is_preprocessed_again(camera_sized_data, tmp_path
     again = PreprocessedFrames.from_dataset(dataset, cache_dir=tmp_path)
     assert torch.equal(again.color, expected.color) and torch.equal(again.depth, expected.depth)
     assert damaged.stat().st_size > 1000
+
+
+def test_a_frame_cache_that_cannot_be_written_warns_once_and_training_gets_its_frames(
+    camera_sized_data, tmp_path, monkeypatch, caplog
+):
+    dataset = FrameDataset(camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)))
+    expected = PreprocessedFrames.from_dataset(dataset)
+
+    def disk_full(out, frames):
+        out.write(b"\x93NUMPY")  # a few bytes in, as a full disk stops a write
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(in_memory.np, "save", disk_full)
+    with caplog.at_level("WARNING"):
+        frames = PreprocessedFrames.from_dataset(dataset, cache_dir=tmp_path / "cache")
+    assert torch.equal(frames.color, expected.color) and torch.equal(frames.depth, expected.depth)
+    warnings = [r.getMessage() for r in caplog.records if "frame cache" in r.getMessage()]
+    assert len(warnings) == 1 and "No space left on device" in warnings[0] and "goes on without it" in warnings[0]
+    assert not list((tmp_path / "cache").iterdir())  # no cut-short file to be mistaken for a cached one
+    not_a_directory = tmp_path / "file"
+    not_a_directory.write_text("")
+    again = PreprocessedFrames.from_dataset(dataset, cache_dir=not_a_directory)
+    assert torch.equal(again.depth, expected.depth)
 
 
 def test_color_jitter_scales_only_color_within_its_bounds_in_memory_and_streamed(camera_sized_data):
