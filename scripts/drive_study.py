@@ -232,6 +232,14 @@ ARMS = {
         "camera_pitch_deg": 20.0,
         "record_seed_start": 200000,
     },
+    "cls_pitch25_rec2": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "camera_pitch_deg": 25.0,
+        "record_seed_start": 100000,
+    },
     "cls_pitch30_rec2": {
         **CLASSES,
         "episodes": 60,
@@ -760,10 +768,7 @@ def main(argv=None) -> int:
             )
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)
-        # read again: a study running beside this one may have added arms
-        results = json.loads(results_file.read_text()) if results_file.exists() else {}
-        results[driven] = entry
-        results_file.write_text(json.dumps(results, indent=1))
+        results = add_result(results_file, driven, entry)
         line = ", ".join(f"{c} {sum(v.values())}/{len(v)}" for c, v in entry["cells"].items())
         print(
             f"{driven}: {line} (epochs {entry['epochs_run']}, best {entry['best_epoch']}, {entry['seconds']:.0f} s)",
@@ -771,6 +776,21 @@ def main(argv=None) -> int:
         )
     write_table(args.out, results)
     return 0
+
+
+def add_result(results_file: Path, arm: str, entry: dict) -> dict:
+    """All results with `arm`'s entry set, read and written under a lock: studies running side by side
+    each add their arms without losing another's."""
+    import fcntl
+
+    from fusionnav.atomic import write_json_atomic
+
+    with open(results_file.with_name(results_file.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        results = json.loads(results_file.read_text()) if results_file.exists() else {}
+        results[arm] = entry
+        write_json_atomic(results_file, results, indent=1)
+    return results
 
 
 def write_table(out: Path, results: dict) -> None:

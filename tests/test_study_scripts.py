@@ -1,8 +1,11 @@
-"""The view oracle's camera view (scripts/view_oracle.py) sees what one frame shows; every study script's
---help is checked with the benchmarks' (test_benchmarks.py)."""
+"""The view oracle's camera view (scripts/view_oracle.py) sees what one frame shows; lever studies side by
+side keep each other's results (scripts/drive_study.py); every study script's --help is checked with the
+benchmarks' (test_benchmarks.py)."""
 
 import dataclasses
 import importlib.util
+import json
+import multiprocessing
 from pathlib import Path
 
 import numpy as np
@@ -17,10 +20,33 @@ from fusionnav.sim.worlds import generate_world
 SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
 
 
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _add_arms(results_file: str, prefix: str, count: int) -> None:
+    study = _script("drive_study")
+    for k in range(count):
+        study.add_result(Path(results_file), f"{prefix}{k}", {"cells": {}, "seconds": k})
+
+
+def test_lever_studies_side_by_side_keep_every_arms_result(tmp_path):
+    results = tmp_path / "results.json"
+    fork = multiprocessing.get_context("fork")
+    studies = [fork.Process(target=_add_arms, args=(str(results), prefix, 40)) for prefix in ("a", "b")]
+    for study in studies:
+        study.start()
+    for study in studies:
+        study.join(60)
+    assert [study.exitcode for study in studies] == [0, 0]
+    assert set(json.loads(results.read_text())) == {f"{prefix}{k}" for prefix in "ab" for k in range(40)}
+
+
 def test_the_camera_view_meets_a_person_where_they_are_not_their_whole_strip():
-    spec = importlib.util.spec_from_file_location("view_oracle", SCRIPTS / "view_oracle.py")
-    oracle = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(oracle)
+    oracle = _script("view_oracle")
     params = world_params(
         "known",
         {"turns": "0", "obstacle_density_per_m": "0", "start_heading_jitter_deg": "0", "start_lateral_jitter_m": "0"},
