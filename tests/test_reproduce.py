@@ -75,10 +75,12 @@ def test_dagger_round_1s_net_is_trained_in_the_ablation_stages_pool_on_the_episo
     assert summary.startswith("2 new episodes")
 
 
-def test_the_report_names_the_world_seeds_its_demonstrations_were_recorded_in(study):
+def test_the_report_names_the_world_seeds_and_camera_its_demonstrations_were_recorded_with(study):
     report = (study / "report.md").read_text()
     episodes = json.loads((study / "stages" / "record.json").read_text())["result"]["episodes"]
     assert f"{episodes} demonstrations" in report and f"recorded in world seeds 0–{episodes - 1}." in report
+    camera = CameraParams()  # the profile's: it sets neither record.camera_height_m nor record.camera_pitch_deg
+    assert f"from a camera {camera.height_m:g} m up, tilted {camera.pitch_down_deg:g}° down (trials use" in report
 
 
 def test_the_report_gives_each_stages_wall_time_from_its_marker_and_their_total(study):

@@ -398,7 +398,8 @@ def write_report(study) -> Path:
         f"Scale: {profile.description}. Model input {profile.nets.input_hw[0]}×{profile.nets.input_hw[1]}; "
         f"trainable parameters {sizes} (the paper's reference nets have 21,040,049 / 28,229,233 / ≈20.2 M at "
         f"90×160). Data: {record.get('episodes', '?')} demonstrations, {record.get('frames', '?')} frames at "
-        f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]}, known family, recorded in world seeds "
+        f"{profile.record.camera_hw[0]}×{profile.record.camera_hw[1]} from a camera {profile.record.camera_height_m:g} m "
+        f"up, tilted {profile.record.camera_pitch_deg:g}° down (trials use the same), known family, recorded in world seeds "
         f"{profile.record.seed_start:,}–{profile.record.seed_start + profile.record.episodes - 1:,}. One recording "
         "is one draw: at the quick scale another (`--set record.seed_start=N`) moved closed-loop success more "
         "than training seeds did.",
