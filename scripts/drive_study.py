@@ -19,6 +19,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import sys
 import time
 from functools import partial
@@ -190,7 +191,7 @@ ARMS = {
     # the lens 0.25 m above the floor instead of 0.4, tilted 10° as before: the floor from 0.42 m ahead
     # (0.67 m before, 0.32 m at 30° tilt) and the same view above the horizon
     "cls_low25": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_height_m": 0.25},
-    # 0.25 m up and tilted 15°: the floor from 0.34 m (as at 30° from 0.4 m), the view's top edge 6° above the horizon
+    # 0.25 m up and tilted 15°: the floor from 0.34 m (0.32 m at 30° from 0.4 m), the view's top edge 6° above the horizon
     "cls_low25_p15": {
         **CLASSES,
         "episodes": 60,
@@ -742,6 +743,9 @@ def main(argv=None) -> int:
             run = train(args.out, name, spec, record(args.out, spec))
         if spec["logit_adjust"]:
             run = logit_adjusted_run(args.out, run, spec["logit_adjust"])
+        # the camera the driven net was trained with: another arm's, for run_of and ensemble_of arms
+        trained_from = spec["run_of"] or (spec["ensemble_of"] or [None])[0]
+        trained_spec = arm_settings(re.sub(r"-s\d+$", "", trained_from), extra) if trained_from else spec
         config = json.loads((run / "config.json").read_text())
         entry = {
             "spec": spec,
@@ -764,7 +768,7 @@ def main(argv=None) -> int:
                 spec["mirror_average"],
                 spec["turn_decode"],
                 ensemble,
-                study_camera(spec),
+                study_camera(trained_spec),
             )
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)

@@ -161,7 +161,10 @@ def test_a_frame_cache_that_cannot_be_written_warns_once_and_training_gets_its_f
     dataset = FrameDataset(camera_sized_data, _episode_names(camera_sized_data), InputConfig((45, 80)))
     expected = PreprocessedFrames.from_dataset(dataset)
 
+    writes = []
+
     def disk_full(out, frames):
+        writes.append(1)
         out.write(b"\x93NUMPY")  # a few bytes in, as a full disk stops a write
         raise OSError(errno.ENOSPC, "No space left on device")
 
@@ -171,6 +174,7 @@ def test_a_frame_cache_that_cannot_be_written_warns_once_and_training_gets_its_f
     assert torch.equal(frames.color, expected.color) and torch.equal(frames.depth, expected.depth)
     warnings = [r.getMessage() for r in caplog.records if "frame cache" in r.getMessage()]
     assert len(warnings) == 1 and "No space left on device" in warnings[0] and "goes on without it" in warnings[0]
+    assert len(writes) == 1  # the other two episodes do not try the full disk again
     assert not list((tmp_path / "cache").iterdir())  # no cut-short file to be mistaken for a cached one
     not_a_directory = tmp_path / "file"
     not_a_directory.write_text("")

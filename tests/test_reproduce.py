@@ -368,7 +368,10 @@ def test_bad_study_settings_are_refused_before_anything_runs(tmp_path, capsys):
         "record.camera_height_m=0",
     ):
         assert main(["reproduce", "--profile", "tiny", "--out", str(tmp_path / "x"), "--set", setting]) == 2
-        assert capsys.readouterr().err.startswith("fusionnav: error:")
+        err = capsys.readouterr().err
+        assert err.startswith("fusionnav: error:")
+        if setting.startswith("record.camera"):  # named, with the range it takes
+            assert setting.split("=")[0] in err and "[" in err, err
         assert not (tmp_path / "x").exists()
 
 

@@ -134,3 +134,4 @@ def test_the_floor_is_seen_from_as_far_ahead_as_the_tilt_says(pitch_down_deg):
     assert camera.floor_seen_from_m() == pytest.approx(ahead_m, rel=0.05)
     assert camera.floor_seen_from_m() < ahead_m
     assert CameraParams(pitch_down_deg=-30).floor_seen_from_m() == math.inf
+    assert CameraParams(vertical_fov_deg=120, pitch_down_deg=60).floor_seen_from_m() == 0.0  # looks behind

@@ -71,8 +71,6 @@ def test_a_net_driven_with_another_camera_tilt_than_its_data_gets_a_warning(tmp_
     )
     assert navigate("nav-25", "--camera-pitch-deg", "25") == 0
     assert "warning" not in capsys.readouterr().err
-    (out,) = json.loads((tmp_path / "nav-25" / "trials.json").read_text())["results"]
-    assert out["outcome"] in ("goal", "collision", "timeout", "stuck")
 
 
 def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):

@@ -52,6 +52,9 @@ from fusionnav.data.transforms import (
 )
 
 log = logging.getLogger(__name__)
+_UNWRITABLE_CACHES: set[Path] = (
+    set()
+)  # frame caches a write failed in: warned about once, not tried again (per process)
 
 MEMORY_CAP_BYTES = 4 * 2**30  # never hold more than this in memory, whatever the machine has
 MEMORY_SHARE = 0.25  # nor more than this share of the memory available when training starts
@@ -260,17 +263,15 @@ def cached_frames(episode: Episode, input_config: InputConfig, cache_dir: Path) 
         except (OSError, ValueError, EOFError):
             pass  # damaged: preprocess again and replace it
     frames = preprocessed_episode(episode, input_config)
+    if cache_dir in _UNWRITABLE_CACHES:
+        return frames
     try:
         cache_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(path, f"{path.name}.{os.getpid()}.tmp") as tmp, open(tmp, "wb") as out:
             np.save(out, frames)
     except OSError as err:  # a full disk, say: the frames are in hand, so the run goes on without caching them
-        if cache_dir not in _UNWRITABLE_CACHES:
-            _UNWRITABLE_CACHES.add(cache_dir)
-            log.warning(
-                f"fusionnav: warning: the frame cache {cache_dir} cannot be written ({err}); training goes on without it"
-            )
+        _UNWRITABLE_CACHES.add(cache_dir)
+        log.warning(
+            f"fusionnav: warning: the frame cache {cache_dir} cannot be written ({err}); training goes on without it"
+        )
     return frames
-
-
-_UNWRITABLE_CACHES: set[Path] = set()  # each warned about once per process

@@ -57,9 +57,12 @@ class CameraParams:
             raise UserError(f"camera pitch {self.pitch_down_deg}° is outside {low:g}–{high:g}°")
 
     def floor_seen_from_m(self) -> float:
-        """How far ahead of the lens the lowest row of pixels meets a flat floor (inf if it looks above it)."""
+        """How far ahead of the lens the image's lower edge meets a flat floor: inf if that edge looks above
+        the horizon, 0 if it looks straight down or behind."""
         lowest_ray_deg = self.pitch_down_deg + self.vertical_fov_deg / 2
-        return self.height_m / math.tan(math.radians(lowest_ray_deg)) if lowest_ray_deg > 0 else math.inf
+        if lowest_ray_deg <= 0:
+            return math.inf
+        return self.height_m / math.tan(math.radians(lowest_ray_deg)) if lowest_ray_deg < 90 else 0.0
 
     @property
     def horizontal_fov_deg(self) -> float:

@@ -63,7 +63,8 @@ def _add_world_flags(parser) -> None:
         type=float,
         default=CameraParams.pitch_down_deg,
         metavar="DEG",
-        help="the camera's tilt below the horizon, degrees: at %(default)s it sees the floor from "
+        help=f"the camera's tilt below the horizon, degrees ({PITCH_DOWN_RANGE_DEG[0]:g} to "
+        f"{PITCH_DOWN_RANGE_DEG[1]:g}): at %(default)s, {CameraParams.height_m:g} m up, it sees the floor from "
         f"{CameraParams().floor_seen_from_m():.2f} m ahead of the lens, at 30 from "
         f"{CameraParams(pitch_down_deg=30).floor_seen_from_m():.2f} m; drive a net with the tilt its "
         "demonstrations were recorded with",
@@ -73,8 +74,8 @@ def _add_world_flags(parser) -> None:
         type=float,
         default=CameraParams.height_m,
         metavar="M",
-        help="the lens's height above the floor, metres (default: %(default)s); like the tilt, drive a net with "
-        "the height its demonstrations were recorded with",
+        help=f"the lens's height above the floor, metres ({HEIGHT_RANGE_M[0]:g} to {HEIGHT_RANGE_M[1]:g}; default: "
+        "%(default)s); like the tilt, drive a net with the height its demonstrations were recorded with",
     )
     parser.add_argument(
         "--ideal-sensor",
