@@ -241,6 +241,16 @@ ARMS = {
         "camera_pitch_deg": 25.0,
         "record_seed_start": 100000,
     },
+    # pure pursuit 0.8 m ahead instead of 0.5 (corners turned earlier and wider), on two recordings
+    "cls_look08": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "lookahead_m": 0.8},
+    "cls_look08_rec2": {
+        **CLASSES,
+        "episodes": 60,
+        "max_epochs": 10,
+        "color_jitter": 0.9,
+        "lookahead_m": 0.8,
+        "record_seed_start": 100000,
+    },
     "cls_pitch30_rec2": {
         **CLASSES,
         "episodes": 60,
