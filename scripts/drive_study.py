@@ -86,6 +86,12 @@ SHORT_WORLDS = {
 FIT = dict(max_epochs=15, early_stop=99, plateau=99, weights="last", depth_encoding="nearness")
 TURN_CLASSES = [-0.5, -0.3, -0.15, -0.05, 0.0, 0.05, 0.15, 0.3, 0.5]  # the demonstrator's rates
 CLASSES = {**FIT, "sizes": {**QUICK_SIZES, "turn_classes_radps": TURN_CLASSES}}  # the quick profile's recipe
+RECIPE = {
+    **CLASSES,
+    "episodes": 60,
+    "max_epochs": 10,
+    "color_jitter": 0.9,
+}  # its 60 x 10 with color jitter (cls_cjit09)
 CONTINUOUS = tuple(round(x * 0.05, 2) for x in range(-10, 11))  # 21 rates, 0.05 rad/s apart
 
 ARMS = {
@@ -164,19 +170,19 @@ ARMS = {
     # photometric augmentation (train --color-jitter): brightness in [1-S, 1+S], each channel in [1-S/2, 1+S/2]
     "cls_cjit03": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.3},
     "cls_cjit06": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.6},
-    "cls_cjit09": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9},
+    "cls_cjit09": RECIPE,
     # does the jittered recipe use more epochs? (1.2x the training time of the profile)
     "cls_cjit09_e12": {**CLASSES, "episodes": 60, "max_epochs": 12, "color_jitter": 0.9},
     # the profile's recipe with the rate annealed to 0 along half a cosine over its 10 epochs (train --lr-schedule
     # cosine): one run's last epochs differ as much as training seeds do at a constant rate (cls_keep4)
-    "cls_cjit09_cos": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "lr_schedule": "cosine"},
+    "cls_cjit09_cos": {**RECIPE, "lr_schedule": "cosine"},
     # the profile's recipe on 60 other demonstrations (world seeds 100,000-100,059): the recipe was chosen with
     # seeds 0-59 recorded, so how much of its score belongs to those 60 worlds rather than to the recipe?
-    "cls_cjit09_rec2": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 100000},
+    "cls_cjit09_rec2": {**RECIPE, "record_seed_start": 100000},
     # ... on a third set (world seeds 200,000-200,059), and the recipe without color jitter on the second set: does
     # the one lever that held over training seeds hold over recordings?
-    "cls_cjit09_rec3": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 200000},
-    "cls_cjit09_rec4": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_seed_start": 300000},
+    "cls_cjit09_rec3": {**RECIPE, "record_seed_start": 200000},
+    "cls_cjit09_rec4": {**RECIPE, "record_seed_start": 300000},
     "cls60_e10_rec2": {**CLASSES, "episodes": 60, "max_epochs": 10, "record_seed_start": 100000},
     # twice the demonstrations for half the epochs (the recipe's training samples) on each of the three sets:
     # over recordings, rather than on the one the recipe was chosen with, do more worlds help?
@@ -185,110 +191,41 @@ ARMS = {
     "cls120_e5_rec3": {**CLASSES, "episodes": 120, "max_epochs": 5, "color_jitter": 0.9, "record_seed_start": 200000},
     # the camera tilted further down (10° in CameraParams): it sees the floor from closer ahead, so an obstacle's
     # base stays in view for longer as the robot passes it; recorded and driven with that camera
-    "cls_pitch20": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 20.0},
-    "cls_pitch30": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 30.0},
-    "cls_pitch25": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_pitch_deg": 25.0},
+    "cls_pitch20": {**RECIPE, "camera_pitch_deg": 20.0},
+    "cls_pitch30": {**RECIPE, "camera_pitch_deg": 30.0},
+    "cls_pitch25": {**RECIPE, "camera_pitch_deg": 25.0},
     # the lens 0.25 m above the floor instead of 0.4, tilted 10° as before: the floor from 0.42 m ahead
     # (0.67 m before, 0.32 m at 30° tilt) and the same view above the horizon
-    "cls_low25": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "camera_height_m": 0.25},
+    "cls_low25": {**RECIPE, "camera_height_m": 0.25},
     # 0.25 m up and tilted 15°: the floor from 0.34 m (0.32 m at 30° from 0.4 m), the view's top edge 6° above the horizon
-    "cls_low25_p15": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "camera_height_m": 0.25,
-        "camera_pitch_deg": 15.0,
-    },
-    "cls_low25_p15_rec2": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "camera_height_m": 0.25,
-        "camera_pitch_deg": 15.0,
-        "record_seed_start": 100000,
-    },
-    "cls_low25_rec2": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "camera_height_m": 0.25,
-        "record_seed_start": 100000,
-    },
-    "cls_pitch20_rec2": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "camera_pitch_deg": 20.0,
-        "record_seed_start": 100000,
-    },
-    "cls_pitch20_rec3": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "camera_pitch_deg": 20.0,
-        "record_seed_start": 200000,
-    },
-    "cls_pitch25_rec2": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "camera_pitch_deg": 25.0,
-        "record_seed_start": 100000,
-    },
+    "cls_low25_p15": {**RECIPE, "camera_height_m": 0.25, "camera_pitch_deg": 15.0},
+    "cls_low25_p15_rec2": {**RECIPE, "camera_height_m": 0.25, "camera_pitch_deg": 15.0, "record_seed_start": 100000},
+    "cls_low25_rec2": {**RECIPE, "camera_height_m": 0.25, "record_seed_start": 100000},
+    "cls_pitch20_rec2": {**RECIPE, "camera_pitch_deg": 20.0, "record_seed_start": 100000},
+    "cls_pitch20_rec3": {**RECIPE, "camera_pitch_deg": 20.0, "record_seed_start": 200000},
+    "cls_pitch25_rec2": {**RECIPE, "camera_pitch_deg": 25.0, "record_seed_start": 100000},
     # pure pursuit 0.8 m ahead instead of 0.5 (corners turned earlier and wider), on two recordings
-    "cls_look08": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "lookahead_m": 0.8},
-    "cls_look08_rec2": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "lookahead_m": 0.8,
-        "record_seed_start": 100000,
-    },
-    "cls_pitch30_rec2": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "camera_pitch_deg": 30.0,
-        "record_seed_start": 100000,
-    },
+    "cls_look08": {**RECIPE, "lookahead_m": 0.8},
+    "cls_look08_rec2": {**RECIPE, "lookahead_m": 0.8, "record_seed_start": 100000},
+    "cls_pitch30_rec2": {**RECIPE, "camera_pitch_deg": 30.0, "record_seed_start": 100000},
     # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
     # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
-    "cls_inv": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_encoding": "inverse"},
+    "cls_inv": {**RECIPE, "depth_encoding": "inverse"},
     # the profile's recipe keeping an exponential moving average of its weights (train --weight-ema; about
     # 170 steps an epoch, so 0.998 averages over the last 3 epochs or so)
     # the profile's recipe with the color channels in a random order for half the samples (train --color-shuffle)
-    "cls_cshuf05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "color_shuffle": 0.5},
+    "cls_cshuf05": {**RECIPE, "color_shuffle": 0.5},
     # soft turn-class targets (train --turn-label-sigma): the rates near the label share its weight
-    "cls_soft10": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "turn_label_sigma": 0.1},
+    "cls_soft10": {**RECIPE, "turn_label_sigma": 0.1},
     # each depth block's closest reading instead of one pixel of it (train --depth-resize closest)
-    "cls_closest": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "depth_resize": "closest"},
+    "cls_closest": {**RECIPE, "depth_resize": "closest"},
     # the demonstrator gives obstacles a wider berth (footprints 0.1 m larger in its route's cost): the
     # unknown family's cones and stools reach further at the floor than the camera sees near them
-    "cls_berth10": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "demo": {"obstacle_berth_m": 0.1},
-    },
-    "cls_berth20": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "demo": {"obstacle_berth_m": 0.2},
-    },
+    "cls_berth10": {**RECIPE, "demo": {"obstacle_berth_m": 0.1}},
+    "cls_berth20": {**RECIPE, "demo": {"obstacle_berth_m": 0.2}},
     # the profile's recipe keeping the weights of epochs 7-10 (train --keep-epochs 4), to drive each of them
-    "cls_keep4": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "keep_epochs": 4},
-    "cls_ema998": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "weight_ema": 0.998},
+    "cls_keep4": {**RECIPE, "keep_epochs": 4},
+    "cls_ema998": {**RECIPE, "weight_ema": 0.998},
     # the profile's nets driven with their turn rates chosen otherwise (no retraining): they pick +-0.05 where
     # the labels say +-0.15 (offline mean |command| 0.055 against the labels' 0.065 rad/s); do they drive
     # better turning as much as the labels do?
@@ -302,30 +239,18 @@ ARMS = {
     # the mix of demonstrations, at about the recipe's training samples: walkers (the most failures in full-length
     # known worlds) 2.5x as often in the recorded worlds; or 30 demonstrations in full-length worlds (8-12 m,
     # 0-2 corners, about twice a short world's frames) in place of 60 short ones
-    "cls_walk05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "record_worlds": "short-walkers"},
+    "cls_walk05": {**RECIPE, "record_worlds": "short-walkers"},
     "cls_full30": {**CLASSES, "episodes": 30, "max_epochs": 10, "color_jitter": 0.9, "record_worlds": "full"},
     # the demonstrator passes standing people 0.5 m wider (its route sees their footprints larger), as it must
     # pass walkers: one frame shows a standing person and a walking one alike, and walkers cause the most failures
-    "cls_pberth05": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"person_berth_m": 0.5}},
+    "cls_pberth05": {**RECIPE, "demo": {"person_berth_m": 0.5}},
     # the demonstrator reaches the line it passes each obstacle and walker on 1 m before it (an upstream shadow in
     # its route's cost), while the camera still shows it: no late swerve for something out of view
-    "cls_appr10": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "demo": {"approach_m": 1.0}},
-    "cls_wappr10": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "demo": {"walker_approach_m": 1.0},
-    },
+    "cls_appr10": {**RECIPE, "demo": {"approach_m": 1.0}},
+    "cls_wappr10": {**RECIPE, "demo": {"walker_approach_m": 1.0}},
     # the demonstrator plans around walkers where they are now (replanned as they move), giving people 0.15 m more
     # room: its decision depends on what a frame can show, not on the strip a walker will sweep
-    "cls_seen15": {
-        **CLASSES,
-        "episodes": 60,
-        "max_epochs": 10,
-        "color_jitter": 0.9,
-        "demo": {"walkers": "seen", "person_berth_m": 0.15},
-    },
+    "cls_seen15": {**RECIPE, "demo": {"walkers": "seen", "person_berth_m": 0.15}},
     # the profile's recipe with twice the width (half the reference's channels, 256-unit embeddings): capacity
     "cls_wide": {
         **CLASSES,
@@ -341,7 +266,7 @@ ARMS = {
     },
     # the profile's recipe at the paper's 90x160 input (4x the pixels): does a stool's base, 2-6 cm above the
     # floor, show at twice the resolution?
-    "cls_hw90": {**CLASSES, "episodes": 60, "max_epochs": 10, "color_jitter": 0.9, "input_hw": (90, 160)},
+    "cls_hw90": {**RECIPE, "input_hw": (90, 160)},
     # cheaper samples: 36x64 input costs about 0.66x a 45x80 step, so 30 demonstrations cost what cls20 does
     "cls30_hw36": {**CLASSES, "episodes": 30, "input_hw": (36, 64)},
     # cls60 at 36x64: about twice cls20's cost (3x the samples at 0.6x the cost each), so it could fit the quick profile
@@ -655,7 +580,8 @@ def drive(
     mirror_average: bool = False,
     turn_decode: str = "argmax",
     ensemble: list[Path] | None = None,
-    camera=None,
+    *,
+    camera,
 ) -> dict[int, bool]:
     from fusionnav.export.trial_policy import trial_policy_maker
     from fusionnav.sim.trials import run_trials_in_processes, successes_by_seed
@@ -679,7 +605,7 @@ def drive(
             seed_start,
             out_dir=target,
             world=world,
-            camera=camera or study_camera(BASE),
+            camera=camera,
             progress=False,
         )
     return successes_by_seed(json.loads((target / "trials.json").read_text()))
@@ -778,7 +704,7 @@ def main(argv=None) -> int:
                 spec["mirror_average"],
                 spec["turn_decode"],
                 ensemble,
-                study_camera(trained_spec),
+                camera=study_camera(trained_spec),
             )
             entry["cells"][cell] = {str(s): ok for s, ok in by_seed.items()}
         entry["seconds"] = round(time.perf_counter() - started, 1)

@@ -52,9 +52,8 @@ from fusionnav.data.transforms import (
 )
 
 log = logging.getLogger(__name__)
-_UNWRITABLE_CACHES: set[Path] = (
-    set()
-)  # frame caches a write failed in: warned about once, not tried again (per process)
+# frame caches a write failed in: warned about once and not tried again (per process)
+_UNWRITABLE_CACHES: set[Path] = set()
 
 MEMORY_CAP_BYTES = 4 * 2**30  # never hold more than this in memory, whatever the machine has
 MEMORY_SHARE = 0.25  # nor more than this share of the memory available when training starts
