@@ -261,6 +261,11 @@ def main() -> None:
         f"  net step alone:            {plain:7.1f} samples/s  {share(plain, quick_flop)}  "
         f"(Lightning + loader cost {100 * (1 - through_lightning / plain):.0f} % of a step)"
     )
+    print(
+        f"  bounds on the ratio: the net step alone is {plain / streaming:.2f}x streaming, and a step at 100 % of "
+        f"the matmul peak would be {peak / quick_flop / streaming:.2f}x; a ratio above these needs fewer FLOP per "
+        "sample, not a faster loader"
+    )
     for batch_size, (rate, cost) in sweep.items():
         print(f"  train_model from memory, batch {batch_size:4d}: {rate:7.1f} samples/s, CPU {cost:.2f} ms per sample")
     if args.paper_steps:

@@ -280,6 +280,14 @@ ARMS = {
     "near": dict(depth_encoding="nearness"),
     "near_ep60": dict(depth_encoding="nearness", episodes=60),
     "wide": dict(sizes={"trunk_channels": [16, 32, 64, 64], "embed_dim": 256, "head_dims": [128, 64]}),
+    # one DAgger round on the profile's recipe: its net drives 10 short and 10 full-length known worlds (beta 0.3),
+    # the demonstrator labels them, and the recipe retrains on all 80 episodes (round 0 is cls_cjit09's net)
+    "cls_dagger1m": {**RECIPE, "dagger_rounds": 1, "dagger_worlds": "mixed"},
+    "cls_dagger1m_rec2": {**RECIPE, "dagger_rounds": 1, "dagger_worlds": "mixed", "record_seed_start": 100000},
+    # the profile's recipe with the floor taken out of the depth input (train --depth-encoding floor): readings
+    # within 3 cm of the floor plane read as none, so that only what stands above the floor shows
+    "cls_floor": {**RECIPE, "depth_encoding": "floor"},
+    "cls_floor_rec2": {**RECIPE, "depth_encoding": "floor", "record_seed_start": 100000},
 }
 
 
@@ -363,8 +371,7 @@ def record(out: Path, spec: dict) -> Path:
 def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
     """The arm's net; with dagger_rounds, each round's net drives `dagger_episodes` new worlds (beta 0.3),
     the demonstrator labels them, and the next net trains on everything so far."""
-    import shutil
-
+    from fusionnav.data.episodes import link_dataset
     from fusionnav.export.trial_policy import trial_policy_maker
     from fusionnav.sim.dagger import aggregate
 
@@ -372,8 +379,8 @@ def train(out: Path, arm: str, spec: dict, data: Path) -> Path:
     for k in range(1, spec["dagger_rounds"] + 1):
         round_data = out / f"data-{arm}-round{k}"
         if not (round_data / "complete").exists():
-            shutil.rmtree(round_data, ignore_errors=True)
-            shutil.copytree(data, round_data)
+            link_dataset(data, round_data)  # hard links: the frame cache knows them
+            (round_data / "complete").unlink(missing_ok=True)  # the source's marker; this round's comes last
             n = spec["dagger_episodes"]
             aggregate(
                 trial_policy_maker(run, (90, 160))(),
@@ -430,6 +437,9 @@ def _train_one(run_dir: Path, spec: dict, data: Path) -> Path:
         modality_dropout=spec["modality_dropout"],
         depth_encoding=spec["depth_encoding"],
         depth_resize=spec["depth_resize"],
+        floor_cut_m=study_camera(spec).floor_cut_rows_m(spec["input_hw"][0], 6.0, spec["depth_resize"])
+        if spec["depth_encoding"] == "floor"
+        else (),
         keep_epochs=spec["keep_epochs"],
         keep_weights=spec["weights"],
         view_ray_weight=spec["view_ray_weight"],

@@ -2,8 +2,11 @@
 
 Tests take them as fixtures; no test module imports another (or this one)."""
 
+import math
+
 import pytest
 
+from fusionnav.data.inputs import InputConfig, floor_cut_rows_m
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.train.config import TrainConfig
 
@@ -75,3 +78,19 @@ def tiny_run(toy_data, tmp_path_factory):
     from fusionnav.train.trainer import train_model
 
     return train_model(tiny_train_config(toy_data, tmp_path_factory.mktemp("tiny-run") / "run", max_epochs=1))
+
+
+@pytest.fixture(scope="session")
+def input_config():
+    """`input_config(input_hw, encoding, resize="nearest", frame_h=None)`: an InputConfig, with the floor cuts
+    of a 0.4 m camera tilted 10 degrees (42 degrees of vertical view) where the encoding is "floor"."""
+
+    def make(input_hw, encoding, resize="nearest", frame_h=None):
+        cuts = ()
+        if encoding == "floor":
+            frame_h = frame_h or input_hw[0]
+            fy = 0.5 * frame_h / math.tan(math.radians(21))
+            cuts = floor_cut_rows_m(input_hw[0], frame_h, fy, (frame_h - 1) / 2, 0.4, 10.0, 6.0, resize)
+        return InputConfig(input_hw=input_hw, depth_encoding=encoding, depth_resize=resize, floor_cut_m=cuts)
+
+    return make

@@ -76,12 +76,12 @@ def graph_of(path):
 @pytest.mark.parametrize("resize", ["nearest", "closest"])
 @pytest.mark.parametrize("encoding", DEPTH_ENCODINGS)
 @pytest.mark.parametrize("frame_hw, input_hw", [((45, 80), (45, 80)), ((45, 80), (15, 20)), ((360, 640), (90, 160))])
-def test_in_graph_preprocessing_equals_the_shared_preprocess(frame_hw, input_hw, encoding, resize):
+def test_in_graph_preprocessing_equals_the_shared_preprocess(frame_hw, input_hw, encoding, resize, input_config):
     rng = np.random.default_rng(0)
     color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)
     depth = rng.integers(0, 9000, frame_hw, dtype=np.uint16)
     depth[::7] = 0  # no readings
-    config = InputConfig(input_hw=input_hw, depth_encoding=encoding, depth_resize=resize)
+    config = input_config(input_hw, encoding, resize, frame_hw[0])
     net = RawFrameNet(lambda c, d: (c, d), config, frame_hw)
     row_sums, picked = frame_step(color, depth, net.factors, resize)
     color_t, depth_t = net(torch.from_numpy(row_sums), torch.from_numpy(picked), torch.tensor([0.001]))
@@ -99,8 +99,8 @@ class _DepthInput(torch.nn.Module):
 
 
 @pytest.mark.parametrize("encoding", DEPTH_ENCODINGS)
-def test_the_exported_graph_encodes_depth_as_the_shared_preprocess(encoding):
-    frame_hw, config = (45, 80), InputConfig(input_hw=(15, 20), depth_encoding=encoding)
+def test_the_exported_graph_encodes_depth_as_the_shared_preprocess(encoding, input_config):
+    frame_hw, config = (45, 80), input_config((15, 20), encoding, frame_h=45)
     rng = np.random.default_rng(2)
     color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)
     depth = rng.integers(0, 9000, frame_hw, dtype=np.uint16)

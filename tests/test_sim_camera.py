@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from fusionnav.data.inputs import InputConfig, preprocess_numpy
 from fusionnav.errors import UserError
 from fusionnav.sim.camera import CameraParams, SensorModel, SensorParams
 from fusionnav.sim.scene import SceneRenderer
@@ -135,3 +136,28 @@ def test_the_floor_is_seen_from_as_far_ahead_as_the_tilt_says(pitch_down_deg):
     assert camera.floor_seen_from_m() < ahead_m
     assert CameraParams(pitch_down_deg=-30).floor_seen_from_m() == math.inf
     assert CameraParams(vertical_fov_deg=120, pitch_down_deg=60).floor_seen_from_m() == 0.0  # looks behind
+
+
+@pytest.mark.parametrize("pitch_down_deg", [10.0, 30.0])
+def test_the_floor_encoding_takes_out_the_rendered_floor_and_keeps_what_stands_on_it(pitch_down_deg):
+    params = world_params("known", {**EMPTY_CORRIDOR, "obstacle_density_per_m": "0.45", "obstacle_kinds": "box"})
+    seed = next(s for s in range(50) if generate_world("known", s, params).obstacles)
+    world = generate_world("known", seed, params)
+    camera = CameraParams(width=160, height=90, pitch_down_deg=pitch_down_deg)
+    with SceneRenderer(world, camera) as renderer:
+        _, depth = renderer.render(world.start, 0.0)
+    depth_mm = np.round(np.asarray(depth) * 1000).astype(np.uint16)
+    config = InputConfig((45, 80), 6.0, "floor", "nearest", camera.floor_cut_rows_m(45, 6.0))
+    encoded = preprocess_numpy(np.zeros((90, 160, 3), np.uint8), depth_mm, 0.001, config)[1][0]
+    picked = depth_mm[::2, ::2] / 1000.0  # the pixels nearest resizing reads
+    # where the truth is floor (a flat floor's depth on that row, to 1 cm) the input reads nothing
+    drop = math.sin(math.radians(pitch_down_deg)) + (np.arange(0, 90, 2) - 44.5) / camera.intrinsics().fy * math.cos(
+        math.radians(pitch_down_deg)
+    )
+    floor_m = np.where(drop > 0, camera.height_m / np.maximum(drop, 1e-9), np.inf)[:, None]
+    on_floor = np.abs(picked - floor_m) < 0.01
+    assert on_floor.mean() > 0.2 and (encoded[on_floor] == 0).all()
+    # walls and the box stand up from it: every reading well above the floor keeps its nearness
+    standing = (picked > 0) & (picked < 0.8 * floor_m) & (picked < 6.0)
+    assert standing.mean() > 0.03
+    np.testing.assert_allclose(encoded[standing], 1 - picked[standing] / 6.0, atol=1e-4)

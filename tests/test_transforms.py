@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fusionnav.data.inputs import DEPTH_ENCODINGS, INVERSE_DEPTH_HALF, preprocess_numpy
+from fusionnav.data.inputs import DEPTH_ENCODINGS, INVERSE_DEPTH_HALF, floor_cut_rows_m, preprocess_numpy
 from fusionnav.data.transforms import InputConfig, preprocess
 from fusionnav.errors import UserError
 
@@ -28,6 +28,36 @@ def test_inverse_depth_spends_its_range_near_the_lens_and_reads_no_reading_as_fa
     expected = [0.0, *(k / (m / 6 + k) for m in (0.3, 0.48, 1.0, 6.0, 6.0))]
     np.testing.assert_allclose(encoded[0, 0].numpy(), expected, atol=1e-6)
     assert encoded[0, 0, 2] == pytest.approx(0.5, abs=1e-6)  # 0.48 m (k x 6 m) reads 0.5, as the docs say
+
+
+def test_floor_cuts_follow_the_pinhole_geometry_of_the_mount():
+    # a level camera 0.4 m up, fy 10 px, rows 0-4 with the optical axis on row 2: rows 3 and 4 look
+    # 5.7 and 11.3 degrees down (tan 0.1 and 0.2), rows 0-2 at or above the horizon see no floor
+    cuts = floor_cut_rows_m(5, 5, 10.0, 2.0, 0.4, 0.0, 6.0)
+    np.testing.assert_allclose(cuts, [6.0, 6.0, 6.0, 0.37 / 0.1, 0.37 / 0.2], rtol=1e-6)  # 0.4 - 0.03 clearance
+    tilted = floor_cut_rows_m(5, 5, 10.0, 2.0, 0.4, 30.0, 6.0)
+    assert tilted[2] == pytest.approx(0.37 / np.sin(np.radians(30)))  # the optical axis meets the floor
+    # the closest reading of a two-row bin is its lower row's, where the floor is nearest
+    assert (
+        floor_cut_rows_m(2, 4, 10.0, 1.5, 0.4, 20.0, 6.0, "closest")
+        == floor_cut_rows_m(4, 4, 10.0, 1.5, 0.4, 20.0, 6.0)[1::2]
+    )
+    with pytest.raises(UserError, match="floor clearance"):
+        floor_cut_rows_m(5, 5, 10.0, 2.0, 0.02, 0.0, 6.0)
+
+
+def test_floor_encoding_reads_what_lies_beyond_its_rows_cut_as_no_reading():
+    color, depth = _frames([0, 500, 1900, 2100, 7000])
+    config = InputConfig(input_hw=(1, 5), max_depth_m=6.0, depth_encoding="floor", floor_cut_m=(2.0,))
+    for run in (preprocess, preprocess_numpy):
+        encoded = np.asarray(run(color, depth, 0.001, config)[1])
+        np.testing.assert_allclose(encoded[0, 0], [0.0, 1 - 0.5 / 6, 1 - 1.9 / 6, 0.0, 0.0], atol=1e-6)
+    assert InputConfig.from_json(config.to_json()) == config
+    assert InputConfig.from_json({"input_hw": [45, 80], "max_depth_m": 6.0}).floor_cut_m == ()
+    with pytest.raises(UserError, match="one positive floor cut per input row"):
+        InputConfig(input_hw=(2, 5), depth_encoding="floor", floor_cut_m=(2.0,))
+    with pytest.raises(UserError, match="floor_cut_m is for depth encoding 'floor'"):
+        InputConfig(input_hw=(1, 5), depth_encoding="nearness", floor_cut_m=(2.0,))
 
 
 def test_depth_encoding_is_metres_over_the_maximum():
@@ -84,12 +114,12 @@ def test_an_unknown_encoding_is_refused():
         ((20, 32), (45, 80)),
     ],
 )
-def test_numpy_preprocessing_equals_the_torch_preprocessing(frame_hw, input_hw, encoding, resize):
+def test_numpy_preprocessing_equals_the_torch_preprocessing(frame_hw, input_hw, encoding, resize, input_config):
     rng = np.random.default_rng(1)
     color = rng.integers(0, 256, (*frame_hw, 3), dtype=np.uint8)
     depth = rng.integers(0, 9000, frame_hw, dtype=np.uint16)
     depth[::5] = 0  # no readings
-    config = InputConfig(input_hw=input_hw, depth_encoding=encoding, depth_resize=resize)
+    config = input_config(input_hw, encoding, resize, frame_hw[0])
     color_np, depth_np = preprocess_numpy(color, depth, 0.001, config)
     color_t, depth_t = preprocess(color, depth, 0.001, config)
     assert color_np.dtype == depth_np.dtype == np.float32

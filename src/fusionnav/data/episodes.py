@@ -31,13 +31,14 @@ import logging
 import math
 import os
 import re
+import shutil
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from fusionnav import checks
-from fusionnav.atomic import write_json_atomic, write_text_atomic
+from fusionnav.atomic import atomic_path, write_json_atomic, write_text_atomic
 from fusionnav.errors import UserError
 
 FORMAT_NAME = "fusionnav-episodes"
@@ -430,3 +431,18 @@ def list_episodes(root: str | Path) -> list[Episode]:
     if not episodes:
         raise DatasetError(f"dataset {root} holds no frames")
     return episodes
+
+
+def link_dataset(source: Path, target: Path) -> None:
+    """A dataset directory whose files are hard links to `source`'s (episodes are append-only and
+    never change once finished), or copies where the filesystem has no hard links."""
+
+    def link(src, dst):
+        try:
+            os.link(src, dst)
+        except OSError:
+            shutil.copy2(src, dst)
+
+    with atomic_path(target) as tmp:
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(source, tmp, copy_function=link)

@@ -47,7 +47,7 @@ def preprocess(
     if color_t.shape[-2:] != size:
         color_t = F.interpolate(color_t, size=size, mode="area")
         depth_t = resize_depth(depth_t, size, config.depth_resize)
-    depth_t = encode_depth(depth_t, config.depth_encoding)
+    depth_t = encode_depth(depth_t, config.depth_encoding, config.floor_cut_over_max)
     color_t, depth_t = apply_modality(color_t, depth_t, modality)
     if not batched:
         return color_t[0], depth_t[0]

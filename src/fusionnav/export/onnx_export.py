@@ -73,6 +73,7 @@ class RawFrameNet(nn.Module):
         self.factors = (frame_hw[0] // h, frame_hw[1] // w)
         self.max_depth_m = float(input_config.max_depth_m)
         self.depth_encoding = input_config.depth_encoding
+        self.floor_cut_over_max = input_config.floor_cut_over_max
         fh, fw = self.factors
         # (fw * 3, 3): sums each channel over fw pixels and scales the block sum to a [0, 1] mean
         block_mean = torch.eye(3).repeat(fw, 1) / (255.0 * fh * fw)
@@ -90,9 +91,8 @@ class RawFrameNet(nn.Module):
         (h, w), fw = self.input_hw, self.factors[1]
         color = color_row_sums.float().reshape(h * w, fw * 3) @ self.block_mean  # (h * w, 3) block means
         color = color.reshape(1, h, w, 3).permute(0, 3, 1, 2)
-        depth = encode_depth(depth.float() * (depth_scale_m / self.max_depth_m), self.depth_encoding)[
-            :, None
-        ]  # (1, 1, h, w)
+        depth = depth.float() * (depth_scale_m / self.max_depth_m)
+        depth = encode_depth(depth, self.depth_encoding, self.floor_cut_over_max)[:, None]  # (1, 1, h, w)
         return self.model(color, depth)
 
 

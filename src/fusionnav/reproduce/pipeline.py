@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, is_dataclass
@@ -27,7 +26,8 @@ import numpy as np
 from tqdm import tqdm
 
 from fusionnav import checks
-from fusionnav.atomic import atomic_path, write_json_atomic
+from fusionnav.atomic import write_json_atomic
+from fusionnav.data.episodes import link_dataset
 from fusionnav.errors import UserError
 from fusionnav.evaluate.metrics import evaluate_run, table2_markdown, write_table
 from fusionnav.modalities import MODALITIES
@@ -88,6 +88,11 @@ class Study:
             view_ray_weight=p.train.view_ray_weight,
             depth_encoding=p.train.depth_encoding,
             depth_resize=p.train.depth_resize,
+            floor_cut_m=_camera(self).floor_cut_rows_m(
+                p.nets.input_hw[0], TrainConfig.max_depth_m, p.train.depth_resize
+            )
+            if p.train.depth_encoding == "floor"
+            else (),
             turn_weight_per_radps=p.train.turn_weight_per_radps,
             turn_classes=self.turn_classes,
             turn_label_sigma_radps=p.train.turn_label_sigma_radps,
@@ -483,7 +488,7 @@ def _aggregate_round(study: Study, k: int, previous: tuple[str, Path]) -> str:
     source = study.data_dir if k == 1 else _dagger_round_data(study, k - 1)
     round_data = _dagger_round_data(study, k)
     if not round_data.exists():
-        _link_dataset(source, round_data)
+        link_dataset(source, round_data)
     episodes = aggregate(
         _trial_policy(study, previous[1], _camera(study))(),
         round_data,
@@ -569,22 +574,6 @@ def stage_dagger(study: Study) -> dict:
     for row, successes in zip(rows[1:], by_seed[1:]):
         row["only_this"], row["only_base"], row["mcnemar_p"] = paired_comparison(successes, by_seed[0])
     return {"net": d.net, "rows": rows, "rounds": rounds}
-
-
-def _link_dataset(source: Path, target: Path) -> None:
-    """A dataset directory whose files are hard links to `source`'s (episodes are append-only and
-    never change once finished), or copies where the filesystem has no hard links."""
-    import shutil
-
-    def link(src, dst):
-        try:
-            os.link(src, dst)
-        except OSError:
-            shutil.copy2(src, dst)
-
-    with atomic_path(target) as tmp:
-        shutil.rmtree(tmp, ignore_errors=True)
-        shutil.copytree(source, tmp, copy_function=link)
 
 
 def stage_latency(study: Study) -> dict:

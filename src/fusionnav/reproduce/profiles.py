@@ -63,7 +63,7 @@ class TrainSettings:
     plateau_patience: int = 3
     early_stopping_patience: int = 5
     keep_weights: str = "best"  # "best" (lowest validation loss, the paper's) or "last" (the final epoch)
-    depth_encoding: str = "depth"  # "depth" (depth / max, the paper's), "nearness" (1 - depth / max) or "inverse"
+    depth_encoding: str = "depth"  # "depth" (depth / max, the paper's), "nearness", "inverse" or "floor" (data.inputs)
     depth_resize: str = "nearest"  # "nearest" or "closest" (each block's closest reading; train --depth-resize)
     view_ray_weight: float = (
         0.0  # > 0: the view rays as an auxiliary target (beyond the paper; train --view-ray-weight)

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from fusionnav.data.episodes import CameraIntrinsics
+from fusionnav.data.inputs import floor_cut_rows_m
 from fusionnav.errors import UserError
 
 DEPTH_SCALE_M = 0.001  # depth units are millimetres, as the D415 reports
@@ -63,6 +64,20 @@ class CameraParams:
         if lowest_ray_deg <= 0:
             return math.inf
         return self.height_m / math.tan(math.radians(lowest_ray_deg)) if lowest_ray_deg < 90 else 0.0
+
+    def floor_cut_rows_m(self, input_h: int, max_depth_m: float, depth_resize: str = "nearest") -> tuple[float, ...]:
+        """The "floor" depth encoding's cut per input row for this camera's frames and mount (data.inputs)."""
+        intrinsics = self.intrinsics()
+        return floor_cut_rows_m(
+            input_h,
+            self.height,
+            intrinsics.fy,
+            intrinsics.cy,
+            self.height_m,
+            self.pitch_down_deg,
+            max_depth_m,
+            depth_resize,
+        )
 
     @property
     def horizontal_fov_deg(self) -> float:

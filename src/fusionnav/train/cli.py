@@ -8,7 +8,14 @@ from pathlib import Path
 
 from fusionnav import checks, paper
 from fusionnav.cli_options import deprecated_alias
-from fusionnav.data.inputs import DEPTH_ENCODINGS, DEPTH_RESIZES, INVERSE_DEPTH_HALF
+from fusionnav.data.inputs import (
+    DEPTH_ENCODINGS,
+    DEPTH_RESIZES,
+    FLOOR_CLEARANCE_M,
+    INVERSE_DEPTH_HALF,
+    floor_cut_rows_m,
+)
+from fusionnav.errors import UserError
 from fusionnav.modalities import MODALITIES
 from fusionnav.models.registry import MODEL_NAMES
 from fusionnav.train.config import (
@@ -107,7 +114,21 @@ def add_training_flags(parser, with_model: bool = True, with_modality: bool = Tr
         help="depth input: 'depth' = depth / max, no reading = 0 (default); "
         "'nearness' = 1 - depth / max, no reading = 0, so that it reads as far away; "
         f"'inverse' = {INVERSE_DEPTH_HALF:g} / (depth / max + {INVERSE_DEPTH_HALF:g}), no reading = 0, most of its "
-        "range near the lens like a disparity",
+        "range near the lens like a disparity; 'floor' = 'nearness' with every reading within "
+        f"{FLOOR_CLEARANCE_M * 100:g} cm of a flat floor read as none, from the camera's mount (a simulator "
+        "recording's, or --camera-height-m and --camera-pitch-deg)",
+    )
+    parser.add_argument(
+        "--camera-height-m",
+        type=float,
+        default=None,
+        help="with --depth-encoding floor: the lens's height above the floor (default: the simulator recording's)",
+    )
+    parser.add_argument(
+        "--camera-pitch-deg",
+        type=float,
+        default=None,
+        help="with --depth-encoding floor: the camera's tilt below the horizon (default: the simulator recording's)",
     )
     parser.add_argument(
         "--depth-resize",
@@ -321,10 +342,45 @@ def config_from_args(args, **fixed) -> TrainConfig:
         logger=args.logger,
     )
     values.update(fixed)
+    if values["depth_encoding"] == "floor":
+        values["floor_cut_m"] = floor_cuts(args, values)
+    elif args.camera_height_m is not None or args.camera_pitch_deg is not None:
+        raise UserError("--camera-height-m and --camera-pitch-deg are for --depth-encoding floor")
     config = TrainConfig(**values).validate()
     if config.out_dir:
         checks.output_directory(config.out_dir, inputs=[config.data_dir])
     return config
+
+
+def floor_cuts(args, values: dict) -> tuple[float, ...]:
+    """The "floor" encoding's cuts for the data's frames: the first episode's intrinsics, and the mount from
+    the flags or else from the simulator recording."""
+    from fusionnav.data.episodes import list_episodes
+    from fusionnav.sim.record import recorded_camera
+
+    meta = list_episodes(args.data)[0].meta
+    if meta.intrinsics is None:
+        raise UserError(f"--depth-encoding floor needs the camera's intrinsics, and {args.data}'s episodes hold none")
+    camera = recorded_camera(args.data)
+    height_m = args.camera_height_m if args.camera_height_m is not None else camera and camera.height_m
+    pitch_deg = args.camera_pitch_deg if args.camera_pitch_deg is not None else camera and camera.pitch_down_deg
+    if height_m is None or pitch_deg is None:
+        raise UserError(
+            f"--depth-encoding floor needs the camera's mount, and {args.data} is no simulator recording to read it "
+            "from: pass --camera-height-m and --camera-pitch-deg"
+        )
+    checks.number(height_m, "--camera-height-m", low=FLOOR_CLEARANCE_M, low_open=True)
+    checks.number(pitch_deg, "--camera-pitch-deg", low=-90, high=90)
+    return floor_cut_rows_m(
+        values["input_hw"][0],
+        meta.color_shape[0],
+        meta.intrinsics.fy,
+        meta.intrinsics.cy,
+        height_m,
+        pitch_deg,
+        values["max_depth_m"],
+        values["depth_resize"],
+    )
 
 
 def register(subparsers, formatter_class) -> None:

@@ -6,7 +6,7 @@ import importlib.util
 from dataclasses import dataclass, field
 
 from fusionnav import checks, paper
-from fusionnav.data.inputs import DEPTH_ENCODINGS, DEPTH_RESIZES
+from fusionnav.data.inputs import DEPTH_ENCODINGS, DEPTH_RESIZES, InputConfig
 from fusionnav.errors import UserError
 from fusionnav.modalities import check_modality
 from fusionnav.models.registry import check_model
@@ -44,9 +44,10 @@ class TrainConfig:
     input_hw: tuple[int, int] = (90, 160)
     max_depth_m: float = 6.0
     depth_encoding: str = (
-        "depth"  # "depth" (depth / max, no reading = 0), "nearness" (1 - depth / max) or "inverse"; see data.inputs
+        "depth"  # "depth" (depth / max, no reading = 0), "nearness", "inverse" or "floor"; see data.inputs
     )
     depth_resize: str = "nearest"  # "nearest" (one pixel per block) or "closest" (each block's closest reading)
+    floor_cut_m: tuple[float, ...] = ()  # "floor" only: per input row, where the floor begins (data.inputs)
     modality: str = "fused"  # train on both inputs, or on one with the other zeroed (ablation)
     modality_dropout: float = 0.0  # probability of zeroing one input per sample (beyond the paper)
     mirror_augment: float = 0.0  # probability of mirroring a sample left-right, label negated (beyond the paper)
@@ -86,6 +87,12 @@ class TrainConfig:
     progress: bool = True
     logger: str = "none"  # also log every epoch to RUN/logs: "csv" or "tensorboard" (fusionnav.train.loop)
 
+    def input_config(self) -> InputConfig:
+        """How this run's frames become inputs, as the run saves it."""
+        return InputConfig(
+            tuple(self.input_hw), self.max_depth_m, self.depth_encoding, self.depth_resize, tuple(self.floor_cut_m)
+        )
+
     def validate(self) -> TrainConfig:
         """UserError naming the first setting no run could train with, before any data is read."""
         check_model(self.model)
@@ -93,6 +100,7 @@ class TrainConfig:
         checks.number(self.max_depth_m, "--max-depth-m", low=0, low_open=True)
         checks.choice(self.depth_encoding, "--depth-encoding", DEPTH_ENCODINGS)
         checks.choice(self.depth_resize, "--depth-resize", DEPTH_RESIZES)
+        self.input_config()  # refuses floor cuts that do not fit the input or the encoding
         check_modality(self.modality)
         checks.number(self.modality_dropout, "--modality-dropout", low=0, high=1, high_open=True)
         checks.number(self.mirror_augment, "--mirror", low=0, high=1)

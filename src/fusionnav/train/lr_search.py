@@ -18,7 +18,6 @@ import lightning as L
 from fusionnav import checks
 from fusionnav.atomic import write_json_atomic
 from fusionnav.data.dataset import load_split
-from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models import build_model, make_config
 from fusionnav.parallel import run_side_by_side
@@ -107,7 +106,7 @@ def grid_loss(task: tuple[TrainConfig, float, dict, Path]) -> float:
         f"[{config.model}] grid search {config.lr_grid.index(lr) + 1}/{len(config.lr_grid)}: lr {lr:g}, "
         f"{config.lr_search_epochs} epochs"
     )
-    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding, config.depth_resize)
+    input_config = config.input_config()
     train_set = training_set(config, split, input_config)
     L.seed_everything(config.seed, verbose=False)
     net = build_model(make_config(config.model, input_hw=tuple(config.input_hw), **net_overrides(config, train_set)))

@@ -234,7 +234,7 @@ def train_model(config: TrainConfig, overwrite: bool = False) -> Path:
     first discard whatever run the directory holds."""
     _validate(config)
     run_dir = Path(config.out_dir)
-    input_config = InputConfig(tuple(config.input_hw), config.max_depth_m, config.depth_encoding, config.depth_resize)
+    input_config = config.input_config()
     if overwrite:
         clear_run(run_dir)
     previous = _previous_run(run_dir, config, input_config)
