@@ -59,7 +59,8 @@ BASE = dict(
     dagger_worlds="short",
     command_gain=1.0,
     mirror_average=False,
-    turn_decode="argmax",  # turn classes: "side_mean" picks a side by probability mass, then its expected rate
+    turn_decode="argmax",  # turn classes: "side_mean" picks a side by probability mass, then its expected rate;
+    # "mirror_mean" averages the probabilities of the frame and of its mirror image
     logit_adjust=0.0,  # turn classes: the output bias lowered by this x log(the training labels' class prior)
     run_of=None,
     # runs (arm names with their suffixes, as trained) driven as one: the most likely rate of their mean
@@ -231,6 +232,8 @@ ARMS = {
     # better turning as much as the labels do?
     "cls_side_mean": {"run_of": "cls_cjit09", "turn_decode": "side_mean"},
     "cls_logit_adjust03": {"run_of": "cls_cjit09", "logit_adjust": 0.3},
+    # the same nets seeing each frame and its mirror image, their class probabilities averaged side for side
+    "cls_mirror_mean": {"run_of": "cls_cjit09", "turn_decode": "mirror_mean"},
     # the three training seeds' nets of the profile's recipe driven as one policy (no retraining): are the failures
     # the spread between runs, which an ensemble (or a net distilled from one) would average away?
     "cls_cjit09_ens3": {"ensemble_of": ["cls_cjit09", "cls_cjit09-s1", "cls_cjit09-s2"]},
@@ -516,6 +519,23 @@ class SideMeanPolicy(GainedPolicy):
         return float((p[chosen] * rates[chosen]).sum() / p[chosen].sum())
 
 
+class MirrorMeanPolicy(SideMeanPolicy):
+    """A turn-class net (torch) that also sees the frame mirrored left-right: the most likely rate of the mean
+    of its class probabilities and the mirrored frame's, side for side (the rates are symmetric)."""
+
+    def __call__(self, color, depth, depth_scale_m: float = 0.001) -> float:
+        import torch
+
+        from fusionnav.data.transforms import preprocess
+
+        color_t, depth_t = preprocess(color, depth, depth_scale_m, self.policy.input_config, self.policy.modality)
+        both_color, both_depth = torch.stack([color_t, color_t.flip(-1)]), torch.stack([depth_t, depth_t.flip(-1)])
+        with torch.no_grad():
+            p = torch.softmax(self.policy.model.outputs(both_color, both_depth), dim=1)
+        rates = self.policy.model.turn_rates_radps
+        return float(rates[(p[0] + p[1].flip(0)).argmax()])
+
+
 class EnsemblePolicy(GainedPolicy):
     """Turn-class nets (torch) driven as one: the most likely rate of their mean class probabilities."""
 
@@ -603,6 +623,8 @@ def drive(
         make_policy = trial_policy_maker(run, (90, 160))  # ONNX Runtime when installed, as navigate
         if turn_decode == "side_mean":
             make_policy = partial(SideMeanPolicy, run)  # the logits, on torch
+        if turn_decode == "mirror_mean":
+            make_policy = partial(MirrorMeanPolicy, run)
         if ensemble:
             make_policy = partial(EnsemblePolicy, ensemble)
         if gain != 1.0 or mirror_average:

@@ -61,3 +61,16 @@ def test_a_floor_encoding_without_a_mount_is_one_line(extra, message, toy_data, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
     assert not (tmp_path / "run").exists()
+
+
+def test_reproduce_trains_floor_runs_with_the_cuts_of_its_recording_camera(tmp_path):
+    from fusionnav.reproduce.pipeline import Study
+    from fusionnav.reproduce.profiles import resolve_profile
+    from fusionnav.sim.camera import CameraParams
+
+    profile = resolve_profile("quick", ["train.depth_encoding=floor", "record.camera_pitch_deg=20"])
+    config = Study(profile, tmp_path).train_config("netemb", tmp_path / "run")
+    height, width = profile.record.camera_hw
+    camera = CameraParams(width=width, height=height, pitch_down_deg=20.0)
+    assert config.validate().input_config().floor_cut_m == camera.floor_cut_rows_m(profile.nets.input_hw[0], 6.0)
+    assert resolve_profile("quick").train.depth_encoding != "floor"

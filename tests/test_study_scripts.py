@@ -67,3 +67,26 @@ def test_the_camera_view_meets_a_person_where_they_are_not_their_whole_strip():
     assert np.argmin(at_side) != ahead
     disc = view.free_distances(world.start)[1]  # the privileged view meets the whole strip at any time
     assert disc[ahead] < camera_to_person
+
+
+def test_the_mirror_mean_policy_turns_the_other_way_for_the_mirrored_frame(toy_data, tiny_config, tmp_path):
+    """drive_study's cls_mirror_mean: the class probabilities of a frame and its mirror image, averaged side for
+    side, make a policy that is exactly mirror-symmetric, whatever the net learnt."""
+    pytest.importorskip("torch")
+    from fusionnav.train.trainer import train_model
+
+    rates = (-0.4, -0.2, 0.0, 0.2, 0.4)
+    run = train_model(tiny_config(toy_data, tmp_path / "run", turn_classes=rates, max_epochs=1))
+    policy = _script("drive_study").MirrorMeanPolicy(run)
+    rng = np.random.default_rng(0)
+    commands = []
+    for _ in range(6):
+        # columns in pairs, so that resizing to the net's 80 columns commutes with the mirror
+        color = rng.integers(0, 256, (90, 80, 3), dtype=np.uint8).repeat(2, axis=1)
+        depth = rng.integers(300, 6000, (90, 80), dtype=np.uint16).repeat(2, axis=1)
+        direct = policy(color, depth)
+        mirrored = policy(color[:, ::-1].copy(), depth[:, ::-1].copy())
+        assert min(abs(direct - rate) for rate in rates) < 1e-6  # one of the classes' rates
+        assert mirrored == pytest.approx(-direct)
+        commands.append(direct)
+    assert any(command != 0.0 for command in commands)  # the check above saw turns, not only straight ahead
