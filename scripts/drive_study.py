@@ -208,6 +208,13 @@ ARMS = {
     # pure pursuit 0.8 m ahead instead of 0.5 (corners turned earlier and wider), on two recordings
     "cls_look08": {**RECIPE, "lookahead_m": 0.8},
     "cls_look08_rec2": {**RECIPE, "lookahead_m": 0.8, "record_seed_start": 100000},
+    # and 0.3 m ahead: corners turned later and tighter, when more of the corner is in view (look08 lost)
+    "cls_look03": {**RECIPE, "lookahead_m": 0.3},
+    "cls_look03_rec2": {**RECIPE, "lookahead_m": 0.3, "record_seed_start": 100000},
+    # a third of the 60 demonstrations in short worlds with one 90° corner (about 13 % of short worlds hold one):
+    # the recordings that hold more corners drove better (8, 7, 6, 5 of 60 -> 324, 284, 306, 258 of 390)
+    "cls_corner3": {**RECIPE, "record_worlds": "short+corners"},
+    "cls_corner3_rec2": {**RECIPE, "record_worlds": "short+corners", "record_seed_start": 100000},
     "cls_pitch30_rec2": {**RECIPE, "camera_pitch_deg": 30.0, "record_seed_start": 100000},
     # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
     # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
@@ -350,23 +357,29 @@ def record(out: Path, spec: dict) -> Path:
             import fusionnav.sim.planning as planning
 
             planning.CLEARANCE_WEIGHT, workers = spec["centring_weight"], 1  # (a spawned worker would not see it)
-        world = {
-            "short": SHORT_WORLDS["known"],
-            "full": None,
-            "short-corners": {"length_m": [6.4, 7.0], "turns": [1, 1]},
-            "short-walkers": {**SHORT_WORLDS["known"], "walker_fraction": 0.5},
+        corners = {"length_m": [6.4, 7.0], "turns": [1, 1]}
+        # (worlds, episodes, first seed) per part: "short+corners" records a third of its episodes in
+        # short worlds with one corner (seeds from 50,000 past the recording's start), the rest as "short"
+        n = spec["episodes"]
+        parts = {
+            "short": [(SHORT_WORLDS["known"], n, 0)],
+            "full": [(None, n, 0)],
+            "short-corners": [(corners, n, 0)],
+            "short-walkers": [({**SHORT_WORLDS["known"], "walker_fraction": 0.5}, n, 0)],
+            "short+corners": [(SHORT_WORLDS["known"], n - n // 3, 0), (corners, n // 3, 50_000)],
         }[spec["record_worlds"]]
-        record_dataset(
-            data,
-            "known",
-            spec["episodes"],
-            spec["record_seed_start"],
-            workers=workers,
-            world=world,
-            camera=study_camera(spec),
-            demonstrator=demonstrator_params(spec),
-            progress=False,
-        )
+        for world, episodes, offset in parts:
+            record_dataset(
+                data,
+                "known",
+                episodes,
+                spec["record_seed_start"] + offset,
+                workers=workers,
+                world=world,
+                camera=study_camera(spec),
+                demonstrator=demonstrator_params(spec),
+                progress=False,
+            )
         marker.write_text("")
     return data
 
