@@ -26,7 +26,8 @@ def test_an_old_runs_config_reads_with_its_input_size_in_one_place(tmp_path):
     # everything else of the old file is kept, in the same order
     expected = {k: v for k, v in raw.items()}
     expected["model"] = {k: v for k, v in raw["model"].items() if k != "input_hw"}
-    expected["input"] = {**raw["input"], "depth_resize": "nearest"}  # the default of runs from before it
+    # the defaults of runs from before the fields
+    expected["input"] = {**raw["input"], "depth_resize": "nearest", "floor_cut_m": []}
     expected["training"] = {
         k: v for k, v in raw["training"].items() if k not in ("input_hw", "max_depth_m", "depth_encoding")
     }
