@@ -131,7 +131,7 @@ def _publish(rate_hz: float) -> None:
                 depth_pub.publish(depth)
                 info_pub.publish(info)
             index += 1
-            next_at += 1.0 / rate_hz
+            next_at = max(next_at + 1.0 / rate_hz, time.monotonic() + 0.5 / rate_hz)  # no burst (as ros_helpers')
             time.sleep(max(next_at - time.monotonic(), 0.0))
 
     threading.Thread(target=loop, daemon=True).start()

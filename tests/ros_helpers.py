@@ -403,7 +403,9 @@ def _publish_main(argv: list[str]) -> None:
             depth_pub.publish(depth)
             info_pub.publish(info)
             index += 1
-            next_at += period
+            # a late frame is not made up for with a burst, as a camera drops frames: frames published back to back
+            # would have stamps within the pairing slop, and a node could pair one's color with the next one's depth
+            next_at = max(next_at + period, time.monotonic() + 0.5 * period)
             time.sleep(max(next_at - time.monotonic(), 0.0))
 
     threading.Thread(target=loop, daemon=True).start()

@@ -38,6 +38,7 @@ skip_unless_ros_imports(*NODE_NEEDS)
 
 NODE = [*CLI, "ros", "node"]  # `fusionnav ros node`, with only the data and ros commands loaded
 FRAMES_PUBLISHED_AT_HZ = 10.0
+DRIVING_WAIT_S = 60  # the camera publishes until the node has sent 12 driving Twists, this long at most
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +106,7 @@ def test_node_publishes_the_policys_commands_at_its_rate_and_zero_when_the_camer
         camera = Publisher(
             ros, tmp_path / "camera.log", "--rate", str(FRAMES_PUBLISHED_AT_HZ), "--cmd-vel-topic", "/teleop_unused"
         )
-        wait_for(lambda: sum(m[2] != 0 for m in listener.messages()) >= 12, 60, "12 driving Twists")
+        wait_for(lambda: sum(m[2] != 0 for m in listener.messages()) >= 12, DRIVING_WAIT_S, "12 driving Twists")
         camera.close()
         stopped_at = time.time()
         camera = None
@@ -120,7 +121,9 @@ def test_node_publishes_the_policys_commands_at_its_rate_and_zero_when_the_camer
     twists = listener.messages()
     driving = [m for m in twists if m[2] != 0]
     policy = load_policy(node_run)
-    expected = np.array([policy(*synthetic_frame(i), 0.001) for i in range(200)])
+    # every frame the camera can have sent: each encodes its index (a loaded host takes longer than 200 frames)
+    sent_at_most = int(DRIVING_WAIT_S * FRAMES_PUBLISHED_AT_HZ) + 100
+    expected = np.array([policy(*synthetic_frame(i), 0.001) for i in range(sent_at_most)])
     assert np.ptp(expected) > 1e-4  # the frames give the policy different answers...
     for _, angular, linear in driving:  # ...and the node gives exactly one of them: same frames, same policy
         assert linear == pytest.approx(0.15)
