@@ -211,6 +211,9 @@ ARMS = {
     # and 0.3 m ahead: corners turned later and tighter, when more of the corner is in view (look08 lost)
     "cls_look03": {**RECIPE, "lookahead_m": 0.3},
     "cls_look03_rec2": {**RECIPE, "lookahead_m": 0.3, "record_seed_start": 100000},
+    # 0.3 m ahead only within 1 m of a corner, 0.5 m elsewhere: look03's corners without its weaving on the straights?
+    "cls_clook03": {**RECIPE, "demo": {"corner_lookahead_m": 0.3}},
+    "cls_clook03_rec2": {**RECIPE, "demo": {"corner_lookahead_m": 0.3}, "record_seed_start": 100000},
     # a third of the 60 demonstrations in short worlds with one 90° corner (about 13 % of short worlds hold one):
     # the recordings that hold more corners drove better (8, 7, 6, 5 of 60 -> 324, 284, 306, 258 of 390)
     "cls_corner3": {**RECIPE, "record_worlds": "short+corners"},

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fusionnav.errors import UserError
+from fusionnav.robot.kinematics import Pose
 from fusionnav.sim.demonstrator import Demonstrator, DemonstratorParams
 from fusionnav.sim.geometry import Box
 from fusionnav.sim.obstacles import Obstacle
@@ -239,3 +240,20 @@ def test_a_walker_approach_moves_the_route_before_walkers_and_not_before_obstacl
         box_world.plan(ROBOT.radius_m).route, box_world.plan(ROBOT.radius_m, walker_approach_m=1.0).route
     )
     assert DemonstratorParams(walker_approach_m=1.0).to_json()["walker_approach_m"] == 1.0
+
+
+def test_a_corner_lookahead_aims_closer_only_near_corners_and_reaches_every_goal():
+    params = DemonstratorParams(corner_lookahead_m=0.3, corner_zone_m=1.0)
+    assert DemonstratorParams.from_json(params.to_json()) == params
+    assert "corner_lookahead_m" not in DemonstratorParams().to_json()
+    world = next(w for w in (generate_world("known", 1_000_000 + s) for s in range(20)) if len(w.centerline) > 2)
+    demonstrator = Demonstrator(world, params, ROBOT)
+    corner = world.centerline[1]
+    pose = Pose(corner[0] + 0.6, corner[1] + 0.6, 0.0)  # 0.85 m from the corner
+    assert demonstrator.lookahead_m_at(pose) == 0.3
+    assert demonstrator.lookahead_m_at(Pose(*world.centerline[0], 0.0)) == 0.5  # at the start wall, far from it
+    assert Demonstrator(world, DemonstratorParams(), ROBOT).lookahead_m_at(pose) == 0.5
+    _assert_reaches_every_goal(params, 6)
+    for bad in ({"corner_lookahead_m": -0.1}, {"corner_zone_m": 0.0}):
+        with pytest.raises(UserError, match="corner_lookahead_m"):
+            DemonstratorParams(**bad)

@@ -59,6 +59,8 @@ WALKER_MODES = {
 class DemonstratorParams:
     turn_rates_radps: tuple[float, ...] = (-0.5, -0.3, -0.15, -0.05, 0.0, 0.05, 0.15, 0.3, 0.5)
     lookahead_m: float = 0.5
+    corner_lookahead_m: float = 0.0  # route: pursuit this far ahead instead within corner_zone_m of a corner (0: off)
+    corner_zone_m: float = 1.0  # (of a corridor corner: an inner point of the world's centreline)
     reaction_delay_s: float = 0.2
     noise_probability: float = 0.0  # chance per control step that a perturbation starts
     noise_duration_s: tuple[float, float] = (0.4, 1.4)
@@ -115,6 +117,11 @@ class DemonstratorParams:
             raise UserError(f"person_berth_m must be >= 0, got {self.person_berth_m}")
         if self.lookahead_m <= 0 or self.reaction_delay_s < 0:
             raise UserError("lookahead_m must be > 0 and reaction_delay_s >= 0")
+        if not (self.corner_lookahead_m >= 0 and self.corner_zone_m > 0):
+            raise UserError(
+                f"corner_lookahead_m must be >= 0 and corner_zone_m > 0, got {self.corner_lookahead_m}, "
+                f"{self.corner_zone_m}"
+            )
         if not 0 <= self.noise_probability <= 1:
             raise UserError(f"noise_probability must be within 0–1, got {self.noise_probability}")
         low, high = self.noise_duration_s
@@ -149,7 +156,10 @@ class DemonstratorParams:
             "noise_min_clearance_m": self.noise_min_clearance_m,
             "noise_recovery_s": self.noise_recovery_s,
         }
-        if self.obstacle_shadow_m:  # (left out at 0, so datasets from before it stay comparable)
+        if self.corner_lookahead_m:  # (left out at 0, so datasets from before it stay comparable)
+            raw["corner_lookahead_m"] = self.corner_lookahead_m
+            raw["corner_zone_m"] = self.corner_zone_m
+        if self.obstacle_shadow_m:
             raw["obstacle_shadow_m"] = self.obstacle_shadow_m
         if self.obstacle_berth_m:
             raw["obstacle_berth_m"] = self.obstacle_berth_m
@@ -203,7 +213,8 @@ class Demonstrator:
         if self.params.steering != "route":
             return self._snap(self.params.steer_gain_radps_per_rad * self.view_bearing(pose))
         v = self.robot.linear_velocity_mps
-        target = self.plan.lookahead(pose.x_m, pose.y_m, self.params.lookahead_m)
+        lookahead_m = self.lookahead_m_at(pose)
+        target = self.plan.lookahead(pose.x_m, pose.y_m, lookahead_m)
         if target is None:  # off the map (only after a collision): head for the goal line
             gx = (self.world.goal[0][0] + self.world.goal[1][0]) / 2
             gy = (self.world.goal[0][1] + self.world.goal[1][1]) / 2
@@ -212,7 +223,7 @@ class Demonstrator:
         distance = math.hypot(dx, dy)
         if distance < 1e-6:
             heading_error = wrap_angle(math.atan2(*reversed(self.world.goal_direction)) - pose.theta_rad)
-            desired = 2 * v * math.sin(heading_error) / self.params.lookahead_m
+            desired = 2 * v * math.sin(heading_error) / lookahead_m
         else:
             alpha = wrap_angle(math.atan2(dy, dx) - pose.theta_rad)
             desired = (
@@ -221,6 +232,14 @@ class Demonstrator:
                 else math.copysign(self._rates[-1], alpha)
             )
         return self._snap(desired)
+
+    def lookahead_m_at(self, pose: Pose) -> float:
+        """How far ahead the pursuit aims from `pose`: corner_lookahead_m within corner_zone_m of a corner."""
+        p, corners = self.params, self.world.centerline[1:-1]
+        if p.corner_lookahead_m and len(corners):
+            if np.hypot(corners[:, 0] - pose.x_m, corners[:, 1] - pose.y_m).min() <= p.corner_zone_m:
+                return p.corner_lookahead_m
+        return p.lookahead_m
 
     def _snap(self, desired_radps: float) -> float:
         return float(self._rates[np.argmin(np.abs(self._rates - desired_radps))])
