@@ -29,7 +29,10 @@ from ros_helpers import (
 
 MISSING = ros2_missing()
 needs_ros2 = pytest.mark.skipif(MISSING is not None, reason=f"needs ROS 2: {MISSING}")
-DOMAIN = 10 + os.getpid() % 80
+DOMAIN = 10 + os.getpid() % 80  # this run's camera tests use DOMAIN and DOMAIN + 1 (10-90)
+# the node that must find itself alone: a domain no camera test of any run uses, so that a camera left over from
+# another run on this host cannot answer it
+ALONE_DOMAIN = 92 + os.getpid() % 10
 RATE_HZ = 10.0  # the camera's
 
 
@@ -155,7 +158,7 @@ def test_ros2_recorder_follows_its_services_and_a_sigkill_loses_no_flushed_frame
 def test_ros2_node_alone_on_its_domain_is_one_clear_error(onnx_policy):
     result = subprocess.run(
         ros2_cli("ros2", "node", str(onnx_policy), "--topic-wait", "1"),
-        env=ros2_env(DOMAIN + 2),
+        env=ros2_env(ALONE_DOMAIN),
         capture_output=True,
         text=True,
         timeout=60,
