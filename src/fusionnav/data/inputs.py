@@ -187,11 +187,9 @@ def floor_cut_rows_m(
     else:
         rows = _nearest_index(frame_h, input_h)
     pitch = np.radians(pitch_down_deg)
-    drop_per_m = np.sin(pitch) + (rows - cy) / fy * np.cos(
-        pitch
-    )  # how far below the lens a ray falls per metre of depth
-    with np.errstate(divide="ignore"):
-        cut = np.where(drop_per_m > 0, (height_m - clearance_m) / np.maximum(drop_per_m, 1e-12), max_depth_m)
+    # how far below the lens each row's ray falls per metre of depth (<= 0: it never meets the floor)
+    drop_per_m = np.sin(pitch) + (rows - cy) / fy * np.cos(pitch)
+    cut = np.where(drop_per_m > 0, (height_m - clearance_m) / np.maximum(drop_per_m, 1e-12), max_depth_m)
     return tuple(float(c) for c in np.minimum(cut, max_depth_m))
 
 
