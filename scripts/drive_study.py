@@ -78,6 +78,7 @@ BASE = dict(
     camera_height_m=None,  # the lens's height above the floor, likewise
 )
 STUDY_SEED_START = 1_100_000  # the study's trial worlds, in the tuning block
+BASELINE = "cls_cjit09"  # what study.md pools each lever against by default: the quick profile's recipe
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {
     "known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -218,6 +219,12 @@ ARMS = {
     # the recordings that hold more corners drove better (8, 7, 6, 5 of 60 -> 324, 284, 306, 258 of 390)
     "cls_corner3": {**RECIPE, "record_worlds": "short+corners"},
     "cls_corner3_rec2": {**RECIPE, "record_worlds": "short+corners", "record_seed_start": 100000},
+    # a tighter pursuit (fewer corner failures, more at obstacles) with the camera tilted further down (fewer
+    # obstacle failures, more at corners): do the two trades cancel?
+    "cls_p20_look03": {**RECIPE, "camera_pitch_deg": 20.0, "lookahead_m": 0.3},
+    "cls_p20_look03_rec2": {**RECIPE, "camera_pitch_deg": 20.0, "lookahead_m": 0.3, "record_seed_start": 100000},
+    "cls_p30_look03": {**RECIPE, "camera_pitch_deg": 30.0, "lookahead_m": 0.3},
+    "cls_p30_look03_rec2": {**RECIPE, "camera_pitch_deg": 30.0, "lookahead_m": 0.3, "record_seed_start": 100000},
     "cls_pitch30_rec2": {**RECIPE, "camera_pitch_deg": 30.0, "record_seed_start": 100000},
     # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
     # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
@@ -673,6 +680,15 @@ def main(argv=None) -> int:
         help="change a setting for every arm named here, e.g. --set train_seed=1",
     )
     parser.add_argument("--suffix", default="", help="appended to every arm's name (for --set variants)")
+    parser.add_argument(
+        "--baseline",
+        default=BASELINE,
+        help=f"the arm every lever is pooled against in study.md's last table (default {BASELINE}: the quick "
+        "profile's recipe); each run is paired with the baseline's run of the same recording and training seed",
+    )
+    parser.add_argument(
+        "--table-only", action="store_true", help="run nothing: write study.md from OUT/results.json and print it"
+    )
     parser.add_argument("--cells", nargs="+", default=["known-short", "unknown-short", "known-full"])
     parser.add_argument("--trials", type=int, default=50, help="trials per short-world cell (default: 50)")
     parser.add_argument("--full-trials", type=int, default=30, help="trials per full-length cell (default: 30)")
@@ -699,7 +715,7 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     results_file = args.out / "results.json"
     results = json.loads(results_file.read_text()) if results_file.exists() else {}
-    for arm in args.arms:
+    for arm in [] if args.table_only else args.arms:
         name = arm + args.suffix
         driven = name if args.seed_start == STUDY_SEED_START else f"{name}-w{args.seed_start}"
         spec = arm_settings(arm, extra)
@@ -762,7 +778,7 @@ def main(argv=None) -> int:
             f"{driven}: {line} (epochs {entry['epochs_run']}, best {entry['best_epoch']}, {entry['seconds']:.0f} s)",
             flush=True,
         )
-    write_table(args.out, results)
+    write_table(args.out, results, args.baseline)
     return 0
 
 
@@ -781,7 +797,7 @@ def add_result(results_file: Path, arm: str, entry: dict) -> dict:
     return results
 
 
-def write_table(out: Path, results: dict) -> None:
+def write_table(out: Path, results: dict, baseline: str = "cls_cjit09") -> None:
     from fusionnav.sim.trials import mcnemar_exact_p
 
     cells = sorted({c for e in results.values() for c in e["cells"]})
@@ -806,9 +822,59 @@ def write_table(out: Path, results: dict) -> None:
                             b += other and not ok
             paired = f"{a} / {b}, p = {mcnemar_exact_p(a, b):.3g}"
         lines.append(f"| {name} | " + " | ".join(row) + f" | {paired} |")
-    lines += ["", *feature_table(out, results)]
+    lines += ["", *feature_table(out, results), "", *pooled_table(results, baseline)]
     (out / "study.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+
+
+RUN_NAME = re.compile(r"^(?P<lever>.+?)(?P<recording>_rec\d+)?(?P<seed>-s\d+)?(?P<worlds>-w\d+)?$")
+
+
+def paired_counts(entry: dict, other: dict) -> tuple[int, int]:
+    """(worlds only `entry` succeeded in, worlds only `other` did) over the cells and seeds both drove."""
+    a = b = 0
+    for cell, outcomes in entry["cells"].items():
+        theirs = other["cells"].get(cell, {})
+        for seed, ok in outcomes.items():
+            if seed in theirs:
+                a += ok and not theirs[seed]
+                b += theirs[seed] and not ok
+    return a, b
+
+
+def successes(entry: dict) -> int:
+    return sum(sum(cell.values()) for cell in entry["cells"].values())
+
+
+def pooled_table(results: dict, baseline: str) -> list[str]:
+    """Each lever (an arm over its training seeds `-sN` and recordings `_recK`) against `baseline`: every run
+    paired world by world with the baseline's run of the same recording, training seed and trial worlds, and
+    McNemar's exact test on the discordant worlds pooled over all of them (runs without that partner are left out)."""
+    from fusionnav.sim.trials import mcnemar_exact_p
+
+    levers: dict[str, list[tuple[str, str]]] = {}
+    for name in results:
+        parts = RUN_NAME.match(name)
+        if parts["lever"] == baseline:
+            continue
+        partner = baseline + "".join(parts[k] or "" for k in ("recording", "seed", "worlds"))
+        if partner in results:
+            levers.setdefault(parts["lever"], []).append((name, partner))
+    lines = [
+        f"Levers against {baseline}, each run paired with {baseline}'s run of the same recording, training seed and "
+        "worlds, McNemar's exact test pooled over the runs:",
+        "",
+        "| lever | runs | successes, run / baseline | only lever / only baseline | p |",
+        "|---|---|---|---|---|",
+    ]
+    for lever, pairs in levers.items():
+        counts = [paired_counts(results[name], results[partner]) for name, partner in pairs]
+        a, b = sum(c[0] for c in counts), sum(c[1] for c in counts)
+        per_run = ", ".join(f"{successes(results[name])} / {successes(results[partner])}" for name, partner in pairs)
+        lines.append(f"| {lever} | {len(pairs)} | {per_run} | {a} / {b} | {mcnemar_exact_p(a, b):.2g} |")
+    if not levers:
+        lines.append(f"| (no run has a partner run of {baseline}) | | | | |")
+    return lines
 
 
 WORLD_KINDS = {  # which worlds a trial's world summary puts it in (a world may be in several)

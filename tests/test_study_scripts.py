@@ -90,3 +90,28 @@ def test_the_mirror_mean_policy_turns_the_other_way_for_the_mirrored_frame(toy_d
         assert mirrored == pytest.approx(-direct)
         commands.append(direct)
     assert any(command != 0.0 for command in commands)  # the check above saw turns, not only straight ahead
+
+
+def test_the_pooled_table_pairs_each_run_with_the_baselines_run_of_the_same_recording_and_seed():
+    study = _script("drive_study")
+
+    def entry(*outcomes):  # one cell, trial seed k -> outcomes[k]
+        return {"cells": {"known-short": {str(k): ok for k, ok in enumerate(outcomes)}}}
+
+    results = {
+        "cls_cjit09": entry(True, True, False, False),
+        "cls_cjit09-s1": entry(False, False, False, False),
+        "cls_cjit09_rec2": entry(True, True, True, True),
+        "cls_x": entry(True, True, True, True),  # 2 worlds more than its partner cls_cjit09
+        "cls_x-s1": entry(True, False, False, False),  # 1 more than cls_cjit09-s1
+        "cls_x_rec2": entry(False, True, True, True),  # 1 fewer than cls_cjit09_rec2
+        "cls_x_rec2-s1": entry(True, True, True, True),  # no partner run: left out
+    }
+    rows = [line for line in study.pooled_table(results, "cls_cjit09") if line.startswith("| cls_x |")]
+    assert rows == ["| cls_x | 3 | 4 / 2, 1 / 0, 3 / 4 | 3 / 1 | 0.62 |"]
+    assert study.RUN_NAME.match("cls_p20_look03_rec2-s1-w1200000").groupdict() == {
+        "lever": "cls_p20_look03",
+        "recording": "_rec2",
+        "seed": "-s1",
+        "worlds": "-w1200000",
+    }
