@@ -37,6 +37,7 @@ from lightning.pytorch.callbacks import Callback
 from fusionnav.data.in_memory import PreprocessedFrames
 from fusionnav.data.synthetic import write_synthetic_dataset
 from fusionnav.models import build_model, count_trainable_parameters, make_config
+from fusionnav.train.allocator import keep_freed_memory
 from fusionnav.train.config import TrainConfig
 from fusionnav.train.loop import ImitationModule, make_trainer, memory_loader, torch_threads
 from fusionnav.train.run_config import RunConfig
@@ -190,6 +191,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the quick profile's 1)")
     parser.add_argument("--paper-steps", type=int, default=4, help="timed steps at the paper's scale (0: skip)")
     args = parser.parse_args()
+    keep_freed_memory()  # as fusionnav train's trainer does, so that every figure below is measured that way
 
     quick_net = make_config("netemb", input_hw=QUICK_INPUT_HW, **QUICK_SIZES)
     paper_net = make_config("netemb", input_hw=PAPER_INPUT_HW)

@@ -32,6 +32,7 @@ from fusionnav.data.in_memory import EpochBatches, PreprocessedFrames, fits_in_m
 from fusionnav.data.transforms import InputConfig
 from fusionnav.errors import UserError
 from fusionnav.models.nets import NetGated
+from fusionnav.train.allocator import keep_freed_memory
 from fusionnav.train.config import IN_MEMORY_CHOICES, MAX_TURN_CLASSES, TURN_CLASSES_FROM_DATA, TrainConfig
 
 
@@ -358,8 +359,10 @@ def epoch_logger(choice: str, run_dir: Path, name: str) -> CSVLogger | TensorBoa
 
 def make_trainer(config: TrainConfig, max_epochs: int, callbacks: list, run_dir: Path, log_name: str) -> L.Trainer:
     """A Lightning trainer with the config's accelerator, progress bars and logger (its files
-    under RUN/logs/`log_name`)."""
+    under RUN/logs/`log_name`). From here on the process keeps the memory its steps free
+    (`fusionnav.train.allocator`)."""
     quiet_lightning()
+    keep_freed_memory()
     if config.progress:
         callbacks = [*callbacks, TQDMProgressBar(leave=True)]
     logger = epoch_logger(config.logger, run_dir, log_name)
