@@ -4,10 +4,10 @@ PyTorch's CPU tensors come from the C library's `malloc`. glibc serves blocks ab
 threshold (at most 32 MB, raised at run time from 128 KB) with fresh `mmap` pages and returns them
 to the OS when they are freed, and it trims the top of the heap whenever 2x that much lies free
 there. A training step allocates and frees the same activations and gradients every time, so each
-step faults in and zeroes its working memory anew: about 75,000 page faults a step (some 290 MB)
-for the paper-size NetEmb at batch 32, 2,000-3,000 for the quick one. With the thresholds raised
-the freed blocks stay in the heap and the next step reuses them: a few dozen faults a step
-(`benchmarks/bench_allocator.py` measures the gain). The process's memory then stays at its peak
+step faults in and zeroes its working memory anew: 41,000-77,000 page faults a step (160-300 MB)
+for the paper-size NetEmb at batch 32, 2,500-3,000 for the quick one. With the thresholds raised
+the freed blocks stay in the heap and the next step reuses them: under 8,000 and under 60 faults a
+step (`benchmarks/bench_allocator.py` measures the gain). The process's memory then stays at its peak
 until it exits, which a training process reaches every step anyway.
 """
 
