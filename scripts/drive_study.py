@@ -228,6 +228,7 @@ ARMS = {
     # between the profile's 10° and the 20° that came out 2.2 worlds ahead over three recordings (p 0.08)
     "cls_pitch15": {**RECIPE, "camera_pitch_deg": 15.0},
     "cls_pitch15_rec2": {**RECIPE, "camera_pitch_deg": 15.0, "record_seed_start": 100000},
+    "cls_pitch15_rec3": {**RECIPE, "camera_pitch_deg": 15.0, "record_seed_start": 200000},
     "cls_pitch30_rec2": {**RECIPE, "camera_pitch_deg": 30.0, "record_seed_start": 100000},
     # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
     # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close
