@@ -801,7 +801,7 @@ def add_result(results_file: Path, arm: str, entry: dict) -> dict:
     return results
 
 
-def write_table(out: Path, results: dict, baseline: str = "cls_cjit09") -> None:
+def write_table(out: Path, results: dict, baseline: str = BASELINE) -> None:
     from fusionnav.sim.trials import mcnemar_exact_p
 
     cells = sorted({c for e in results.values() for c in e["cells"]})
@@ -816,14 +816,7 @@ def write_table(out: Path, results: dict, baseline: str = "cls_cjit09") -> None:
         ]
         paired = ""
         if base and name != "base":
-            a = b = 0
-            for c in cells:
-                if c in entry["cells"] and c in base["cells"]:
-                    for seed, ok in entry["cells"][c].items():
-                        other = base["cells"][c].get(seed)
-                        if other is not None:
-                            a += ok and not other
-                            b += other and not ok
+            a, b = paired_counts(entry, base)
             paired = f"{a} / {b}, p = {mcnemar_exact_p(a, b):.3g}"
         lines.append(f"| {name} | " + " | ".join(row) + f" | {paired} |")
     lines += ["", *feature_table(out, results), "", *pooled_table(results, baseline)]
