@@ -78,7 +78,7 @@ BASE = dict(
     camera_height_m=None,  # the lens's height above the floor, likewise
 )
 STUDY_SEED_START = 1_100_000  # the study's trial worlds, in the tuning block
-BASELINE = "cls_cjit09"  # what study.md pools each lever against by default: the quick profile's recipe
+BASELINE = "cls_cjit09"  # what study.md pools each lever against by default (the quick profile adds the 15° camera)
 QUICK_SIZES = {"trunk_channels": [8, 16, 32, 32], "embed_dim": 128, "head_dims": [64, 32]}
 SHORT_WORLDS = {
     "known": {"length_m": [5.0, 7.0], "turns": [0, 1]},
@@ -229,6 +229,15 @@ ARMS = {
     "cls_pitch15": {**RECIPE, "camera_pitch_deg": 15.0},
     "cls_pitch15_rec2": {**RECIPE, "camera_pitch_deg": 15.0, "record_seed_start": 100000},
     "cls_pitch15_rec3": {**RECIPE, "camera_pitch_deg": 15.0, "record_seed_start": 200000},
+    # dropout 0.2 on the fully connected layers (the recipe overfits: more epochs or more steps drive worse),
+    # on top of the 15° camera and against it
+    "cls_p15_fcdrop02": {**RECIPE, "camera_pitch_deg": 15.0, "sizes": {**RECIPE["sizes"], "dropout": 0.2}},
+    "cls_p15_fcdrop02_rec2": {
+        **RECIPE,
+        "camera_pitch_deg": 15.0,
+        "sizes": {**RECIPE["sizes"], "dropout": 0.2},
+        "record_seed_start": 100000,
+    },
     "cls_pitch30_rec2": {**RECIPE, "camera_pitch_deg": 30.0, "record_seed_start": 100000},
     # the profile's recipe with depth fed as an inverse, like a disparity (train --depth-encoding inverse): most of
     # the input's range lies within a metre of the lens, where the nets pass walls and walkers too close

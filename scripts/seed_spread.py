@@ -1,8 +1,8 @@
 """How much does closed-loop success vary between training runs of one net? Each net, 3 training seeds.
 
-Every net is trained with the quick profile's recipe (scripts/drive_study.py's `cls_cjit09` arm: 60
-demonstrations, 10 epochs keeping the last, nearness depth, turn classes, color jitter 0.9; `--arm cls20`
-or `--arm base` for earlier recipes) on the same demonstrations with training seeds 0, 1, 2 (weight
+Every net is trained with the quick profile's recipe (scripts/drive_study.py's `cls_pitch15` arm: 60
+demonstrations from a camera tilted 15° down, 10 epochs keeping the last, nearness depth, turn classes,
+color jitter 0.9; `--arm cls_cjit09`, `cls20` or `base` for earlier recipes) on the same demonstrations with training seeds 0, 1, 2 (weight
 init, shuffling, augmentation draws; the split is fixed), and drives the same tuning-block worlds. Per
 cell it prints each seed's successes, the mean and the spread (max - min), then for each pair of nets
 whether the gap between their means is larger than the larger of their two spreads: only then does
@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     parser.add_argument("--trials", type=int, default=50, help="trials per cell (default: 50)")
     parser.add_argument("--cells", nargs="+", default=["known-short", "unknown-short"])
     parser.add_argument(
-        "--arm", default="cls_cjit09", choices=list(drive_study.ARMS), help="the recipe (default: cls_cjit09)"
+        "--arm", default="cls_pitch15", choices=list(drive_study.ARMS), help="the recipe (default: cls_pitch15)"
     )
     parser.add_argument(
         "--nets", nargs="+", default=list(NETS), choices=NETS, help="train and drive only these (the table needs all)"

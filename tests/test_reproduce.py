@@ -268,7 +268,8 @@ def test_runs_that_do_not_share_out_evenly_get_one_more_process(parallel, runs, 
 
 
 def test_a_studys_camera_takes_the_tilt_and_height_set_for_it(tmp_path):  # (one camera: recording, trials and DAgger)
-    assert _camera(Study(resolve_profile("quick"), tmp_path)).pitch_down_deg == CameraParams().pitch_down_deg
+    assert _camera(Study(resolve_profile("tiny"), tmp_path)).pitch_down_deg == CameraParams().pitch_down_deg
+    assert _camera(Study(resolve_profile("quick"), tmp_path)).pitch_down_deg == 15.0  # the quick profile's own
     tilted = _camera(
         Study(resolve_profile("quick", ["record.camera_pitch_deg=25", "record.camera_height_m=0.3"]), tmp_path)
     )

@@ -45,7 +45,7 @@ def test_sim_record_keeps_the_demonstrators_obstacle_shadow_and_berth_in_the_met
     assert recorded_demonstrator(data).obstacle_berth_m == 0.15
 
 
-def test_a_net_driven_with_another_camera_tilt_than_its_data_gets_a_warning(tmp_path, tiny_run, capsys):
+def test_a_net_is_driven_with_its_datas_camera_and_warned_when_told_otherwise(tmp_path, tiny_run, capsys):
     data = tmp_path / "data"
     argv = ["sim", "record", "--episodes", "1", "--camera-pitch-deg", "25", "--out", str(data), "--no-progress"]
     assert main([*argv, *SMALL]) == 0
@@ -64,13 +64,19 @@ def test_a_net_driven_with_another_camera_tilt_than_its_data_gets_a_warning(tmp_
             ["navigate", str(run), "--trials", "1", "--out", str(tmp_path / out), "--no-progress", *SMALL, *flags]
         )
 
-    assert navigate("nav") == 0
+    assert navigate("nav") == 0  # no tilt given: the one its demonstrations were recorded with
+    said = capsys.readouterr()
+    assert f"camera 0.4 m up, pitched 25° down, as {run}'s demonstrations were recorded" in said.out
+    assert "warning" not in said.err
+    assert navigate("nav-10", "--camera-pitch-deg", "10") == 0
     warning = capsys.readouterr().err
     assert (
         "trained on frames from a camera 0.4 m up, pitched 25° down; this one is 0.4 m up, pitched 10° down" in warning
     )
-    assert navigate("nav-25", "--camera-pitch-deg", "25") == 0
-    assert "warning" not in capsys.readouterr().err
+    assert navigate("nav-25", "--camera-pitch-deg", "25", "--camera-height-m", "0.4") == 0
+    said = capsys.readouterr()
+    assert "warning" not in said.err and "demonstrations were recorded" not in said.out  # both given: nothing to say
+    assert json.loads((tmp_path / "nav" / "trials.json").read_text())["settings"]["camera"]["pitch_down_deg"] == 25
 
 
 def test_sim_record_then_navigate_the_demonstrator(tmp_path, capsys):

@@ -222,9 +222,12 @@ PROFILES: dict[str, Profile] = {
     "quick": Profile(
         name="quick",
         description="reduced scale for a 2-core CPU in under 30 minutes: 45x80 input, nets at 1/4 width "
-        "with 128-unit embeddings, 60 demonstrations in 5-7 m worlds, left-right mirroring, color jitter, 10 epochs "
-        "keeping the last, turn classes, 50 trials per cell (30 per net and family in full-length worlds)",
-        record=RecordSettings(episodes=60, camera_hw=(90, 160)),
+        "with 128-unit embeddings, 60 demonstrations in 5-7 m worlds from a camera tilted 15° down, left-right "
+        "mirroring, color jitter, 10 epochs keeping the last, turn classes, 50 trials per cell (30 per net and "
+        "family in full-length worlds)",
+        # the camera tilted 15° down, not the simulated D415's 10° (the lever study's `cls_pitch15`, README):
+        # an obstacle's base stays in view for longer as the robot passes it
+        record=RecordSettings(episodes=60, camera_hw=(90, 160), camera_pitch_deg=15.0),
         worlds=_SHORT_WORLDS,
         nets=_SMALL_NETS,
         # the lever study's `cls_cjit09` (README): `cls60_e10` (10 epochs with no early stop or LR drop within

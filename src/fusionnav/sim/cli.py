@@ -61,21 +61,19 @@ def _add_world_flags(parser) -> None:
     parser.add_argument(
         "--camera-pitch-deg",
         type=float,
-        default=CameraParams.pitch_down_deg,
         metavar="DEG",
         help=f"the camera's tilt below the horizon, degrees ({PITCH_DOWN_RANGE_DEG[0]:g} to "
-        f"{PITCH_DOWN_RANGE_DEG[1]:g}): at %(default)s, {CameraParams.height_m:g} m up, it sees the floor from "
-        f"{CameraParams().floor_seen_from_m():.2f} m ahead of the lens, at 30 from "
-        f"{CameraParams(pitch_down_deg=30).floor_seen_from_m():.2f} m; drive a net with the tilt its "
-        "demonstrations were recorded with",
+        f"{PITCH_DOWN_RANGE_DEG[1]:g}): at {CameraParams.pitch_down_deg:g}, {CameraParams.height_m:g} m up, it sees "
+        f"the floor from {CameraParams().floor_seen_from_m():.2f} m ahead of the lens, at 30 from "
+        f"{CameraParams(pitch_down_deg=30).floor_seen_from_m():.2f} m (default: a RUN's, the tilt its "
+        f"demonstrations were recorded with, where its data set is at hand; else {CameraParams.pitch_down_deg:g})",
     )
     parser.add_argument(
         "--camera-height-m",
         type=float,
-        default=CameraParams.height_m,
         metavar="M",
         help=f"the lens's height above the floor, metres ({HEIGHT_RANGE_M[0]:g} to {HEIGHT_RANGE_M[1]:g}; default: "
-        "%(default)s); like the tilt, drive a net with the height its demonstrations were recorded with",
+        f"like the tilt, a RUN's recorded height, else {CameraParams.height_m:g})",
     )
     parser.add_argument(
         "--ideal-sensor",
@@ -92,17 +90,26 @@ def _with_height(camera_hw, height: int) -> tuple[int, int]:
     return height, camera_hw[1]
 
 
-def _settings(args):
+def _settings(args, run: Path | None = None):
+    """World, camera and sensor from the flags. A camera tilt or height not given is RUN's, as its
+    demonstrations were recorded (said in one line), where its data set is at hand; else CameraParams'."""
     from fusionnav.sim.camera import SensorParams
     from fusionnav.sim.world_params import parse_overrides, world_params
 
     params = world_params(args.family, parse_overrides(args.world_param))
     height, width = checks.sizes(args.camera_hw, "--camera-hw H W", length=2)
-    checks.number(args.camera_pitch_deg, "--camera-pitch-deg", *PITCH_DOWN_RANGE_DEG)
-    checks.number(args.camera_height_m, "--camera-height-m", *HEIGHT_RANGE_M)
-    camera = CameraParams(
-        width=width, height=height, pitch_down_deg=args.camera_pitch_deg, height_m=args.camera_height_m
-    )
+    mount = {"pitch_down_deg": args.camera_pitch_deg, "height_m": args.camera_height_m}
+    if mount["pitch_down_deg"] is not None:
+        checks.number(mount["pitch_down_deg"], "--camera-pitch-deg", *PITCH_DOWN_RANGE_DEG)
+    if mount["height_m"] is not None:
+        checks.number(mount["height_m"], "--camera-height-m", *HEIGHT_RANGE_M)
+    unset = [name for name, value in mount.items() if value is None]
+    recorded = _recorded_camera(run) if run is not None and unset else None
+    for name in unset:
+        mount[name] = getattr(recorded if recorded is not None else CameraParams, name)
+    if recorded is not None:
+        print(f"camera {_pose(CameraParams(**mount))}, as {run}'s demonstrations were recorded")
+    camera = CameraParams(width=width, height=height, **mount)
     sensor = SensorParams.ideal() if args.ideal_sensor else SensorParams()
     return params, camera, sensor
 
@@ -442,10 +449,10 @@ def run_dagger(args) -> int:
     from fusionnav.policy import load_policy, set_torch_threads
     from fusionnav.sim.dagger import aggregate, summarize
 
-    params, camera, sensor = _settings(args)
     run = Path(args.run)
     if not run.exists():
         raise UserError(f"run {run} does not exist; train one with 'fusionnav train --out {run} ...' first")
+    params, camera, sensor = _settings(args, run)
     if args.threads < 1:
         raise UserError(f"--threads must be >= 1, got {args.threads}")
     checks.number(args.beta, "--beta", low=0, high=1)
@@ -474,23 +481,29 @@ def run_dagger(args) -> int:
     return 0
 
 
-def _warn_if_camera_differs(run: Path, camera: CameraParams) -> None:
-    """One warning line on stderr when RUN's training demonstrations were recorded with the camera mounted
-    otherwise (tilt or height) than `camera`: the net then sees frames unlike those it learnt from. Silent
-    when the run's data set is not at hand or holds no simulator recording."""
-    import sys
+def _pose(camera: CameraParams) -> str:
+    return f"{camera.height_m:g} m up, pitched {camera.pitch_down_deg:g}° down"
 
+
+def _recorded_camera(run: Path) -> CameraParams | None:
+    """The camera RUN's training demonstrations were recorded with; None when its data set is not at hand or
+    holds no simulator recording."""
     from fusionnav.sim.record import recorded_camera
 
-    def pose(c: CameraParams) -> str:
-        return f"{c.height_m:g} m up, pitched {c.pitch_down_deg:g}° down"
-
     data_root = _training_data(run)
-    recorded = recorded_camera(data_root) if data_root else None
-    if recorded is not None and pose(recorded) != pose(camera):
+    return recorded_camera(data_root) if data_root else None
+
+
+def _warn_if_camera_differs(run: Path, camera: CameraParams) -> None:
+    """One warning line on stderr when RUN's training demonstrations were recorded with the camera mounted
+    otherwise (tilt or height) than `camera`: the net then sees frames unlike those it learnt from."""
+    import sys
+
+    recorded = _recorded_camera(run)
+    if recorded is not None and _pose(recorded) != _pose(camera):
         print(
-            f"fusionnav: warning: {run} was trained on frames from a camera {pose(recorded)}; this one is "
-            f"{pose(camera)} (--camera-height-m, --camera-pitch-deg), so the net sees frames unlike those it learnt from",
+            f"fusionnav: warning: {run} was trained on frames from a camera {_pose(recorded)}; this one is "
+            f"{_pose(camera)} (--camera-height-m, --camera-pitch-deg), so the net sees frames unlike those it learnt from",
             file=sys.stderr,
         )
 
@@ -503,7 +516,7 @@ def run_navigate(args) -> int:
     from fusionnav.sim.trials import run_trials, run_trials_in_processes
     from fusionnav.video import check_mp4_writer
 
-    params, camera, sensor = _settings(args)
+    params, camera, sensor = _settings(args, Path(args.run) if args.run else None)
     check_trial_seeds(args.seed_start, args.trials)
     if args.demonstrator == bool(args.run):
         raise UserError("give either a RUN directory or --demonstrator (exactly one)")
