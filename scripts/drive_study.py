@@ -848,8 +848,14 @@ def paired_counts(entry: dict, other: dict) -> tuple[int, int]:
     return a, b
 
 
-def successes(entry: dict) -> int:
-    return sum(sum(cell.values()) for cell in entry["cells"].values())
+def successes(entry: dict, other: dict | None = None) -> int:
+    """`entry`'s successes; with `other`, over the cells and seeds both drove."""
+    return sum(
+        ok
+        for cell, outcomes in entry["cells"].items()
+        for seed, ok in outcomes.items()
+        if other is None or seed in other["cells"].get(cell, {})
+    )
 
 
 def pooled_table(results: dict, baseline: str) -> list[str]:
@@ -876,7 +882,10 @@ def pooled_table(results: dict, baseline: str) -> list[str]:
     for lever, pairs in levers.items():
         counts = [paired_counts(results[name], results[partner]) for name, partner in pairs]
         a, b = sum(c[0] for c in counts), sum(c[1] for c in counts)
-        per_run = ", ".join(f"{successes(results[name])} / {successes(results[partner])}" for name, partner in pairs)
+        per_run = ", ".join(
+            f"{successes(results[name], results[partner])} / {successes(results[partner], results[name])}"
+            for name, partner in pairs
+        )
         lines.append(f"| {lever} | {len(pairs)} | {per_run} | {a} / {b} | {mcnemar_exact_p(a, b):.2g} |")
     if not levers:
         lines.append(f"| (no run has a partner run of {baseline}) | | | | |")

@@ -107,6 +107,7 @@ def test_the_pooled_table_pairs_each_run_with_the_baselines_run_of_the_same_reco
         "cls_x_rec2": entry(False, True, True, True),  # 1 fewer than cls_cjit09_rec2
         "cls_x_rec2-s1": entry(True, True, True, True),  # no partner run: left out
     }
+    results["cls_cjit09"]["cells"]["known-full"] = {"0": True}  # a cell its partner did not drive: not counted
     rows = [line for line in study.pooled_table(results, "cls_cjit09") if line.startswith("| cls_x |")]
     assert rows == ["| cls_x | 3 | 4 / 2, 1 / 0, 3 / 4 | 3 / 1 | 0.62 |"]
     assert study.RUN_NAME.match("cls_p20_look03_rec2-s1-w1200000").groupdict() == {
