@@ -7,7 +7,8 @@ there. A training step allocates and frees the same activations and gradients ev
 step faults in and zeroes its working memory anew: 41,000-77,000 page faults a step (160-300 MB)
 for the paper-size NetEmb at batch 32, 2,500-3,000 for the quick one. With the thresholds raised
 the freed blocks stay in the heap and the next step reuses them: under 8,000 and under 60 faults a
-step (`benchmarks/bench_allocator.py` measures the gain). The process's memory then stays at its peak
+step (the quick one's median step faults none; about one step in twenty still faults in one 7 MB block;
+`benchmarks/bench_allocator.py` measures the gain). The process's memory then stays at its peak
 until it exits, which a training process reaches every step anyway.
 """
 
