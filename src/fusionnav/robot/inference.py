@@ -37,6 +37,9 @@ class InlineInference:
         pass
 
 
+CLOSE_WAIT_S = 1.0  # how long closing waits for a policy call in flight
+
+
 class ThreadedInference:
     """Calls the policy in one worker thread and waits for its answer `budget_s` seconds of real time at most.
 
@@ -89,11 +92,14 @@ class ThreadedInference:
                 self._changed.notify_all()
 
     def close(self) -> None:
-        """Let the worker end (one stuck in a policy call ends when the call returns, and does not keep
-        the process alive); a later `infer` starts a new one."""
+        """Let the worker end, waiting up to `CLOSE_WAIT_S` for a policy call in flight to return, so the
+        process does not exit under a native call (one stuck longer ends when its call returns, and does not
+        keep the process alive); a later `infer` starts a new one."""
         with self._changed:
             self._generation += 1
-            self._worker = None
+            worker, self._worker = self._worker, None
             if self._job is not None:  # never taken: nobody will answer it
                 self._job, self._busy = None, False
             self._changed.notify_all()
+        if worker is not None and worker is not threading.current_thread():
+            worker.join(timeout=CLOSE_WAIT_S)
