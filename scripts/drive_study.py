@@ -229,12 +229,12 @@ ARMS = {
     "cls_pitch15": {**RECIPE, "camera_pitch_deg": 15.0},
     "cls_pitch15_rec2": {**RECIPE, "camera_pitch_deg": 15.0, "record_seed_start": 100000},
     "cls_pitch15_rec3": {**RECIPE, "camera_pitch_deg": 15.0, "record_seed_start": 200000},
-    # dropout 0.2 on the fully connected layers (the recipe overfits: more epochs or more steps drive worse),
-    # on top of the 15° camera and against it
     # the pursuit 0.4 m ahead (0.3 fixed corners and cost straights; 0.5 in the recipe), with the 15° camera,
     # whose known-family failures are mostly corners
     "cls_p15_look04": {**RECIPE, "camera_pitch_deg": 15.0, "lookahead_m": 0.4},
     "cls_p15_look04_rec2": {**RECIPE, "camera_pitch_deg": 15.0, "lookahead_m": 0.4, "record_seed_start": 100000},
+    # dropout 0.2 on the fully connected layers (the recipe overfits: more epochs or more steps drive worse),
+    # on top of the 15° camera and against it
     "cls_p15_fcdrop02": {**RECIPE, "camera_pitch_deg": 15.0, "sizes": {**RECIPE["sizes"], "dropout": 0.2}},
     "cls_p15_fcdrop02_rec2": {
         **RECIPE,

@@ -2,8 +2,8 @@
 
 Every net is trained with the quick profile's recipe (scripts/drive_study.py's `cls_pitch15` arm: 60
 demonstrations from a camera tilted 15° down, 10 epochs keeping the last, nearness depth, turn classes,
-color jitter 0.9; `--arm cls_cjit09`, `cls20` or `base` for earlier recipes) on the same demonstrations with training seeds 0, 1, 2 (weight
-init, shuffling, augmentation draws; the split is fixed), and drives the same tuning-block worlds. Per
+color jitter 0.9; `--arm cls_cjit09`, `cls20` or `base` for earlier recipes) on the same demonstrations
+with training seeds 0, 1, 2 (weight init, shuffling, augmentation draws; the split is fixed), and drives the same tuning-block worlds. Per
 cell it prints each seed's successes, the mean and the spread (max - min), then for each pair of nets
 whether the gap between their means is larger than the larger of their two spreads: only then does
 the table call one net better.

@@ -92,7 +92,11 @@ def _with_height(camera_hw, height: int) -> tuple[int, int]:
 
 def _settings(args, run: Path | None = None):
     """World, camera and sensor from the flags. A camera tilt or height not given is RUN's, as its
-    demonstrations were recorded (said in one line), where its data set is at hand; else CameraParams'."""
+    demonstrations were recorded (said in one line), where its data set is at hand; else CameraParams'.
+    A camera mounted otherwise than RUN's recording gets one warning line on stderr: the net then sees
+    frames unlike those it learnt from."""
+    import sys
+
     from fusionnav.sim.camera import SensorParams
     from fusionnav.sim.world_params import parse_overrides, world_params
 
@@ -104,12 +108,18 @@ def _settings(args, run: Path | None = None):
     if mount["height_m"] is not None:
         checks.number(mount["height_m"], "--camera-height-m", *HEIGHT_RANGE_M)
     unset = [name for name, value in mount.items() if value is None]
-    recorded = _recorded_camera(run) if run is not None and unset else None
+    recorded = _recorded_camera(run) if run is not None else None
     for name in unset:
         mount[name] = getattr(recorded if recorded is not None else CameraParams, name)
-    if recorded is not None:
-        print(f"camera {_pose(CameraParams(**mount))}, as {run}'s demonstrations were recorded")
     camera = CameraParams(width=width, height=height, **mount)
+    if recorded is not None and _pose(recorded) != _pose(camera):
+        print(
+            f"fusionnav: warning: {run} was trained on frames from a camera {_pose(recorded)}; this one is "
+            f"{_pose(camera)} (--camera-height-m, --camera-pitch-deg), so the net sees frames unlike those it learnt from",
+            file=sys.stderr,
+        )
+    elif recorded is not None and unset:
+        print(f"camera {_pose(camera)}, as {run}'s demonstrations were recorded")
     sensor = SensorParams.ideal() if args.ideal_sensor else SensorParams()
     return params, camera, sensor
 
@@ -459,7 +469,6 @@ def run_dagger(args) -> int:
     checks.number(args.time_limit_factor, "--time-limit-factor", low=0, low_open=True)
     expert, labeller = _labelling_demonstrator(args)
     checks.output_directory(args.out, inputs=[run])
-    _warn_if_camera_differs(run, camera)
     policy = load_policy(run, onnx_threads=args.threads)
     set_torch_threads(args.threads)
     episodes = aggregate(
@@ -492,20 +501,6 @@ def _recorded_camera(run: Path) -> CameraParams | None:
 
     data_root = _training_data(run)
     return recorded_camera(data_root) if data_root else None
-
-
-def _warn_if_camera_differs(run: Path, camera: CameraParams) -> None:
-    """One warning line on stderr when RUN's training demonstrations were recorded with the camera mounted
-    otherwise (tilt or height) than `camera`: the net then sees frames unlike those it learnt from."""
-    import sys
-
-    recorded = _recorded_camera(run)
-    if recorded is not None and _pose(recorded) != _pose(camera):
-        print(
-            f"fusionnav: warning: {run} was trained on frames from a camera {_pose(recorded)}; this one is "
-            f"{_pose(camera)} (--camera-height-m, --camera-pitch-deg), so the net sees frames unlike those it learnt from",
-            file=sys.stderr,
-        )
 
 
 def run_navigate(args) -> int:
@@ -558,7 +553,6 @@ def run_navigate(args) -> int:
     checks.output_directory(out)
     if not args.demonstrator:  # exports the run first when trials run on ONNX Runtime and no export is current
         make_policy = trial_policy_maker(run, (camera.height, camera.width), args.modality, args.backend, args.threads)
-        _warn_if_camera_differs(run, camera)
     policy = make_policy()  # also in the parent with --workers: a bad run fails here, in one line
     common = dict(
         family=args.family,
